@@ -1,0 +1,1 @@
+"""Shared pieces of the feeding stack: message contract, key expressions, config, robot model."""

@@ -1,0 +1,80 @@
+"""What every service CLI shares: argparse options, logging, clean shutdown.
+
+A service's ``main()`` builds its parser with :func:`service_parser`, then
+calls :func:`run_service` with a function that, given the parsed args and a
+stop event, opens its session, runs until the event is set, and closes it.
+SIGINT and SIGTERM set the event; a second signal exits at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+from common.config import DEFAULT_CONFIG
+from common.errors import FeedingError
+from common.session import DEFAULT_HUB, add_session_args
+
+logger = logging.getLogger(__name__)
+
+
+def service_parser(
+    prog: str,
+    description: str,
+    *,
+    default_listen: tuple[str, ...] = ("tcp/127.0.0.1:0",),
+    default_connect: tuple[str, ...] = (DEFAULT_HUB,),
+) -> argparse.ArgumentParser:
+    """A parser with the shared --config, --log-level and Zenoh options."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument(
+        "--config", type=Path, default=DEFAULT_CONFIG, help=f"feeding TOML config (default: {DEFAULT_CONFIG})"
+    )
+    parser.add_argument(
+        "--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="log level (default: INFO)"
+    )
+    add_session_args(parser, default_listen=default_listen, default_connect=default_connect)
+    return parser
+
+
+def setup_logging(level: str, name: str) -> None:
+    logging.basicConfig(
+        level=getattr(logging, level),
+        format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """SIGINT/SIGTERM set ``stop``; a second one exits immediately."""
+
+    def handler(signum: int, _frame: object) -> None:
+        if stop.is_set():
+            logger.warning("second signal %d: exiting now", signum)
+            raise SystemExit(130)
+        logger.info("signal %d: shutting down", signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def run_service(name: str, args: argparse.Namespace, body: Callable[[argparse.Namespace, threading.Event], None]) -> int:
+    """Run ``body(args, stop)`` with logging and signals set up; map errors to exit codes."""
+    setup_logging(args.log_level, name)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    try:
+        body(args, stop)
+    except FeedingError as exc:
+        logger.error("%s", exc)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    logger.info("%s stopped", name)
+    return 0

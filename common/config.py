@@ -1,0 +1,246 @@
+"""Configuration: TOML (stdlib ``tomllib``) into frozen dataclasses, checked on load.
+
+Every field has a unit and a one-line comment; the TOML file carries the
+paper's values with their section numbers. Overrides come from the CLI layer
+only (``dataclasses.replace``), never from the environment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+from common.errors import ConfigError
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "config" / "feeding.toml"
+
+T = TypeVar("T")
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class Pedestal:
+    half_size: Vec2  # m, x/y half extents of the column under the robot base
+
+
+@dataclass(frozen=True, slots=True)
+class Table:
+    center: Vec2  # m, x/y of the top's centre
+    half_size: Vec2  # m, x/y half extents of the top
+    top_z: float  # m, height of the top surface
+    thickness: float  # m
+
+
+@dataclass(frozen=True, slots=True)
+class Plate:
+    center: Vec2  # m, x/y
+    radius: float  # m
+    height: float  # m
+
+
+@dataclass(frozen=True, slots=True)
+class Chair:
+    seat_center: Vec2  # m
+    seat_half_size: Vec2  # m
+    seat_top_z: float  # m
+    seat_thickness: float  # m
+    backrest_x: float  # m, front face of the backrest
+    backrest_thickness: float  # m
+    backrest_height: float  # m above the seat top
+
+
+@dataclass(frozen=True, slots=True)
+class Person:
+    distance: float  # m, torso/head centre x from the robot base (paper §2.1: 0.72)
+    torso_size: Vec3  # m, depth, width, height (paper §2.7)
+    head_radius: float  # m (paper §2.7: 0.15)
+    neck_gap: float  # m, torso top to head sphere bottom
+    head_mass: float  # kg
+    arm_radius: float  # m
+    upper_arm_length: float  # m
+    forearm_length: float  # m
+    safety_radius: float  # m, safety sphere around the head centre (paper §2.7: 0.22)
+
+
+@dataclass(frozen=True, slots=True)
+class Neck:
+    stiffness: float  # N/m of each slide, at the face
+    damping: float  # N·s/m
+    range: float  # m, +- travel
+
+
+@dataclass(frozen=True, slots=True)
+class Face:
+    stiffness_n_per_mm: float  # N/mm, tissue stiffness of the face (ISO/TS 15066: 75)
+
+
+@dataclass(frozen=True, slots=True)
+class Scene:
+    floor_z: float  # m
+    pedestal: Pedestal
+    table: Table
+    plate: Plate
+    chair: Chair
+    person: Person
+    neck: Neck
+    face: Face
+
+    @property
+    def torso_center(self) -> Vec3:
+        """m, centre of the torso box."""
+        p = self.person
+        return (p.distance, 0.0, self.chair.seat_top_z + p.torso_size[2] / 2)
+
+    @property
+    def head_center(self) -> Vec3:
+        """m, rest position of the head sphere's centre."""
+        p = self.person
+        z = self.chair.seat_top_z + p.torso_size[2] + p.neck_gap + p.head_radius
+        return (p.distance, 0.0, z)
+
+
+@dataclass(frozen=True, slots=True)
+class Tool:
+    holder_radius: float  # m
+    holder_length: float  # m
+    handle_radius: float  # m
+    length: float  # m, flange to spoon tip along the flange z axis (the tool frame origin)
+    bowl_half_size: Vec3  # m, bowl ellipsoid half axes: along, across, thickness
+    mass: float  # kg, holder and spoon
+
+
+@dataclass(frozen=True, slots=True)
+class Sim:
+    timestep: float  # s, physics step
+    publish_rate_hz: float  # Hz, joint_states and contacts
+    status_rate_hz: float  # Hz, sim/status
+    initial_positions: tuple[float, ...]  # rad, six joints
+    velocity_limits: tuple[float, ...]  # rad/s, six joints
+    position_margin: float  # rad kept inside the model's joint ranges
+    start_tolerance: float  # rad, a first point at t=0 must be this close to the current state
+    sample_checks_per_segment: int  # interpolated samples per segment checked against the limits
+    feedforward: bool  # inverse-dynamics and velocity feed-forward on the servo
+
+
+@dataclass(frozen=True, slots=True)
+class FeedingConfig:
+    scene: Scene
+    tool: Tool
+    sim: Sim
+    source: str = ""  # path it was loaded from
+
+
+def _convert(tp: Any, value: Any, where: str) -> Any:  # noqa: C901
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a table, got {value!r}")
+        return _build(tp, value, where)  # type: ignore[arg-type]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}")
+        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return None if value is None else _convert(args[0], value, where)
+    raise ConfigError(f"{where}: unsupported config type {tp}")
+
+
+def _build(cls: type[T], data: dict[str, Any], where: str) -> T:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(fields)}")
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in data:
+            if f.default is dataclasses.MISSING:
+                raise ConfigError(f"{where}: missing key {name!r}")
+            continue
+        kwargs[name] = _convert(hints[name], data[name], f"{where}.{name}" if where else name)
+    return cls(**kwargs)
+
+
+def _check(cfg: FeedingConfig) -> None:
+    s = cfg.sim
+    if len(s.initial_positions) != 6 or len(s.velocity_limits) != 6:
+        raise ConfigError("sim.initial_positions and sim.velocity_limits need 6 values each")
+    if not 0.0001 <= s.timestep <= 0.01:
+        raise ConfigError(f"sim.timestep {s.timestep} s is outside 0.1..10 ms")
+    if s.publish_rate_hz <= 0 or s.publish_rate_hz > 1.0 / s.timestep:
+        raise ConfigError(f"sim.publish_rate_hz must be in (0, {1.0 / s.timestep:g}] (one per physics step at most)")
+    if any(v <= 0 for v in s.velocity_limits):
+        raise ConfigError("sim.velocity_limits must be positive")
+    if s.start_tolerance <= 0 or s.sample_checks_per_segment < 1:
+        raise ConfigError("sim.start_tolerance must be > 0 and sim.sample_checks_per_segment >= 1")
+    for name in ("head_radius", "safety_radius", "head_mass", "arm_radius"):
+        if getattr(cfg.scene.person, name) <= 0:
+            raise ConfigError(f"scene.person.{name} must be positive")
+    if cfg.scene.neck.stiffness <= 0 or cfg.scene.face.stiffness_n_per_mm <= 0:
+        raise ConfigError("scene.neck.stiffness and scene.face.stiffness_n_per_mm must be positive")
+    if cfg.tool.length <= cfg.tool.holder_length:
+        raise ConfigError("tool.length must exceed tool.holder_length")
+
+
+def _read(path: Path | str) -> dict[str, Any]:
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise ConfigError(f"config file {p} not found; pass --config PATH") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {p} is not valid TOML: {exc}") from exc
+
+
+_SHARED_SECTIONS = ("scene", "tool", "sim")
+
+
+def load_config(path: Path | str = DEFAULT_CONFIG) -> FeedingConfig:
+    """Load and check the shared sections (scene, tool, sim); raises ConfigError naming the bad key.
+
+    Service-specific sections (``[ik]``, ``[planner]``, ...) are read by their
+    services with :func:`load_section`.
+    """
+    data = _read(path)
+    shared = {k: data[k] for k in _SHARED_SECTIONS if k in data}
+    cfg = _build(FeedingConfig, {**shared, "source": str(path)}, "")
+    _check(cfg)
+    return cfg
+
+
+def load_section(path: Path | str, name: str, cls: type[T]) -> T:
+    """Load the TOML table ``[name]`` into dataclass ``cls`` (checked like the shared ones)."""
+    data = _read(path)
+    if name not in data:
+        raise ConfigError(f"config file {path} has no [{name}] section")
+    return _build(cls, data[name], name)

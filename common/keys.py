@@ -1,0 +1,98 @@
+"""Every Zenoh key expression of the stack, built here and nowhere else.
+
+Keys live under an optional namespace prefix, so two robots can share one Zenoh
+network: ``Keys("bed3").joint_states == "bed3/robot/joint_states"``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from common.errors import ConfigError
+
+_NS_RE = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+
+SERVICES: tuple[str, ...] = ("sim", "ik", "planner", "safety", "recorder", "replay", "launcher")
+
+
+@dataclass(frozen=True, slots=True)
+class Keys:
+    """Key expressions under ``namespace`` ('' for none)."""
+
+    namespace: str = ""
+
+    def __post_init__(self) -> None:
+        if self.namespace and not _NS_RE.match(self.namespace):
+            raise ConfigError(
+                f"namespace {self.namespace!r} must be letters, digits, '_' or '-', "
+                "in '/'-separated chunks, with no wildcards"
+            )
+
+    def _k(self, suffix: str) -> str:
+        return f"{self.namespace}/{suffix}" if self.namespace else suffix
+
+    # robot and sim
+    @property
+    def joint_states(self) -> str:
+        return self._k("robot/joint_states")
+
+    @property
+    def trajectory(self) -> str:
+        return self._k("robot/trajectory")
+
+    @property
+    def contacts(self) -> str:
+        return self._k("sim/contacts")
+
+    @property
+    def sim_status(self) -> str:
+        return self._k("sim/status")
+
+    # ik
+    @property
+    def ik_query(self) -> str:
+        return self._k("ik/query")
+
+    @property
+    def ik_fk(self) -> str:
+        return self._k("ik/fk")
+
+    # planner
+    @property
+    def planner_status(self) -> str:
+        return self._k("planner/status")
+
+    @property
+    def planner_control(self) -> str:
+        return self._k("planner/control")
+
+    # safety
+    @property
+    def safety_status(self) -> str:
+        return self._k("safety/status")
+
+    @property
+    def safety_reset(self) -> str:
+        return self._k("safety/reset")
+
+    # errors and wildcards
+    def errors(self, service: str) -> str:
+        """Where ``service`` publishes every input it rejected."""
+        if service not in SERVICES:
+            raise ConfigError(f"unknown service {service!r}; known: {', '.join(SERVICES)}")
+        return self._k(f"{service}/errors")
+
+    @property
+    def all_errors(self) -> str:
+        return self._k("*/errors")
+
+    @property
+    def everything(self) -> str:
+        """Every key of this namespace (what the recorder taps)."""
+        return self._k("**")
+
+    def strip(self, key: str) -> str:
+        """The key without this namespace's prefix."""
+        prefix = self.namespace + "/" if self.namespace else ""
+        return key[len(prefix):] if prefix and key.startswith(prefix) else key

@@ -1,0 +1,503 @@
+"""The message contract: every payload on the bus is one of the classes below.
+
+Each class is a frozen, slotted, keyword-only dataclass whose fields carry their
+kind, length and unit in ``dataclasses.field`` metadata. One generic validator
+reads that metadata at construction, so a message that exists is a valid one.
+On the wire a message is a msgpack map ``{"type": NAME, "v": VERSION, "data":
+{...}}``; a reader refuses a type or version it does not know.
+
+Units: positions in rad (joints) or m (Cartesian), velocities in rad/s or m/s,
+efforts in N·m, forces in N, stamps in integer nanoseconds of *sim time*
+(like ROS ``use_sim_time``), durations in seconds (float).
+
+The same metadata yields the JSON schema the recorder stores for Foxglove and
+the field tables of ``docs/interfaces.md`` (``python -m common.messages``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, TypeVar
+
+import msgpack
+import numpy as np
+
+from common.errors import DecodeError, ValidationError
+
+JOINT_NAMES: tuple[str, ...] = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
+"""The UR5e's six joints, in the order every message uses."""
+
+N_JOINTS = len(JOINT_NAMES)
+
+T = TypeVar("T", bound="Message")
+
+
+# --------------------------------------------------------------------------- field kinds
+
+
+def _meta(kind: str, doc: str, unit: str = "", **extra: Any) -> dict[str, Any]:
+    return {"kind": kind, "doc": doc, "unit": unit, **extra}
+
+
+def f_int(doc: str, *, unit: str = "", minimum: int | None = 0, default: Any = dataclasses.MISSING) -> Any:
+    """An integer field (bools refused), ``minimum`` inclusive."""
+    return field(default=default, metadata=_meta("int", doc, unit, minimum=minimum))
+
+
+def f_float(
+    doc: str,
+    *,
+    unit: str = "",
+    minimum: float | None = None,
+    maximum: float | None = None,
+    default: Any = dataclasses.MISSING,
+) -> Any:
+    """A finite float field."""
+    return field(default=default, metadata=_meta("float", doc, unit, minimum=minimum, maximum=maximum))
+
+
+def f_str(
+    doc: str,
+    *,
+    choices: tuple[str, ...] | None = None,
+    max_len: int = 256,
+    default: Any = dataclasses.MISSING,
+) -> Any:
+    """A string field, optionally one of ``choices``."""
+    return field(default=default, metadata=_meta("str", doc, choices=choices, max_len=max_len))
+
+
+def f_bool(doc: str, *, default: Any = dataclasses.MISSING) -> Any:
+    return field(default=default, metadata=_meta("bool", doc))
+
+
+def f_floats(
+    doc: str,
+    *,
+    unit: str = "",
+    length: int | None = None,
+    max_len: int = 4096,
+    optional: bool = False,
+    default: Any = dataclasses.MISSING,
+) -> Any:
+    """A tuple of finite floats; ``length`` fixes its size. ``optional`` allows None."""
+    if optional and default is dataclasses.MISSING:
+        default = None
+    return field(
+        default=default,
+        metadata=_meta("floats", doc, unit, length=length, max_len=max_len, optional=optional),
+    )
+
+
+def f_strs(doc: str, *, length: int | None = None, default: Any = dataclasses.MISSING) -> Any:
+    return field(default=default, metadata=_meta("strs", doc, length=length))
+
+
+def f_msgs(doc: str, item: str, *, min_len: int = 0, max_len: int = 100_000) -> Any:
+    """A tuple of nested messages of class name ``item``."""
+    return field(metadata=_meta("msgs", doc, item=item, min_len=min_len, max_len=max_len))
+
+
+# --------------------------------------------------------------------------- base class
+
+_REGISTRY: dict[str, type[Message]] = {}
+
+
+def _finite(cls_name: str, name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValidationError(cls_name, name, "a number", value)
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValidationError(cls_name, name, "a finite number", value)
+    return v
+
+
+def _check_field(cls_name: str, f: dataclasses.Field[Any], value: Any) -> Any:  # noqa: C901
+    """Validate and normalise one field value; returns the value to store."""
+    md = f.metadata
+    kind = md["kind"]
+    name = f.name
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise ValidationError(cls_name, name, "an integer", value)
+        v = int(value)
+        if md["minimum"] is not None and v < md["minimum"]:
+            raise ValidationError(cls_name, name, f"an integer >= {md['minimum']}", value)
+        return v
+    if kind == "float":
+        v = _finite(cls_name, name, value)
+        if md["minimum"] is not None and v < md["minimum"]:
+            raise ValidationError(cls_name, name, f"a number >= {md['minimum']}", value)
+        if md["maximum"] is not None and v > md["maximum"]:
+            raise ValidationError(cls_name, name, f"a number <= {md['maximum']}", value)
+        return v
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ValidationError(cls_name, name, "a string", value)
+        if len(value) > md["max_len"]:
+            raise ValidationError(cls_name, name, f"at most {md['max_len']} characters", value)
+        if md["choices"] is not None and value not in md["choices"]:
+            raise ValidationError(cls_name, name, f"one of {list(md['choices'])}", value)
+        return value
+    if kind == "bool":
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValidationError(cls_name, name, "true or false", value)
+        return bool(value)
+    if kind == "floats":
+        if value is None:
+            if md["optional"]:
+                return None
+            raise ValidationError(cls_name, name, "a list of numbers", value)
+        if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+            raise ValidationError(cls_name, name, "a list of numbers", value)
+        n = len(value)
+        if md["length"] is not None and n != md["length"]:
+            raise ValidationError(cls_name, name, f"{md['length']} numbers", value)
+        if n > md["max_len"]:
+            raise ValidationError(cls_name, name, f"at most {md['max_len']} numbers", value)
+        return tuple(_finite(cls_name, f"{name}[{i}]", x) for i, x in enumerate(value))
+    if kind == "strs":
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+            raise ValidationError(cls_name, name, "a list of strings", value)
+        if md["length"] is not None and len(value) != md["length"]:
+            raise ValidationError(cls_name, name, f"{md['length']} strings", value)
+        for i, s in enumerate(value):
+            if not isinstance(s, str):
+                raise ValidationError(cls_name, f"{name}[{i}]", "a string", s)
+        return tuple(value)
+    if kind == "msgs":
+        item_cls = _REGISTRY[md["item"]]
+        if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
+            raise ValidationError(cls_name, name, f"a list of {md['item']}", value)
+        if not md["min_len"] <= len(value) <= md["max_len"]:
+            raise ValidationError(
+                cls_name, name, f"{md['min_len']} to {md['max_len']} items", f"{len(value)} items"
+            )
+        out = []
+        for i, item in enumerate(value):
+            if isinstance(item, Mapping):
+                try:
+                    item = item_cls.from_dict(item)
+                except ValidationError as exc:
+                    raise ValidationError(
+                        cls_name, f"{name}[{i}].{exc.field}", exc.expected, exc.received
+                    ) from exc
+            if not isinstance(item, item_cls):
+                raise ValidationError(cls_name, f"{name}[{i}]", md["item"], item)
+            out.append(item)
+        return tuple(out)
+    raise AssertionError(f"unknown field kind {kind}")  # a programming error, not bad input
+
+
+class Message:
+    """Base of every message class. Subclasses are registered by ``TYPE``."""
+
+    TYPE: ClassVar[str]
+    VERSION: ClassVar[int] = 1
+    DOC: ClassVar[str] = ""
+
+    __slots__ = ()
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            object.__setattr__(self, f.name, _check_field(self.TYPE, f, value))
+        self.check()
+
+    def check(self) -> None:
+        """Cross-field checks; subclasses override and raise ValidationError."""
+
+    # -- dict / wire forms
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of builtins (lists, not tuples): the JSON and msgpack body."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            if f.metadata["kind"] == "msgs":
+                out[f.name] = [item.to_dict() for item in v]
+            elif isinstance(v, tuple):
+                out[f.name] = list(v)
+            else:
+                out[f.name] = v
+        return out
+
+    @classmethod
+    def from_dict(cls: type[T], data: Mapping[str, Any]) -> T:
+        if not isinstance(data, Mapping):
+            raise ValidationError(cls.TYPE, "<body>", "a map of fields", data)
+        known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        unknown = [k for k in data if k not in known]
+        if unknown:
+            raise ValidationError(cls.TYPE, str(unknown[0]), f"one of the fields {sorted(known)}", data[unknown[0]])
+        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+            required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+            if required and f.name not in data:
+                raise ValidationError(cls.TYPE, f.name, "a value (field is required)", None)
+        return cls(**data)
+
+    def encode(self) -> bytes:
+        """msgpack bytes of the envelope."""
+        return msgpack.packb({"type": self.TYPE, "v": self.VERSION, "data": self.to_dict()}, use_bin_type=True)
+
+    @classmethod
+    def decode(cls: type[T], payload: bytes | bytearray | memoryview) -> T:
+        """Decode an envelope that must hold this class; raises DecodeError or ValidationError."""
+        msg = decode_any(payload)
+        if not isinstance(msg, cls):
+            raise DecodeError(f"expected a {cls.TYPE} message, got {msg.TYPE}")
+        return msg
+
+    @classmethod
+    def json_schema(cls) -> dict[str, Any]:
+        """JSON schema of the dict form (what the recorder writes for Foxglove)."""
+        props: dict[str, Any] = {}
+        required = []
+        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+            props[f.name] = _field_schema(f)
+            if f.default is dataclasses.MISSING:
+                required.append(f.name)
+        return {
+            "title": cls.TYPE,
+            "description": cls.DOC or (cls.__doc__ or "").strip().split("\n")[0],
+            "type": "object",
+            "properties": props,
+            "required": required,
+        }
+
+
+def _field_schema(f: dataclasses.Field[Any]) -> dict[str, Any]:
+    md = f.metadata
+    desc = md["doc"] + (f" [{md['unit']}]" if md["unit"] else "")
+    kind = md["kind"]
+    if kind == "int":
+        return {"type": "integer", "description": desc}
+    if kind == "float":
+        return {"type": "number", "description": desc}
+    if kind == "str":
+        s: dict[str, Any] = {"type": "string", "description": desc}
+        if md["choices"]:
+            s["enum"] = list(md["choices"])
+        return s
+    if kind == "bool":
+        return {"type": "boolean", "description": desc}
+    if kind == "floats":
+        s = {"type": "array", "items": {"type": "number"}, "description": desc}
+        if md["optional"]:
+            s["type"] = ["array", "null"]
+        return s
+    if kind == "strs":
+        return {"type": "array", "items": {"type": "string"}, "description": desc}
+    if kind == "msgs":
+        item = _REGISTRY[md["item"]].json_schema()
+        return {"type": "array", "items": item, "description": desc}
+    raise AssertionError(kind)
+
+
+def decode_any(payload: bytes | bytearray | memoryview) -> Message:
+    """Decode any registered message from its envelope."""
+    try:
+        env = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types on garbage
+        raise DecodeError(f"payload is not msgpack: {exc}") from exc
+    if not isinstance(env, dict) or set(env) != {"type", "v", "data"}:
+        raise DecodeError("payload is not an envelope {type, v, data}")
+    cls = _REGISTRY.get(env["type"]) if isinstance(env["type"], str) else None
+    if cls is None:
+        raise DecodeError(f"unknown message type {env['type']!r}")
+    if env["v"] != cls.VERSION:
+        raise DecodeError(f"{cls.TYPE} version {env['v']!r} is not the supported {cls.VERSION}")
+    return cls.from_dict(env["data"])
+
+
+def message_types() -> dict[str, type[Message]]:
+    """Every registered message class by type name."""
+    return dict(_REGISTRY)
+
+
+M = TypeVar("M", bound=type)
+
+
+def message(cls: M) -> M:
+    """Class decorator: a frozen, slotted, keyword-only dataclass, registered by TYPE."""
+    out = dataclass(frozen=True, slots=True, kw_only=True)(cls)
+    _REGISTRY[out.TYPE] = out  # type: ignore[attr-defined]
+    return out
+
+
+# --------------------------------------------------------------------------- robot / sim
+
+
+@message
+class JointState(Message):
+    """Measured joint state of the arm (sensor_msgs/JointState semantics)."""
+
+    TYPE: ClassVar[str] = "JointState"
+
+    stamp_ns: int = f_int("sim time of the measurement", unit="ns")
+    seq: int = f_int("sequence number, +1 per message from one publisher")
+    name: tuple[str, ...] = f_strs("joint names, in UR order", length=N_JOINTS)
+    position: tuple[float, ...] = f_floats("joint positions", unit="rad", length=N_JOINTS)
+    velocity: tuple[float, ...] = f_floats("joint velocities", unit="rad/s", length=N_JOINTS)
+    effort: tuple[float, ...] = f_floats("joint torques applied by the actuators", unit="N·m", length=N_JOINTS)
+
+
+@message
+class TrajectoryPoint(Message):
+    """One point of a joint trajectory (trajectory_msgs/JointTrajectoryPoint)."""
+
+    TYPE: ClassVar[str] = "TrajectoryPoint"
+
+    positions: tuple[float, ...] = f_floats("joint positions", unit="rad", length=N_JOINTS)
+    velocities: tuple[float, ...] | None = f_floats(
+        "joint velocities (optional; absent: derived by the interpolator)", unit="rad/s", length=N_JOINTS, optional=True
+    )
+    accelerations: tuple[float, ...] | None = f_floats(
+        "joint accelerations (optional; given: quintic interpolation)", unit="rad/s²", length=N_JOINTS, optional=True
+    )
+    time_from_start: float = f_float("time of this point after the trajectory starts", unit="s", minimum=0.0)
+
+    def check(self) -> None:
+        if self.accelerations is not None and self.velocities is None:
+            raise ValidationError(self.TYPE, "velocities", "velocities when accelerations are given", None)
+
+
+PHASES: tuple[str, ...] = ("none", "transport", "approach", "contact", "retract", "hold")
+"""Task phases of the paper's Table 1, plus ``none`` (unspecified) and ``hold``."""
+
+
+@message
+class JointTrajectory(Message):
+    """A joint trajectory to execute (trajectory_msgs/JointTrajectory).
+
+    A new trajectory replaces the active one from the current state. One point
+    with zero velocity at the current position is a hold (the paper's ``stop()``).
+    """
+
+    TYPE: ClassVar[str] = "JointTrajectory"
+
+    id: str = f_str("sender's id for this trajectory; echoed in sim/status", max_len=128)
+    source: str = f_str("who sent it (planner, safety, test, ...)", max_len=64)
+    phase: str = f_str("task phase the motion belongs to", choices=PHASES)
+    waypoint: str = f_str("name of the waypoint this segment goes to", max_len=64, default="")
+    stamp_ns: int = f_int("sender's sim time when sent (0 if unknown)", unit="ns", default=0)
+    joint_names: tuple[str, ...] = f_strs("joint order of the points", length=N_JOINTS)
+    points: tuple[TrajectoryPoint, ...] = f_msgs("points, strictly increasing in time", "TrajectoryPoint", min_len=1)
+
+    def check(self) -> None:
+        last = -1.0
+        for i, p in enumerate(self.points):
+            if p.time_from_start <= last and not (i == 0 and p.time_from_start == 0.0):
+                raise ValidationError(
+                    self.TYPE, f"points[{i}].time_from_start", f"strictly more than {last}", p.time_from_start
+                )
+            last = p.time_from_start
+
+    @property
+    def is_hold(self) -> bool:
+        """One point, zero velocity: the paper's stop()."""
+        if len(self.points) != 1:
+            return False
+        v = self.points[0].velocities
+        return v is not None and all(x == 0.0 for x in v)
+
+
+@message
+class Contacts(Message):
+    """Ground-truth contact forces between the robot (arm, spoon) and the scene.
+
+    Totals are the norm of the summed world-frame contact force vectors of each
+    group; ``max_n`` is the largest single contact force magnitude.
+    """
+
+    TYPE: ClassVar[str] = "Contacts"
+
+    stamp_ns: int = f_int("sim time", unit="ns")
+    seq: int = f_int("sequence number")
+    person_n: float = f_float("total force on the person (head, torso, arms)", unit="N", minimum=0.0)
+    head_n: float = f_float("total force on the head", unit="N", minimum=0.0)
+    torso_n: float = f_float("total force on the torso", unit="N", minimum=0.0)
+    arms_n: float = f_float("total force on the arms", unit="N", minimum=0.0)
+    table_n: float = f_float("total force on the table and plate", unit="N", minimum=0.0)
+    other_n: float = f_float("total force on anything else (chair, floor, pedestal)", unit="N", minimum=0.0)
+    max_n: float = f_float("largest single contact force", unit="N", minimum=0.0)
+    max_robot_body: str = f_str("robot body of the largest contact ('' if none)")
+    max_scene_body: str = f_str("scene body of the largest contact ('' if none)")
+    count: int = f_int("number of robot–scene contacts")
+
+
+SIM_STATES: tuple[str, ...] = ("idle", "executing", "holding", "rejected")
+
+
+@message
+class SimStatus(Message):
+    """State of the sim and of its trajectory execution."""
+
+    TYPE: ClassVar[str] = "SimStatus"
+
+    stamp_ns: int = f_int("sim time", unit="ns")
+    real_time_factor: float = f_float("sim seconds per wall second over the last second", minimum=0.0)
+    speed: float = f_float("requested real-time factor; 0 means as fast as possible", minimum=0.0)
+    state: str = f_str("execution state", choices=SIM_STATES)
+    trajectory_id: str = f_str("id of the active (or last) trajectory", max_len=128)
+    phase: str = f_str("phase of the active trajectory", choices=PHASES)
+    waypoint: str = f_str("waypoint of the active trajectory", max_len=64)
+    progress: float = f_float("fraction of the active trajectory's duration elapsed", minimum=0.0, maximum=1.0)
+    reason: str = f_str("why the last trajectory was rejected or the arm holds ('' if none)", max_len=1024)
+
+
+@message
+class ErrorReport(Message):
+    """An input a service rejected: what came, on which key, and why."""
+
+    TYPE: ClassVar[str] = "ErrorReport"
+
+    stamp_ns: int = f_int("sim time when rejected (0 if the service has none)", unit="ns")
+    service: str = f_str("service that rejected it", max_len=64)
+    key: str = f_str("key expression the input came on", max_len=512)
+    reason: str = f_str("what was wrong, and what to do", max_len=2048)
+    received_bytes: int = f_int("payload size", unit="B")
+
+
+# --------------------------------------------------------------------------- docs
+
+
+def markdown_tables() -> str:
+    """Field tables of every message, for docs/interfaces.md."""
+    out: list[str] = []
+    for name, cls in _REGISTRY.items():
+        out.append(f"### {name} (v{cls.VERSION})\n")
+        out.append((cls.__doc__ or "").strip().split("\n\n")[0].replace("\n", " ") + "\n")
+        out.append("| field | type | unit | meaning |")
+        out.append("|---|---|---|---|")
+        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+            md = f.metadata
+            kind = md["kind"]
+            if kind == "floats":
+                t = f"float[{md['length'] or 'N'}]" + ("?" if md["optional"] else "")
+            elif kind == "strs":
+                t = f"string[{md['length'] or 'N'}]"
+            elif kind == "msgs":
+                t = f"{md['item']}[]"
+            elif kind == "str" and md["choices"]:
+                t = "enum " + "\\|".join(md["choices"])
+            else:
+                t = {"int": "int", "float": "float", "str": "string", "bool": "bool"}[kind]
+            opt = "" if f.default is dataclasses.MISSING else " (optional)"
+            out.append(f"| `{f.name}` | {t}{opt} | {md['unit']} | {md['doc']} |")
+        out.append("")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(markdown_tables())
