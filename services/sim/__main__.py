@@ -1,0 +1,66 @@
+"""feeding-sim: the MuJoCo simulation of the UR5e feeding scene as a Zenoh service."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+
+from common.cli import run_service, service_parser
+from common.config import load_config
+from common.keys import Keys
+from common.session import DEFAULT_HUB, open_session, options_from_args
+
+logger = logging.getLogger(__name__)
+
+
+def parse_speed(text: str) -> float:
+    """'max' -> 0 (as fast as possible), else a positive real-time factor."""
+    if text == "max":
+        return 0.0
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed takes a number or 'max', not {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError("--speed must be > 0 (or 'max')")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = service_parser(
+        "feeding-sim",
+        "MuJoCo sim of the UR5e feeding scene: publishes robot/joint_states, sim/contacts and sim/status, "
+        "executes robot/trajectory.",
+        default_listen=(DEFAULT_HUB,),
+        default_connect=(),
+    )
+    p.add_argument("--speed", type=parse_speed, default=1.0, help="real-time factor, or 'max' (default: 1)")
+    p.add_argument("--viewer", action="store_true", help="open MuJoCo's passive viewer (needs a display)")
+    p.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds (default: run)")
+    return p
+
+
+def _body(args: argparse.Namespace, stop: threading.Event) -> None:
+    from services.sim.node import SimNode, SimOptions
+
+    cfg = load_config(args.config)
+    keys = Keys(args.namespace)
+    session = open_session(options_from_args(args))
+    try:
+        node = SimNode(cfg, session, keys, SimOptions(speed=args.speed, viewer=args.viewer, duration=args.duration))
+        try:
+            node.run(stop)
+        finally:
+            node.close()
+    finally:
+        session.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_service("sim", args, _body)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

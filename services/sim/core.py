@@ -1,0 +1,106 @@
+"""Trajectory execution as an explicit state machine (pure: time passed in).
+
+States: ``idle`` (no trajectory, or the last one finished: holding its end),
+``executing``, ``holding`` (a hold was commanded: the arm keeps the position it
+had when the hold came) and ``rejected`` (the last trajectory was refused: the
+arm holds where it was). A new trajectory replaces the active one from the
+current state (preemption). A hold wins over everything and is never refused.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from common.errors import TrajectoryRejected
+from common.messages import JOINT_NAMES, JointTrajectory
+from services.sim.trajectory import Limits, Plan, hold_plan, plan_trajectory
+
+Array = npt.NDArray[np.float64]
+
+
+class ExecState(enum.Enum):
+    IDLE = "idle"
+    EXECUTING = "executing"
+    HOLDING = "holding"
+    REJECTED = "rejected"
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    """What the executor did with a command."""
+
+    accepted: bool
+    state: ExecState
+    reason: str = ""
+
+
+def is_hold(traj: JointTrajectory, q_now: Array, tolerance: float) -> bool:
+    """The paper's stop(): one zero-velocity point at (about) the current position, or phase 'hold'."""
+    if traj.phase == "hold":
+        return True
+    if not traj.is_hold:
+        return False
+    names = list(traj.joint_names)
+    if sorted(names) != sorted(JOINT_NAMES):
+        return False
+    pos = np.array(traj.points[0].positions)[[names.index(n) for n in JOINT_NAMES]]
+    return bool(np.max(np.abs(pos - q_now)) <= tolerance)
+
+
+class Executor:
+    """Holds the active plan and answers 'where should the arm be at time t'."""
+
+    def __init__(self, limits: Limits, q_initial: Array) -> None:
+        self.limits = limits
+        self.state = ExecState.IDLE
+        self.plan: Plan = hold_plan(q_initial)
+        self.t_start = 0.0
+        self.trajectory_id = ""
+        self.phase = "none"
+        self.waypoint = ""
+        self.reason = ""
+
+    def command(self, traj: JointTrajectory, t: float, q_now: Array, v_now: Array) -> Outcome:
+        """Apply a trajectory received at sim time ``t`` s with the arm at ``q_now``/``v_now``."""
+        if is_hold(traj, q_now, self.limits.start_tolerance):
+            self.hold(t, q_now, reason=f"hold commanded by {traj.source or 'unknown'}")
+            self.trajectory_id, self.phase, self.waypoint = traj.id, "hold", traj.waypoint
+            return Outcome(True, self.state, self.reason)
+        try:
+            plan = plan_trajectory(traj, q_now, v_now, self.limits)
+        except TrajectoryRejected as exc:
+            self.reject(t, q_now, str(exc), traj.id)
+            return Outcome(False, self.state, self.reason)
+        self.plan, self.t_start = plan, t
+        self.state = ExecState.EXECUTING
+        self.trajectory_id, self.phase, self.waypoint, self.reason = traj.id, traj.phase, traj.waypoint, ""
+        return Outcome(True, self.state)
+
+    def hold(self, t: float, q_now: Array, *, reason: str) -> None:
+        """Stop at once: hold the current position."""
+        self.plan, self.t_start = hold_plan(q_now), t
+        self.state = ExecState.HOLDING
+        self.reason = reason
+
+    def reject(self, t: float, q_now: Array, reason: str, trajectory_id: str = "") -> None:
+        """Refuse an input: the arm holds where it is, and says why."""
+        self.plan, self.t_start = hold_plan(q_now), t
+        self.state = ExecState.REJECTED
+        self.trajectory_id, self.phase, self.waypoint = trajectory_id, "none", ""
+        self.reason = reason
+
+    def reference(self, t: float) -> tuple[Array, Array, Array]:
+        """Reference (q rad, qd rad/s, qdd rad/s²) at sim time t; ends executing when done."""
+        tau = t - self.t_start
+        if self.state is ExecState.EXECUTING and tau >= self.plan.duration:
+            self.state = ExecState.IDLE
+        return self.plan.reference(tau)
+
+    def progress(self, t: float) -> float:
+        if self.state is not ExecState.EXECUTING or self.plan.duration <= 0:
+            return 1.0 if self.state is ExecState.IDLE and self.trajectory_id else 0.0
+        return float(min(max((t - self.t_start) / self.plan.duration, 0.0), 1.0))

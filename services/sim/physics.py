@@ -1,0 +1,149 @@
+"""MuJoCo side of the sim: the scene, the joint servo, measurements, contacts.
+
+The servo is the Menagerie UR5e's position actuator (force = kp·(ctrl − q) −
+kd·q̇) driven with a feed-forward target:
+
+    ctrl = q_ref + (kd·q̇_ref + τ_ff) / kp,   τ_ff = M(q)·q̈_ref + c(q, q̇) + g(q)
+
+so the actuator force becomes kp·(q_ref − q) + kd·(q̇_ref − q̇) + τ_ff: PD tracking
+plus inverse-dynamics feed-forward with gravity compensation. Without it the
+arm lags by kd/kp · velocity (0.2 s · v) and sags under gravity. M and the bias
+forces come from MuJoCo at the current state (``mj_step1``), the control is
+set, then ``mj_step2`` integrates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+
+from common.config import FeedingConfig
+from common.scene import build_model, index_scene
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class ContactSummary:
+    """Robot–scene contact forces, N (see common.messages.Contacts)."""
+
+    person_n: float
+    head_n: float
+    torso_n: float
+    arms_n: float
+    table_n: float
+    other_n: float
+    max_n: float
+    max_robot_body: str
+    max_scene_body: str
+    count: int
+
+
+class SimWorld:
+    """The feeding scene in MuJoCo, stepped with the feed-forward servo."""
+
+    def __init__(self, cfg: FeedingConfig) -> None:
+        self.cfg = cfg
+        self.model = build_model(cfg)
+        self.data = mujoco.MjData(self.model)
+        self.idx = index_scene(self.model)
+        m, i = self.model, self.idx
+        self.kp = np.array([m.actuator_gainprm[a, 0] for a in i.arm_actuators])
+        self.kd = np.array([-m.actuator_biasprm[a, 2] for a in i.arm_actuators])
+        self.lower = np.array([m.jnt_range[m.dof_jntid[d], 0] for d in i.arm_dof]) + cfg.sim.position_margin
+        self.upper = np.array([m.jnt_range[m.dof_jntid[d], 1] for d in i.arm_dof]) - cfg.sim.position_margin
+        self.feedforward = cfg.sim.feedforward
+        self.steps = 0
+        self.timestep_ns = round(m.opt.timestep * 1e9)
+        self._qacc = np.zeros(m.nv)
+        self._mqacc = np.zeros(m.nv)
+        self._force = np.zeros(6)
+        self.reset(np.array(cfg.sim.initial_positions, dtype=np.float64))
+
+    def reset(self, q: Array) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self.idx.arm_qpos] = q
+        self.data.ctrl[self.idx.arm_actuators] = q
+        mujoco.mj_forward(self.model, self.data)
+        self.steps = 0
+
+    @property
+    def stamp_ns(self) -> int:
+        """Sim time in integer ns (step count × timestep, no float drift)."""
+        return self.steps * self.timestep_ns
+
+    @property
+    def time(self) -> float:
+        return self.stamp_ns * 1e-9
+
+    def q(self) -> Array:
+        return self.data.qpos[self.idx.arm_qpos].copy()
+
+    def qd(self) -> Array:
+        return self.data.qvel[self.idx.arm_dof].copy()
+
+    def effort(self) -> Array:
+        """Actuator torques applied in the last step, N·m."""
+        return self.data.actuator_force[self.idx.arm_actuators].copy()
+
+    def step(self, q_ref: Array, qd_ref: Array, qdd_ref: Array) -> None:
+        """One physics step tracking the reference."""
+        m, d, i = self.model, self.data, self.idx
+        mujoco.mj_step1(m, d)
+        if self.feedforward:
+            self._qacc[:] = 0.0
+            self._qacc[i.arm_dof] = qdd_ref
+            mujoco.mj_mulM(m, d, self._mqacc, self._qacc)
+            tau_ff = self._mqacc[i.arm_dof] + d.qfrc_bias[i.arm_dof]
+            ctrl = q_ref + (self.kd * qd_ref + tau_ff) / self.kp
+        else:
+            ctrl = q_ref
+        d.ctrl[i.arm_actuators] = ctrl
+        mujoco.mj_step2(m, d)
+        self.steps += 1
+
+    def set_head_offset(self, offset: Array) -> None:
+        """Drive the neck: head displacement from rest, m (x, y, z)."""
+        self.data.ctrl[self.idx.neck_actuators] = offset
+
+    def site_pose(self, site: int) -> tuple[Array, Array]:
+        """World position (3,) and rotation matrix (3, 3) of a site."""
+        return self.data.site_xpos[site].copy(), self.data.site_xmat[site].reshape(3, 3).copy()
+
+    def contacts(self) -> ContactSummary:
+        """Sum robot–scene contact forces by group (world-frame vector sums)."""
+        m, d, i = self.model, self.data, self.idx
+        sums = {g: np.zeros(3) for g in ("head", "torso", "arms", "table", "other")}
+        best, best_pair, count = 0.0, ("", ""), 0
+        f6 = np.zeros(6)
+        for c in range(d.ncon):
+            con = d.contact[c]
+            b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
+            r1, r2 = b1 in i.robot_bodies, b2 in i.robot_bodies
+            if r1 == r2:
+                continue  # robot self-contact, or scene-scene
+            robot, other = (b1, b2) if r1 else (b2, b1)
+            mujoco.mj_contactForce(m, d, c, f6)
+            fw = con.frame.reshape(3, 3).T @ f6[:3]
+            sums[i.body_group.get(other, "other")] += fw
+            mag = float(np.linalg.norm(fw))
+            count += 1
+            if mag > best:
+                best, best_pair = mag, (m.body(robot).name, m.body(other).name)
+        person = sums["head"] + sums["torso"] + sums["arms"]
+        n = {k: float(np.linalg.norm(v)) for k, v in sums.items()}
+        return ContactSummary(
+            person_n=float(np.linalg.norm(person)),
+            head_n=n["head"],
+            torso_n=n["torso"],
+            arms_n=n["arms"],
+            table_n=n["table"],
+            other_n=n["other"],
+            max_n=best,
+            max_robot_body=best_pair[0],
+            max_scene_body=best_pair[1],
+            count=count,
+        )

@@ -1,0 +1,202 @@
+"""Joint trajectory interpolation and validation, in the manner of ros2_control's JTC.
+
+Pure: numpy only, time passed in. A trajectory is turned into a list of
+polynomial segments starting at the current state:
+
+* quintic between two points that both give accelerations (the current state
+  counts as giving zero acceleration),
+* cubic Hermite otherwise. Missing velocities are derived: zero at the last
+  point, and at an interior point the mean of the two neighbouring segment
+  slopes when they agree in sign, else zero (no overshoot at a turn).
+
+After the last point the reference holds the last position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from common.errors import TrajectoryRejected
+from common.messages import JOINT_NAMES, JointTrajectory
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """Joint limits the sim enforces on every trajectory."""
+
+    lower: Array  # rad (6,)
+    upper: Array  # rad (6,)
+    velocity: Array  # rad/s (6,)
+    start_tolerance: float  # rad, max distance of a t=0 first point from the current state
+    samples_per_segment: int  # interpolated samples checked per segment
+
+
+@dataclass(frozen=True, slots=True)
+class Segment:
+    """Polynomial on [t0, t1]: q(t) = sum_k c[k] * (t - t0)**k, c of shape (deg+1, 6)."""
+
+    t0: float
+    t1: float
+    coeffs: Array
+
+    def eval(self, t: float) -> tuple[Array, Array, Array]:
+        """Position, velocity, acceleration at time t (clamped to the segment)."""
+        s = min(max(t - self.t0, 0.0), self.t1 - self.t0)
+        c = self.coeffs
+        n = c.shape[0]
+        powers = s ** np.arange(n)
+        q = powers @ c
+        k = np.arange(1, n)
+        qd = (k * powers[: n - 1]) @ c[1:]
+        kk = np.arange(2, n)
+        qdd = (kk * (kk - 1) * powers[: n - 2]) @ c[2:] if n > 2 else np.zeros(c.shape[1])
+        return q, qd, qdd
+
+
+def _cubic(q0: Array, v0: Array, q1: Array, v1: Array, h: float) -> Array:
+    c2 = (3 * (q1 - q0) - (2 * v0 + v1) * h) / h**2
+    c3 = (2 * (q0 - q1) + (v0 + v1) * h) / h**3
+    return np.stack([q0, v0, c2, c3])
+
+
+def _quintic(q0: Array, v0: Array, a0: Array, q1: Array, v1: Array, a1: Array, h: float) -> Array:
+    h2, h3, h4, h5 = h**2, h**3, h**4, h**5
+    c3 = (20 * (q1 - q0) - (8 * v1 + 12 * v0) * h - (3 * a0 - a1) * h2) / (2 * h3)
+    c4 = (30 * (q0 - q1) + (14 * v1 + 16 * v0) * h + (3 * a0 - 2 * a1) * h2) / (2 * h4)
+    c5 = (12 * (q1 - q0) - 6 * (v1 + v0) * h - (a0 - a1) * h2) / (2 * h5)
+    return np.stack([q0, v0, a0 / 2, c3, c4, c5])
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    """A validated trajectory as segments in time since it was accepted."""
+
+    segments: tuple[Segment, ...]
+    final: Array  # rad, held after the end
+
+    @property
+    def duration(self) -> float:
+        return self.segments[-1].t1 if self.segments else 0.0
+
+    def reference(self, t: float) -> tuple[Array, Array, Array]:
+        """Reference (q, qd, qdd) at t seconds after acceptance."""
+        if not self.segments or t >= self.duration:
+            z = np.zeros_like(self.final)
+            return self.final.copy(), z, z.copy()
+        for seg in self.segments:
+            if t <= seg.t1:
+                return seg.eval(t)
+        raise AssertionError("unreachable")
+
+
+def reorder(traj: JointTrajectory) -> tuple[Array, list[Array | None], list[Array | None], Array]:
+    """Positions/velocities/accelerations in JOINT_NAMES order, and the times."""
+    if sorted(traj.joint_names) != sorted(JOINT_NAMES):
+        raise TrajectoryRejected(f"joint_names must be the six UR5e joints {list(JOINT_NAMES)}, got {list(traj.joint_names)}")
+    perm = [traj.joint_names.index(n) for n in JOINT_NAMES]
+    pos = np.array([[p.positions[i] for i in perm] for p in traj.points])
+    vel = [None if p.velocities is None else np.array([p.velocities[i] for i in perm]) for p in traj.points]
+    acc = [None if p.accelerations is None else np.array([p.accelerations[i] for i in perm]) for p in traj.points]
+    times = np.array([p.time_from_start for p in traj.points])
+    return pos, vel, acc, times
+
+
+def _derive_velocities(q: Array, times: Array, given: list[Array | None], v_start: Array) -> list[Array]:
+    """Velocities at every knot (knot 0 is the current state)."""
+    n = len(q)
+    out: list[Array] = []
+    for i in range(n):
+        if given[i] is not None:
+            out.append(given[i])  # type: ignore[arg-type]
+        elif i == 0:
+            out.append(v_start)
+        elif i == n - 1:
+            out.append(np.zeros(q.shape[1]))
+        else:
+            s0 = (q[i] - q[i - 1]) / (times[i] - times[i - 1])
+            s1 = (q[i + 1] - q[i]) / (times[i + 1] - times[i])
+            v = np.where(np.sign(s0) == np.sign(s1), 0.5 * (s0 + s1), 0.0)
+            out.append(v)
+    return out
+
+
+def plan_trajectory(traj: JointTrajectory, q_now: Array, v_now: Array, limits: Limits) -> Plan:
+    """Validate ``traj`` against the current state and limits; raise TrajectoryRejected with a reason."""
+    pos, vel, acc, times = reorder(traj)
+    lo, hi, vmax = limits.lower, limits.upper, limits.velocity
+    for i, q in enumerate(pos):
+        bad = np.flatnonzero((q < lo) | (q > hi))
+        if bad.size:
+            j = int(bad[0])
+            raise TrajectoryRejected(
+                f"points[{i}] {JOINT_NAMES[j]} = {q[j]:.4f} rad is outside its limits [{lo[j]:.4f}, {hi[j]:.4f}]"
+            )
+        if vel[i] is not None:
+            over = np.flatnonzero(np.abs(vel[i]) > vmax)  # type: ignore[arg-type]
+            if over.size:
+                j = int(over[0])
+                raise TrajectoryRejected(
+                    f"points[{i}] {JOINT_NAMES[j]} velocity {vel[i][j]:.3f} rad/s exceeds the limit {vmax[j]:.3f}"  # type: ignore[index]
+                )
+
+    # Knot 0 is the current state, unless the first point is at t = 0 (then it
+    # must already be where the arm is).
+    if times[0] == 0.0:
+        dev = np.abs(pos[0] - q_now)
+        if dev.max() > limits.start_tolerance:
+            j = int(np.argmax(dev))
+            raise TrajectoryRejected(
+                f"first point at t=0 is {dev[j]:.4f} rad from the current {JOINT_NAMES[j]} position "
+                f"(tolerance {limits.start_tolerance} rad); start the trajectory at the current state "
+                "or give the first point a time_from_start > 0"
+            )
+        kq, kv, ka, kt = pos, list(vel), list(acc), times
+        kv[0] = kv[0] if kv[0] is not None else v_now
+    else:
+        kq = np.vstack([q_now, pos])
+        kv = [v_now, *vel]
+        ka = [np.zeros(6), *acc]
+        kt = np.concatenate([[0.0], times])
+
+    v_knots = _derive_velocities(kq, kt, kv, v_now)
+    segments = []
+    for i in range(len(kq) - 1):
+        h = float(kt[i + 1] - kt[i])
+        if ka[i] is not None and ka[i + 1] is not None:
+            c = _quintic(kq[i], v_knots[i], ka[i], kq[i + 1], v_knots[i + 1], ka[i + 1], h)  # type: ignore[arg-type]
+        else:
+            c = _cubic(kq[i], v_knots[i], kq[i + 1], v_knots[i + 1], h)
+        seg = Segment(float(kt[i]), float(kt[i + 1]), c)
+        _check_samples(seg, i, limits)
+        segments.append(seg)
+    return Plan(segments=tuple(segments), final=kq[-1].copy())
+
+
+def _check_samples(seg: Segment, index: int, limits: Limits) -> None:
+    n = limits.samples_per_segment
+    for k in range(n + 1):
+        t = seg.t0 + (seg.t1 - seg.t0) * k / n
+        q, qd, _ = seg.eval(t)
+        over = np.flatnonzero(np.abs(qd) > limits.velocity * (1 + 1e-9))
+        if over.size:
+            j = int(over[0])
+            raise TrajectoryRejected(
+                f"segment {index} ({seg.t0:.3f}-{seg.t1:.3f} s) needs {abs(qd[j]):.3f} rad/s on {JOINT_NAMES[j]}, "
+                f"over its limit {limits.velocity[j]:.3f} rad/s; give the points more time"
+            )
+        out = np.flatnonzero((q < limits.lower) | (q > limits.upper))
+        if out.size:
+            j = int(out[0])
+            raise TrajectoryRejected(
+                f"segment {index} interpolates {JOINT_NAMES[j]} to {q[j]:.4f} rad, outside its limits"
+            )
+
+
+def hold_plan(q: Array) -> Plan:
+    """Hold ``q`` from now on."""
+    return Plan(segments=(), final=np.array(q, dtype=np.float64))

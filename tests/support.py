@@ -1,0 +1,147 @@
+"""Test support: start real service processes, talk Zenoh to them, wait on conditions.
+
+No sleeps as synchronisation: every wait is a condition polled against a deadline.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from common.messages import Message, decode_any
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    """A TCP port on loopback that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float, what: str, interval: float = 0.005) -> Any:
+    """Poll ``predicate`` until it returns something truthy; fail the test after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.1f} s waiting for {what}")
+        time.sleep(interval)
+
+
+class ServiceProcess:
+    """A service started from its console-script module, in its own process group."""
+
+    def __init__(self, module: str, args: list[str], log_dir: Path, name: str | None = None) -> None:
+        self.name = name or module.rsplit(".", 1)[-1]
+        self.log_path = log_dir / f"{self.name}.log"
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        env = dict(os.environ, PYTHONUNBUFFERED="1", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", module, *args],
+            cwd=REPO,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            env=env,
+        )
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.alive():
+            os.killpg(self.proc.pid, sig)
+
+    def stop(self, timeout: float = 5.0) -> int | None:
+        """SIGINT, then SIGKILL after ``timeout``; returns the exit code."""
+        if self.alive():
+            self.signal(signal.SIGCONT)
+            self.signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.signal(signal.SIGKILL)
+                self.proc.wait(5)
+        self._log.close()
+        return self.proc.returncode
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+
+def open_test_session(endpoint: str) -> zenoh.Session:
+    """A peer session connected to ``endpoint`` with multicast off."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+    return zenoh.open(conf)
+
+
+class Collector:
+    """Subscribes to a key and keeps every decoded message (and undecodable payloads)."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.messages: list[Message] = []
+        self.raw: list[bytes] = []
+        self.keys: list[str] = []
+        self._lock = threading.Lock()
+        self._sub = session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        with self._lock:
+            self.raw.append(payload)
+            self.keys.append(str(sample.key_expr))
+            try:
+                self.messages.append(decode_any(payload))
+            except Exception:  # noqa: BLE001 - tests inspect raw for those
+                pass
+
+    def snapshot(self) -> list[Message]:
+        with self._lock:
+            return list(self.messages)
+
+    def last(self) -> Message | None:
+        with self._lock:
+            return self.messages[-1] if self.messages else None
+
+    def count(self) -> int:
+        with self._lock:
+            return len(self.messages)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+@contextmanager
+def services(specs: list[tuple[str, list[str]]], log_dir: Path) -> Iterator[list[ServiceProcess]]:
+    """Start several services; stop all of them at exit, printing logs of any that died."""
+    procs = [ServiceProcess(module, args, log_dir) for module, args in specs]
+    try:
+        yield procs
+    finally:
+        for p in reversed(procs):
+            p.stop()
