@@ -1,0 +1,67 @@
+"""Offscreen renders of the feeding scene (``feeding render``), PNG without extra dependencies.
+
+Needs an OpenGL context without a display: run with ``MUJOCO_GL=egl`` (the
+``feeding`` CLI sets it when it is unset).
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+
+from common.config import FeedingConfig
+from common.scene import build_spec, index_scene
+
+CAMERAS = ("overview", "side")
+
+
+def write_png(path: Path, rgb: npt.NDArray[np.uint8]) -> None:
+    """Write an (h, w, 3) uint8 image as an 8-bit RGB PNG."""
+    h, w, ch = rgb.shape
+    if ch != 3 or rgb.dtype != np.uint8:
+        raise ValueError("write_png needs an (h, w, 3) uint8 array")
+    raw = b"".join(b"\x00" + rgb[row].tobytes() for row in range(h))
+
+    def chunk(tag: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + tag + body + struct.pack(">I", zlib.crc32(tag + body) & 0xFFFFFFFF)
+
+    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+    png += chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+    path.write_bytes(png)
+
+
+def render_views(
+    cfg: FeedingConfig,
+    out_dir: Path,
+    *,
+    joints: npt.ArrayLike | None = None,
+    cameras: tuple[str, ...] = CAMERAS,
+    width: int = 960,
+    height: int = 720,
+    show_safety_sphere: bool = True,
+) -> list[Path]:
+    """Render the scene with the arm at ``joints`` (default: initial) from each camera."""
+    spec = build_spec(cfg)
+    spec.visual.global_.offwidth = max(width, 640)
+    spec.visual.global_.offheight = max(height, 480)
+    model = spec.compile()
+    idx = index_scene(model)
+    data = mujoco.MjData(model)
+    data.qpos[idx.arm_qpos] = cfg.sim.initial_positions if joints is None else np.asarray(joints, dtype=float)
+    mujoco.mj_forward(model, data)
+    opt = mujoco.MjvOption()
+    opt.geomgroup[4] = 1 if show_safety_sphere else 0
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    with mujoco.Renderer(model, height, width) as renderer:
+        for cam in cameras:
+            renderer.update_scene(data, camera=cam, scene_option=opt)
+            path = out_dir / f"scene_{cam}.png"
+            write_png(path, renderer.render())
+            paths.append(path)
+    return paths

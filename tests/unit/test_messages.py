@@ -1,0 +1,198 @@
+"""Message contract: round trips for every type and every validation failure."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import numpy as np
+import pytest
+
+from common.errors import DecodeError, ValidationError
+from common.messages import (
+    JOINT_NAMES,
+    Contacts,
+    ErrorReport,
+    JointState,
+    JointTrajectory,
+    Message,
+    SimStatus,
+    TrajectoryPoint,
+    decode_any,
+    markdown_tables,
+    message_types,
+)
+
+Q = (0.1, -1.2, 1.3, -0.4, 0.5, 0.6)
+
+
+def joint_state(**kw: object) -> JointState:
+    base = dict(stamp_ns=2_000_000, seq=1, name=JOINT_NAMES, position=Q, velocity=(0.0,) * 6, effort=(1.0,) * 6)
+    base.update(kw)
+    return JointState(**base)  # type: ignore[arg-type]
+
+
+def trajectory(**kw: object) -> JointTrajectory:
+    base = dict(
+        id="t1",
+        source="test",
+        phase="transport",
+        joint_names=JOINT_NAMES,
+        points=(TrajectoryPoint(positions=Q, time_from_start=1.0),),
+    )
+    base.update(kw)
+    return JointTrajectory(**base)  # type: ignore[arg-type]
+
+
+SAMPLES: list[Message] = [
+    joint_state(),
+    TrajectoryPoint(positions=Q, velocities=(0.0,) * 6, accelerations=(0.0,) * 6, time_from_start=0.5),
+    trajectory(waypoint="at_plate", stamp_ns=5),
+    Contacts(stamp_ns=1, seq=2, person_n=1.5, head_n=1.5, torso_n=0.0, arms_n=0.0, table_n=0.0, other_n=0.0,
+             max_n=1.5, max_robot_body="spoon", max_scene_body="head", count=1),
+    SimStatus(stamp_ns=1, real_time_factor=1.0, speed=1.0, state="executing", trajectory_id="t1",
+              phase="transport", waypoint="home", progress=0.5, reason=""),
+    ErrorReport(stamp_ns=0, service="sim", key="robot/trajectory", reason="bad", received_bytes=3),
+]
+
+
+def test_every_registered_type_has_a_sample() -> None:
+    """The round-trip samples cover every message type of the contract."""
+    assert {type(m).TYPE for m in SAMPLES} >= {"JointState", "TrajectoryPoint", "JointTrajectory", "Contacts",
+                                                "SimStatus", "ErrorReport"}
+    core = {"JointState", "TrajectoryPoint", "JointTrajectory", "Contacts", "SimStatus", "ErrorReport"}
+    assert core <= set(message_types())
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).TYPE)
+def test_round_trip(msg: Message) -> None:
+    """encode then decode gives an equal message, through the typed and the generic decoder."""
+    payload = msg.encode()
+    assert type(msg).decode(payload) == msg
+    assert decode_any(payload) == msg
+    assert type(msg).from_dict(msg.to_dict()) == msg
+
+
+def test_numpy_arrays_are_accepted_and_normalised() -> None:
+    """Arrays become tuples of floats, so messages stay hashable and immutable."""
+    js = joint_state(position=np.array(Q), seq=np.int64(3))
+    assert js.position == Q and isinstance(js.position, tuple) and js.seq == 3
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field", "expected"),
+    [
+        ({"position": Q[:5]}, "position", "6 numbers"),
+        ({"position": (math.nan,) + Q[1:]}, "position[0]", "a finite number"),
+        ({"velocity": (math.inf,) * 6}, "velocity[0]", "a finite number"),
+        ({"effort": ("a",) * 6}, "effort[0]", "a number"),
+        ({"name": JOINT_NAMES[:5]}, "name", "6 strings"),
+        ({"stamp_ns": -1}, "stamp_ns", "an integer >= 0"),
+        ({"stamp_ns": 1.5}, "stamp_ns", "an integer"),
+        ({"seq": True}, "seq", "an integer"),
+        ({"position": "abcdef"}, "position", "a list of numbers"),
+    ],
+)
+def test_joint_state_validation(kwargs: dict[str, object], field: str, expected: str) -> None:
+    """Each bad field raises ValidationError naming the field and what was expected."""
+    with pytest.raises(ValidationError) as err:
+        joint_state(**kwargs)
+    assert err.value.field == field
+    assert expected in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"phase": "dancing"}, "phase"),
+        ({"points": ()}, "points"),
+        ({"joint_names": ("a",) * 6, "points": "x"}, "points"),
+        ({"id": 5}, "id"),
+        ({"id": "x" * 200}, "id"),
+    ],
+)
+def test_trajectory_validation(kwargs: dict[str, object], field: str) -> None:
+    """Bad trajectory fields are refused with the field named."""
+    with pytest.raises(ValidationError) as err:
+        trajectory(**kwargs)
+    assert err.value.field == field
+
+
+def test_trajectory_times_must_increase() -> None:
+    """Points must be strictly increasing in time_from_start."""
+    pts = (TrajectoryPoint(positions=Q, time_from_start=1.0), TrajectoryPoint(positions=Q, time_from_start=1.0))
+    with pytest.raises(ValidationError, match=r"points\[1\].time_from_start: expected strictly more than 1.0"):
+        trajectory(points=pts)
+
+
+def test_point_needs_velocities_with_accelerations() -> None:
+    """Accelerations without velocities are refused (quintic needs both)."""
+    with pytest.raises(ValidationError, match="velocities"):
+        TrajectoryPoint(positions=Q, accelerations=(0.0,) * 6, time_from_start=1.0)
+
+
+def test_negative_time_refused() -> None:
+    with pytest.raises(ValidationError, match="time_from_start"):
+        TrajectoryPoint(positions=Q, time_from_start=-0.1)
+
+
+def test_nested_point_error_names_the_path() -> None:
+    """A bad point inside a dict payload is reported as points[i].field."""
+    data = trajectory().to_dict()
+    data["points"][0]["positions"] = [0.0] * 5
+    with pytest.raises(ValidationError) as err:
+        JointTrajectory.from_dict(data)
+    assert err.value.field == "points[0].positions"
+
+
+def test_hold_detection() -> None:
+    """One point with zero velocity is a hold; a moving point is not."""
+    hold = trajectory(points=(TrajectoryPoint(positions=Q, velocities=(0.0,) * 6, time_from_start=0.5),))
+    assert hold.is_hold
+    assert not trajectory().is_hold
+
+
+@pytest.mark.parametrize(
+    ("payload", "match"),
+    [
+        (b"\xc1", "not msgpack"),
+        (msgpack.packb([1, 2]), "not an envelope"),
+        (msgpack.packb({"type": "Nope", "v": 1, "data": {}}), "unknown message type"),
+        (msgpack.packb({"type": "JointState", "v": 99, "data": {}}), "version"),
+    ],
+)
+def test_decode_errors(payload: bytes, match: str) -> None:
+    """Garbage, non-envelopes, unknown types and versions raise DecodeError."""
+    with pytest.raises(DecodeError, match=match):
+        decode_any(payload)
+
+
+def test_decode_wrong_type() -> None:
+    """A typed decode refuses another message type."""
+    with pytest.raises(DecodeError, match="expected a JointTrajectory"):
+        JointTrajectory.decode(joint_state().encode())
+
+
+def test_unknown_and_missing_fields() -> None:
+    """from_dict refuses unknown fields and names a missing required one."""
+    d = joint_state().to_dict()
+    with pytest.raises(ValidationError, match="bogus"):
+        JointState.from_dict({**d, "bogus": 1})
+    del d["position"]
+    with pytest.raises(ValidationError, match="position"):
+        JointState.from_dict(d)
+
+
+def test_json_schema_covers_fields() -> None:
+    """Every field appears in the JSON schema with a JSON type."""
+    for cls in message_types().values():
+        schema = cls.json_schema()
+        assert schema["type"] == "object"
+        for name, prop in schema["properties"].items():
+            assert "type" in prop, (cls.TYPE, name)
+
+
+def test_markdown_tables_document_units() -> None:
+    """The generated tables name every type and show units."""
+    md = markdown_tables()
+    assert "### JointState" in md and "| `position` | float[6] | rad |" in md

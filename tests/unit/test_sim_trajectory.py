@@ -1,0 +1,113 @@
+"""Trajectory validation, interpolation and the execution state machine (pure, no sim)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.errors import TrajectoryRejected
+from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint
+from services.sim.core import ExecState, Executor
+from services.sim.trajectory import Limits, plan_trajectory
+
+LIMITS = Limits(
+    lower=np.array([-6.28, -6.28, -3.14, -6.28, -6.28, -6.28]),
+    upper=np.array([6.28, 6.28, 3.14, 6.28, 6.28, 6.28]),
+    velocity=np.full(6, 3.14),
+    start_tolerance=0.05,
+    samples_per_segment=16,
+)
+Q0 = np.array([-1.57, -1.57, 1.57, -1.57, -1.57, 0.0])
+V0 = np.zeros(6)
+
+
+def traj(points: list[TrajectoryPoint], names: tuple[str, ...] = JOINT_NAMES, phase: str = "transport") -> JointTrajectory:
+    return JointTrajectory(id="t", source="test", phase=phase, joint_names=names, points=points)
+
+
+def pt(q: np.ndarray, t: float, v: np.ndarray | None = None, a: np.ndarray | None = None) -> TrajectoryPoint:
+    return TrajectoryPoint(positions=q, velocities=v, accelerations=a, time_from_start=t)
+
+
+def test_cubic_from_current_state_hits_points_and_rests() -> None:
+    """The plan starts at the current state, passes every point, and ends at rest."""
+    q1, q2 = Q0 + 0.2, Q0 + 0.5
+    plan = plan_trajectory(traj([pt(q1, 1.0), pt(q2, 2.0)]), Q0, V0, LIMITS)
+    q, qd, _ = plan.reference(0.0)
+    assert q == pytest.approx(Q0) and qd == pytest.approx(V0)
+    assert plan.reference(1.0)[0] == pytest.approx(q1)
+    q, qd, qdd = plan.reference(2.0)
+    assert q == pytest.approx(q2) and qd == pytest.approx(np.zeros(6))
+    assert plan.reference(5.0)[0] == pytest.approx(q2)
+    # derived interior velocity: slopes agree, so it is their mean (0.2/1 and 0.3/1)
+    assert plan.reference(1.0)[1] == pytest.approx(np.full(6, 0.25))
+
+
+def test_quintic_when_accelerations_given() -> None:
+    """With accelerations, segments are quintic: position, velocity and acceleration match at both ends."""
+    q1 = Q0 + 0.3
+    v1, a1 = np.full(6, 0.1), np.full(6, -0.2)
+    plan = plan_trajectory(traj([pt(q1, 1.5, v1, a1)]), Q0, V0, LIMITS)
+    assert plan.segments[0].coeffs.shape[0] == 6
+    q, qd, qdd = plan.reference(1.5 - 1e-12)
+    assert q == pytest.approx(q1) and qd == pytest.approx(v1) and qdd == pytest.approx(a1, abs=1e-6)
+    assert plan.reference(0.0)[2] == pytest.approx(np.zeros(6))
+
+
+def test_joint_order_is_remapped() -> None:
+    """Points in another joint order are reordered to the UR order."""
+    names = tuple(reversed(JOINT_NAMES))
+    q1 = Q0 + np.arange(6) * 0.01
+    plan = plan_trajectory(traj([pt(q1[::-1], 1.0)], names=names), Q0, V0, LIMITS)
+    assert plan.final == pytest.approx(q1)
+
+
+@pytest.mark.parametrize(
+    ("points", "names", "match"),
+    [
+        ([pt(Q0 + np.array([0, 0, 2.0, 0, 0, 0]), 5.0)], JOINT_NAMES, "elbow_joint = 3.5700 rad is outside its limits \\[-3.1400, 3.1400\\]"),
+        ([pt(Q0 + 1.0, 0.1)], JOINT_NAMES, "over its limit 3.140 rad/s; give the points more time"),
+        ([pt(Q0 + 0.3, 0.0)], JOINT_NAMES, "first point at t=0 is 0.3000 rad from the current"),
+        ([pt(Q0, 1.0, v=np.full(6, 4.0))], JOINT_NAMES, "velocity 4.000 rad/s exceeds the limit"),
+        ([pt(Q0, 1.0)], ("a", "b", "c", "d", "e", "f"), "joint_names must be the six UR5e joints"),
+    ],
+)
+def test_rejections_name_the_problem(points: list[TrajectoryPoint], names: tuple[str, ...], match: str) -> None:
+    """Out-of-limit positions, too-fast segments, a far t=0 start, fast velocities and wrong names are refused."""
+    with pytest.raises(TrajectoryRejected, match=match):
+        plan_trajectory(traj(points, names=names), Q0, V0, LIMITS)
+
+
+def test_executor_preempts_and_finishes() -> None:
+    """A new trajectory replaces the active one from the current state; the end is reached and held."""
+    ex = Executor(LIMITS, Q0)
+    assert ex.command(traj([pt(Q0 + 0.5, 2.0)]), 0.0, Q0, V0).accepted
+    assert ex.state is ExecState.EXECUTING
+    q_mid, v_mid, _ = ex.reference(1.0)
+    out = ex.command(traj([pt(Q0 - 0.2, 2.0)]), 1.0, q_mid, v_mid)
+    assert out.accepted and ex.reference(1.0)[0] == pytest.approx(q_mid)
+    assert ex.reference(3.0 + 1e-9)[0] == pytest.approx(Q0 - 0.2)
+    assert ex.state is ExecState.IDLE
+
+
+def test_hold_freezes_current_position() -> None:
+    """A one-point zero-velocity trajectory at the current position holds the arm where it is, at once."""
+    ex = Executor(LIMITS, Q0)
+    ex.command(traj([pt(Q0 + 0.5, 2.0)]), 0.0, Q0, V0)
+    q_now = ex.reference(1.0)[0]
+    stale = q_now - 0.01  # the hold's positions may be a few ms old
+    out = ex.command(traj([pt(stale, 0.5, v=np.zeros(6))], phase="hold"), 1.0, q_now, np.full(6, 0.3))
+    assert out.accepted and ex.state is ExecState.HOLDING
+    q, qd, _ = ex.reference(1.2)
+    assert q == pytest.approx(q_now) and qd == pytest.approx(np.zeros(6))
+
+
+def test_rejection_holds_the_arm() -> None:
+    """A refused trajectory stops the active one: the arm holds where it is and the reason is kept."""
+    ex = Executor(LIMITS, Q0)
+    ex.command(traj([pt(Q0 + 0.5, 2.0)]), 0.0, Q0, V0)
+    q_now = ex.reference(0.5)[0]
+    out = ex.command(traj([pt(Q0 + np.array([3.0, 0, 0, 0, 0, 0]), 0.2)]), 0.5, q_now, V0)
+    assert not out.accepted and ex.state is ExecState.REJECTED
+    assert "rad/s" in ex.reason
+    assert ex.reference(2.0)[0] == pytest.approx(q_now)
