@@ -196,3 +196,11 @@ def test_markdown_tables_document_units() -> None:
     """The generated tables name every type and show units."""
     md = markdown_tables()
     assert "### JointState" in md and "| `position` | float[6] | rad |" in md
+
+
+def test_interfaces_doc_is_current() -> None:
+    """docs/interfaces.md holds the tables the message classes generate (run python -m common.docs)."""
+    from common.docs import DOC, render
+
+    text = DOC.read_text(encoding="utf-8")
+    assert render(text) == text

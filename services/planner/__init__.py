@@ -1,0 +1,1 @@
+"""The planner service (see its issue; the CLI exists so the stack's layout is complete)."""
