@@ -35,7 +35,9 @@ def swing(q0: np.ndarray, seconds: float) -> JointTrajectory:
     pts = []
     for k in range(1, int(seconds // 2) + 1):
         sign = 1 if k % 2 else -1
-        pts.append(TrajectoryPoint(positions=q0 + sign * np.array([0.3, 0.2, -0.2, 0.2, 0.2, 0.3]), time_from_start=2.0 * k))
+        pts.append(
+            TrajectoryPoint(positions=q0 + sign * np.array([0.3, 0.2, -0.2, 0.2, 0.2, 0.3]), time_from_start=2.0 * k)
+        )
     return JointTrajectory(id="bench", source="bench", phase="transport", joint_names=JOINT_NAMES, points=pts)
 
 
@@ -65,8 +67,9 @@ def bench_loop(cfg, seconds: float) -> float:  # type: ignore[no-untyped-def]
         q, qd, qdd = ex.reference(w.time + cfg.sim.timestep)
         w.step(q, qd, qdd)
         if w.steps % every == 0:
-            JointState(stamp_ns=w.stamp_ns, seq=0, name=JOINT_NAMES, position=w.q(), velocity=w.qd(),
-                       effort=w.effort()).encode()
+            JointState(
+                stamp_ns=w.stamp_ns, seq=0, name=JOINT_NAMES, position=w.q(), velocity=w.qd(), effort=w.effort()
+            ).encode()
             w.contacts()
     return n / (time.perf_counter() - t0)
 

@@ -170,8 +170,8 @@ def _convert(tp: Any, value: Any, where: str) -> Any:  # noqa: C901
             raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}")
         return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
     if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return None if value is None else _convert(args[0], value, where)
+        members = [a for a in typing.get_args(tp) if a is not type(None)]
+        return None if value is None else _convert(members[0], value, where)
     raise ConfigError(f"{where}: unsupported config type {tp}")
 
 

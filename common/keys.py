@@ -29,70 +29,71 @@ class Keys:
                 "in '/'-separated chunks, with no wildcards"
             )
 
-    def _k(self, suffix: str) -> str:
+    def join(self, suffix: str) -> str:
+        """``suffix`` under this namespace (for tools that remap recorded keys)."""
         return f"{self.namespace}/{suffix}" if self.namespace else suffix
 
     # robot and sim
     @property
     def joint_states(self) -> str:
-        return self._k("robot/joint_states")
+        return self.join("robot/joint_states")
 
     @property
     def trajectory(self) -> str:
-        return self._k("robot/trajectory")
+        return self.join("robot/trajectory")
 
     @property
     def contacts(self) -> str:
-        return self._k("sim/contacts")
+        return self.join("sim/contacts")
 
     @property
     def sim_status(self) -> str:
-        return self._k("sim/status")
+        return self.join("sim/status")
 
     # ik
     @property
     def ik_query(self) -> str:
-        return self._k("ik/query")
+        return self.join("ik/query")
 
     @property
     def ik_fk(self) -> str:
-        return self._k("ik/fk")
+        return self.join("ik/fk")
 
     # planner
     @property
     def planner_status(self) -> str:
-        return self._k("planner/status")
+        return self.join("planner/status")
 
     @property
     def planner_control(self) -> str:
-        return self._k("planner/control")
+        return self.join("planner/control")
 
     # safety
     @property
     def safety_status(self) -> str:
-        return self._k("safety/status")
+        return self.join("safety/status")
 
     @property
     def safety_reset(self) -> str:
-        return self._k("safety/reset")
+        return self.join("safety/reset")
 
     # errors and wildcards
     def errors(self, service: str) -> str:
         """Where ``service`` publishes every input it rejected."""
         if service not in SERVICES:
             raise ConfigError(f"unknown service {service!r}; known: {', '.join(SERVICES)}")
-        return self._k(f"{service}/errors")
+        return self.join(f"{service}/errors")
 
     @property
     def all_errors(self) -> str:
-        return self._k("*/errors")
+        return self.join("*/errors")
 
     @property
     def everything(self) -> str:
         """Every key of this namespace (what the recorder taps)."""
-        return self._k("**")
+        return self.join("**")
 
-    def strip(self, key: str) -> str:
+    def relative(self, key: str) -> str:
         """The key without this namespace's prefix."""
         prefix = self.namespace + "/" if self.namespace else ""
-        return key[len(prefix):] if prefix and key.startswith(prefix) else key
+        return key[len(prefix) :] if prefix and key.startswith(prefix) else key

@@ -5,6 +5,7 @@ No sleeps as synchronisation: every wait is a condition polled against a deadlin
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -20,6 +21,7 @@ from typing import Any
 
 import zenoh
 
+from common.errors import FeedingError
 from common.messages import Message, decode_any
 
 REPO = Path(__file__).resolve().parents[1]
@@ -115,10 +117,8 @@ class Collector:
         with self._lock:
             self.raw.append(payload)
             self.keys.append(str(sample.key_expr))
-            try:
+            with contextlib.suppress(FeedingError):  # undecodable ones stay in raw for the test to inspect
                 self.messages.append(decode_any(payload))
-            except Exception:  # noqa: BLE001 - tests inspect raw for those
-                pass
 
     def snapshot(self) -> list[Message]:
         with self._lock:
@@ -145,3 +145,12 @@ def services(specs: list[tuple[str, list[str]]], log_dir: Path) -> Iterator[list
     finally:
         for p in reversed(procs):
             p.stop()
+
+
+def open_listening_session(endpoint: str) -> zenoh.Session:
+    """A peer session listening on ``endpoint`` (multicast off), for services to connect to."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    return zenoh.open(conf)

@@ -31,8 +31,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--speed", type=_speed, default=1.0, help="sim real-time factor, or 'max' (default: 1)")
     d.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go (default: runs/)")
     d.add_argument("--namespace", default="", help="key prefix for every service")
-    d.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
-                   help="log level of the services (their logs go to the run directory)")
+    d.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="log level of the services (their logs go to the run directory)",
+    )
 
     r = sub.add_parser("render", help="write PNG views of the scene, offscreen")
     r.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
@@ -41,8 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--camera", action="append", choices=("overview", "side"), help="camera, repeatable (default: all)")
     r.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"))
 
-    sub.add_parser("replay", help="republish a recording at recorded pace (see: feeding replay --help)",
-                   add_help=False)
+    sub.add_parser("replay", help="republish a recording at recorded pace (see: feeding replay --help)", add_help=False)
     sub.add_parser("report", help="dashboard and metrics from a recording (issue #6, not yet)", add_help=False)
     return p
 
@@ -52,8 +55,9 @@ def _render(args: argparse.Namespace) -> int:
     from services.sim.render import CAMERAS, render_views
 
     cams = tuple(args.camera) if args.camera else CAMERAS
-    paths = render_views(load_config(args.config), args.output, joints=args.joints, cameras=cams,
-                         width=args.size[0], height=args.size[1])
+    paths = render_views(
+        load_config(args.config), args.output, joints=args.joints, cameras=cams, width=args.size[0], height=args.size[1]
+    )
     for path in paths:
         print(path)
     return 0

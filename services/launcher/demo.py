@@ -90,10 +90,12 @@ class Demo:
     def start_services(self) -> None:
         common = self._common()
         speed = "max" if self.args.speed == 0 else str(self.args.speed)
-        self.children.append(Child("sim", "services.sim", [*common, "--listen", self.hub, "--speed", speed],
-                                   self.log_dir))
-        self.recorder = Child("recorder", "services.recorder",
-                              [*common, "--connect", self.hub, "--output", str(self.mcap)], self.log_dir)
+        self.children.append(
+            Child("sim", "services.sim", [*common, "--listen", self.hub, "--speed", speed], self.log_dir)
+        )
+        self.recorder = Child(
+            "recorder", "services.recorder", [*common, "--connect", self.hub, "--output", str(self.mcap)], self.log_dir
+        )
         self.children.append(self.recorder)
         self.children.append(Child("ik", "services.ik", [*common, "--connect", self.hub], self.log_dir))
 
@@ -148,8 +150,10 @@ class Demo:
         self.say(f"feeding demo: run directory {self.run_dir}")
         self.start_services()
         session = open_session(SessionOptions(connect=(self.hub,), listen=("tcp/127.0.0.1:0",)))
-        subs = [session.declare_subscriber(self.keys.joint_states, self._on_js),
-                session.declare_subscriber(self.keys.sim_status, self._on_js)]
+        subs = [
+            session.declare_subscriber(self.keys.joint_states, self._on_js),
+            session.declare_subscriber(self.keys.sim_status, self._on_js),
+        ]
         try:
             self.wait(lambda: self.joint_state() is not None, self.cfg.startup_timeout, "the sim's joint states")
             self.wait(self.mcap.exists, self.cfg.startup_timeout, "the recorder to open its file")
@@ -171,15 +175,24 @@ class Demo:
         return any(True for _ in replies)
 
     def run_script(self, session: zenoh.Session) -> None:
-        pub = session.declare_publisher(self.keys.trajectory, reliability=zenoh.Reliability.RELIABLE,
-                                        congestion_control=zenoh.CongestionControl.BLOCK,
-                                        priority=zenoh.Priority.REAL_TIME)
+        pub = session.declare_publisher(
+            self.keys.trajectory,
+            reliability=zenoh.Reliability.RELIABLE,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+        )
         n = len(self.cfg.waypoints)
         speed = self.args.speed or 50.0  # 'max': allow for a fast machine, but still time out
         for i, wp in enumerate(self.cfg.waypoints, 1):
             tid = f"demo-{i}-{wp.name}"
-            traj = JointTrajectory(id=tid, source="demo", phase=wp.phase, waypoint=wp.name, joint_names=JOINT_NAMES,
-                                   points=[TrajectoryPoint(positions=wp.positions, time_from_start=wp.duration)])
+            traj = JointTrajectory(
+                id=tid,
+                source="demo",
+                phase=wp.phase,
+                waypoint=wp.name,
+                joint_names=JOINT_NAMES,
+                points=(TrajectoryPoint(positions=wp.positions, time_from_start=wp.duration),),
+            )
             pub.put(traj.encode())
             self.say(f"[{i}/{n}] {wp.phase:<9} -> {wp.name} ({wp.duration:.1f} s)")
             last_shown = -1

@@ -98,10 +98,17 @@ class SimNode:
             if outcome.accepted:
                 logger.info(
                     "trajectory %s from %s (%s, %d points, %.2f s) %s",
-                    traj.id, traj.source, traj.phase, len(traj.points), ex.plan.duration, outcome.state.value,
+                    traj.id,
+                    traj.source,
+                    traj.phase,
+                    len(traj.points),
+                    ex.plan.duration,
+                    outcome.state.value,
                 )
             else:
-                self._error(key, f"trajectory {traj.id!r} from {traj.source!r} rejected: {outcome.reason}", len(payload))
+                self._error(
+                    key, f"trajectory {traj.id!r} from {traj.source!r} rejected: {outcome.reason}", len(payload)
+                )
             self._publish_status()
 
     def _error(self, key: str, reason: str, size: int) -> None:
@@ -113,7 +120,12 @@ class SimNode:
         w = self.world
         stamp = w.stamp_ns
         js = JointState(
-            stamp_ns=stamp, seq=self.seq, name=JOINT_NAMES, position=w.q(), velocity=w.qd(), effort=w.effort()
+            stamp_ns=stamp,
+            seq=self.seq,
+            name=JOINT_NAMES,
+            position=tuple(w.q()),
+            velocity=tuple(w.qd()),
+            effort=tuple(w.effort()),
         )
         c = w.contacts()
         contacts = Contacts(
@@ -160,7 +172,9 @@ class SimNode:
         last_view = wall0
         logger.info(
             "sim running: %.0f Hz physics, joint_states at %.0f Hz, speed %s",
-            1 / dt, 1 / (dt * self.publish_every), self.opts.speed or "max",
+            1 / dt,
+            1 / (dt * self.publish_every),
+            self.opts.speed or "max",
         )
         self._publish_state()
         self._publish_status()

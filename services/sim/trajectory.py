@@ -97,7 +97,9 @@ class Plan:
 def reorder(traj: JointTrajectory) -> tuple[Array, list[Array | None], list[Array | None], Array]:
     """Positions/velocities/accelerations in JOINT_NAMES order, and the times."""
     if sorted(traj.joint_names) != sorted(JOINT_NAMES):
-        raise TrajectoryRejected(f"joint_names must be the six UR5e joints {list(JOINT_NAMES)}, got {list(traj.joint_names)}")
+        raise TrajectoryRejected(
+            f"joint_names must be the six UR5e joints {list(JOINT_NAMES)}, got {list(traj.joint_names)}"
+        )
     perm = [traj.joint_names.index(n) for n in JOINT_NAMES]
     pos = np.array([[p.positions[i] for i in perm] for p in traj.points])
     vel = [None if p.velocities is None else np.array([p.velocities[i] for i in perm]) for p in traj.points]

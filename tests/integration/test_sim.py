@@ -58,74 +58,118 @@ def test_joint_states_are_stamped_in_sim_time(sim: ServiceProcess, streams: dict
     assert msgs[-1].name == JOINT_NAMES
 
 
-def test_follows_a_trajectory_and_ends_at_goal(sim: ServiceProcess, bus: zenoh.Session,
-                                               streams: dict[str, Collector]) -> None:
+def test_follows_a_trajectory_and_ends_at_goal(
+    sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Collector]
+) -> None:
     """Joint states follow the interpolated reference within 2 mrad and end at the goal within 1 mrad."""
     cfg = load_config()
     start = latest_state(streams["js"])
     q0 = np.array(start.position)
     q1 = q0 + np.array([0.4, 0.3, -0.3, 0.2, 0.3, 0.5])
     q2 = q1 + np.array([0.2, -0.1, 0.2, 0.0, -0.2, 0.1])
-    traj = JointTrajectory(id="follow", source="test", phase="transport", joint_names=JOINT_NAMES,
-                           points=[TrajectoryPoint(positions=q1, time_from_start=1.5),
-                                   TrajectoryPoint(positions=q2, time_from_start=2.5)])
+    traj = JointTrajectory(
+        id="follow",
+        source="test",
+        phase="transport",
+        joint_names=JOINT_NAMES,
+        points=[TrajectoryPoint(positions=q1, time_from_start=1.5), TrajectoryPoint(positions=q2, time_from_start=2.5)],
+    )
     send(bus, traj)
     status = streams["status"]
-    accepted = wait_alive(sim, lambda: next((s for s in status.snapshot() if isinstance(s, SimStatus)
-                                            and s.trajectory_id == "follow" and s.state == "executing"), None),
-                          10, "executing status")
-    wait_alive(sim, lambda: any(isinstance(s, SimStatus) and s.trajectory_id == "follow" and s.state == "idle"
-                                for s in status.snapshot()), 20, "trajectory done")
+    accepted = wait_alive(
+        sim,
+        lambda: next(
+            (
+                s
+                for s in status.snapshot()
+                if isinstance(s, SimStatus) and s.trajectory_id == "follow" and s.state == "executing"
+            ),
+            None,
+        ),
+        10,
+        "executing status",
+    )
+    wait_alive(
+        sim,
+        lambda: any(
+            isinstance(s, SimStatus) and s.trajectory_id == "follow" and s.state == "idle" for s in status.snapshot()
+        ),
+        20,
+        "trajectory done",
+    )
     wait_sim_time(sim, streams["js"], 0.2)
     states = [m for m in streams["js"].snapshot() if isinstance(m, JointState)]
     before = [m for m in states if m.stamp_ns <= accepted.stamp_ns][-1]
-    limits = Limits(lower=np.full(6, -6.3), upper=np.full(6, 6.3), velocity=np.array(cfg.sim.velocity_limits),
-                    start_tolerance=cfg.sim.start_tolerance, samples_per_segment=4)
+    limits = Limits(
+        lower=np.full(6, -6.3),
+        upper=np.full(6, 6.3),
+        velocity=np.array(cfg.sim.velocity_limits),
+        start_tolerance=cfg.sim.start_tolerance,
+        samples_per_segment=4,
+    )
     plan = plan_trajectory(traj, np.array(before.position), np.array(before.velocity), limits)
     during = [m for m in states if accepted.stamp_ns < m.stamp_ns <= accepted.stamp_ns + 2.5e9]
     assert len(during) > 500  # 2.5 s at 250 Hz
-    errors = [np.abs(np.array(m.position) - plan.reference((m.stamp_ns - accepted.stamp_ns) * 1e-9)[0]).max()
-              for m in during]
+    errors = [
+        np.abs(np.array(m.position) - plan.reference((m.stamp_ns - accepted.stamp_ns) * 1e-9)[0]).max() for m in during
+    ]
     assert max(errors) < 2e-3
     assert np.abs(np.array(latest_state(streams["js"]).position) - q2).max() < 1e-3
 
 
-def _assert_rejected_and_still(sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Collector],
-                               payload: JointTrajectory | bytes, match: str) -> None:
+def _assert_rejected_and_still(
+    sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Collector], payload: JointTrajectory | bytes, match: str
+) -> None:
     errors = streams["errors"]
     n_err = errors.count()
     q_before = np.array(latest_state(streams["js"]).position)
     send(bus, payload)
     report = wait_alive(sim, lambda: errors.count() > n_err and errors.last(), 10, "error report")
     assert isinstance(report, ErrorReport) and report.key == KEYS.trajectory and match in report.reason
-    wait_alive(sim, lambda: isinstance(streams["status"].last(), SimStatus)
-               and streams["status"].last().state == "rejected", 10, "rejected status")
+    wait_alive(
+        sim,
+        lambda: isinstance(streams["status"].last(), SimStatus) and streams["status"].last().state == "rejected",
+        10,
+        "rejected status",
+    )
     assert match in streams["status"].last().reason
     wait_sim_time(sim, streams["js"], 0.5)
     assert np.abs(np.array(latest_state(streams["js"]).position) - q_before).max() < 1e-4
 
 
-def test_malformed_trajectory_rejected_arm_still(sim: ServiceProcess, bus: zenoh.Session,
-                                                  streams: dict[str, Collector]) -> None:
+def test_malformed_trajectory_rejected_arm_still(
+    sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Collector]
+) -> None:
     """Garbage on robot/trajectory gets an error report and a rejected status; the arm does not move."""
     _assert_rejected_and_still(sim, bus, streams, b"\x93not a trajectory", "malformed trajectory rejected")
 
 
-def test_out_of_limit_trajectory_rejected_arm_still(sim: ServiceProcess, bus: zenoh.Session,
-                                                     streams: dict[str, Collector]) -> None:
+def test_out_of_limit_trajectory_rejected_arm_still(
+    sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Collector]
+) -> None:
     """An elbow target beyond its ±π range is refused with the joint named; the arm does not move."""
     q = np.array(latest_state(streams["js"]).position)
     q[2] = 3.5
-    traj = JointTrajectory(id="bad", source="test", phase="transport", joint_names=JOINT_NAMES,
-                           points=[TrajectoryPoint(positions=q, time_from_start=3.0)])
+    traj = JointTrajectory(
+        id="bad",
+        source="test",
+        phase="transport",
+        joint_names=JOINT_NAMES,
+        points=[TrajectoryPoint(positions=q, time_from_start=3.0)],
+    )
     _assert_rejected_and_still(sim, bus, streams, traj, "elbow_joint = 3.5000 rad is outside its limits")
 
 
 def test_too_fast_trajectory_rejected(sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Collector]) -> None:
     """A move that needs more than the joint velocity limit is refused before any motion."""
     q = np.array(latest_state(streams["js"]).position) + 1.0
-    traj = JointTrajectory(id="fast", source="test", phase="transport", joint_names=JOINT_NAMES,
-                           points=[TrajectoryPoint(positions=q, time_from_start=0.2)])
+    traj = JointTrajectory(
+        id="fast",
+        source="test",
+        phase="transport",
+        joint_names=JOINT_NAMES,
+        points=[TrajectoryPoint(positions=q, time_from_start=0.2)],
+    )
     _assert_rejected_and_still(sim, bus, streams, traj, "give the points more time")
 
 

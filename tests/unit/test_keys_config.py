@@ -22,7 +22,7 @@ def test_namespace_prefixes_every_key() -> None:
     assert ns.trajectory == "bed3/robot/trajectory"
     assert ns.errors("sim") == "bed3/sim/errors"
     assert ns.everything == "bed3/**"
-    assert ns.strip("bed3/sim/status") == "sim/status"
+    assert ns.relative("bed3/sim/status") == "sim/status"
 
 
 @pytest.mark.parametrize("bad", ["a*", "a//b", "/a", "a b", "**"])

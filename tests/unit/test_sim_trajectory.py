@@ -21,7 +21,9 @@ Q0 = np.array([-1.57, -1.57, 1.57, -1.57, -1.57, 0.0])
 V0 = np.zeros(6)
 
 
-def traj(points: list[TrajectoryPoint], names: tuple[str, ...] = JOINT_NAMES, phase: str = "transport") -> JointTrajectory:
+def traj(
+    points: list[TrajectoryPoint], names: tuple[str, ...] = JOINT_NAMES, phase: str = "transport"
+) -> JointTrajectory:
     return JointTrajectory(id="t", source="test", phase=phase, joint_names=names, points=points)
 
 
@@ -65,7 +67,11 @@ def test_joint_order_is_remapped() -> None:
 @pytest.mark.parametrize(
     ("points", "names", "match"),
     [
-        ([pt(Q0 + np.array([0, 0, 2.0, 0, 0, 0]), 5.0)], JOINT_NAMES, "elbow_joint = 3.5700 rad is outside its limits \\[-3.1400, 3.1400\\]"),
+        (
+            [pt(Q0 + np.array([0, 0, 2.0, 0, 0, 0]), 5.0)],
+            JOINT_NAMES,
+            "elbow_joint = 3.5700 rad is outside its limits \\[-3.1400, 3.1400\\]",
+        ),
         ([pt(Q0 + 1.0, 0.1)], JOINT_NAMES, "over its limit 3.140 rad/s; give the points more time"),
         ([pt(Q0 + 0.3, 0.0)], JOINT_NAMES, "first point at t=0 is 0.3000 rad from the current"),
         ([pt(Q0, 1.0, v=np.full(6, 4.0))], JOINT_NAMES, "velocity 4.000 rad/s exceeds the limit"),

@@ -1,0 +1,134 @@
+"""``feeding-recorder``: record every key of a namespace to MCAP, or recover a cut recording.
+
+    feeding-recorder [--output PATH | --output-dir DIR] [zenoh options]
+    feeding-recorder --recover FILE
+
+See docs/recording.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+from datetime import UTC, datetime
+from pathlib import Path
+
+from common.cli import run_service, service_parser
+from common.keys import Keys
+from common.session import open_session, options_from_args
+from services.recorder.core import RecordingError
+from services.recorder.files import RecordingFile, recover_file
+from services.recorder.node import RecorderNode
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_DIR = Path("runs")
+"""Where recordings go without --output: runs/<UTC timestamp>/run.mcap."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = service_parser(
+        "feeding-recorder",
+        "Record every key of the namespace to an MCAP file: the exact msgpack bytes on <key>, "
+        "a JSON copy with a JSON schema on <key>/json (for Foxglove). SIGINT/SIGTERM finish the "
+        "file; a file cut by a kill is recovered with --recover, or on start when it is --output.",
+    )
+    out = parser.add_mutually_exclusive_group()
+    out.add_argument(
+        "--output",
+        type=Path,
+        metavar="PATH",
+        help="recording to write; if it exists unfinished it is recovered and continued "
+        "(original kept as PATH.cut); a finished one is never overwritten",
+    )
+    out.add_argument(
+        "--output-dir",
+        type=Path,
+        metavar="DIR",
+        help=f"write DIR/<UTC timestamp>/run.mcap (default: {DEFAULT_DIR})",
+    )
+    parser.add_argument(
+        "--recover",
+        type=Path,
+        metavar="FILE",
+        help="rewrite FILE, cut by a kill, as an indexed recording at the same path "
+        "(original kept as FILE.cut), print what was recovered and exit",
+    )
+    return parser
+
+
+def default_output(directory: Path, now: datetime) -> Path:
+    """``directory/<UTC timestamp>/run.mcap``, with a suffix if that folder is taken."""
+    stamp = now.astimezone(UTC).strftime("%Y%m%dT%H%M%SZ")
+    folder = directory / stamp
+    n = 2
+    while folder.exists():
+        folder = directory / f"{stamp}-{n}"
+        n += 1
+    return folder / "run.mcap"
+
+
+def _recover(args: argparse.Namespace, _stop: threading.Event) -> None:
+    print(recover_file(args.recover).describe())
+
+
+def _record(args: argparse.Namespace, stop: threading.Event) -> None:
+    keys = Keys(args.namespace)
+    now = datetime.now(UTC)
+    path = args.output or default_output(args.output_dir or DEFAULT_DIR, now)
+    metadata = {
+        "namespace": args.namespace,
+        "keys": keys.everything,
+        "started_utc": now.isoformat(),
+    }
+    session = open_session(options_from_args(args))
+    try:
+        node = RecorderNode(session, keys)
+        try:
+            out = RecordingFile(path, metadata=metadata)
+        except RecordingError as exc:
+            node.report(keys.everything, str(exc), 0)
+            raise
+        if out.resumed is not None:
+            logger.warning(
+                "%s was unfinished (recorder killed?): kept it as %s and continued it after %s",
+                path,
+                out.backup,
+                out.resumed.describe(),
+            )
+        try:
+            node.run(out.recorder, stop)
+        except RecordingError:
+            _close_after_failure(out)
+            raise
+        try:
+            out.close()
+        except RecordingError as exc:
+            node.report(keys.everything, str(exc), 0)
+            raise
+        logger.info("finished %s (%d messages)", path, out.recorder.messages)
+    finally:
+        session.close()
+
+
+def _close_after_failure(out: RecordingFile) -> None:
+    try:
+        out.close()
+    except RecordingError as exc:
+        logger.error("could not finish %s either (%s); recover it with --recover", out.path, exc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.recover is not None:
+        if args.output is not None or args.output_dir is not None:
+            parser.error("--recover FILE runs alone; drop --output/--output-dir")
+        return run_service("feeding-recorder", args, _recover)
+    return run_service("feeding-recorder", args, _record)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
