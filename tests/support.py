@@ -88,7 +88,8 @@ class ServiceProcess:
         return self.proc.returncode
 
     def log(self) -> str:
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(errors="replace")
 
 
@@ -154,3 +155,15 @@ def open_listening_session(endpoint: str) -> zenoh.Session:
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
     return zenoh.open(conf)
+
+
+class StepClock:
+    """A fake clock for pure cores: each read advances it by ``dt`` seconds, so deadlines count reads."""
+
+    def __init__(self, dt: float = 1e-3) -> None:
+        self.t = 0.0
+        self.dt = dt
+
+    def __call__(self) -> float:
+        self.t += self.dt
+        return self.t

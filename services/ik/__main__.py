@@ -1,0 +1,50 @@
+"""``feeding-ik``: the IK service (Pinocchio IK and FK of the arm and spoon over Zenoh)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+
+from common.cli import run_service, service_parser
+from common.config import load_config
+from common.keys import Keys
+from common.model import build_robot_model
+from common.session import open_session, options_from_args
+from services.ik.node import IkNode
+from services.ik.seeds import load_ik_config
+from services.ik.solver import IkSolver
+
+logger = logging.getLogger(__name__)
+
+
+def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
+    robot = build_robot_model(load_config(args.config))
+    config = load_ik_config(args.config)
+    config.check(robot.lower, robot.upper)
+    solver = IkSolver(robot, config.solver, clock=time.monotonic)
+    keys = Keys(args.namespace)
+    session = open_session(options_from_args(args))
+    try:
+        node = IkNode(session, keys, solver, config)
+        try:
+            logger.info("ik ready")
+            while not stop.wait(0.5):
+                pass
+        finally:
+            node.close()
+    finally:
+        session.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = service_parser(
+        "feeding-ik",
+        "IK service: joint positions for spoon or flange poses on ik/query, forward kinematics on ik/fk.",
+    )
+    return run_service("ik", parser.parse_args(argv), _serve)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,133 @@
+"""The IK service's Zenoh node: queryables on ik/query and ik/fk, the latest joint state as seed.
+
+Queries are handed from Zenoh's callbacks to one worker thread, so a long solve
+(up to the request's timeout) never blocks Zenoh's threads, and the solver
+(one Pinocchio ``Data``) is only ever used by that thread. Every rejected
+input, a malformed query or an undecodable joint state, is logged at WARNING,
+published as an ErrorReport on ``ik/errors``, and (for a query) answered with
+``reply_err`` carrying the same ErrorReport.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+
+import zenoh
+
+from common.errors import DecodeError, ValidationError
+from common.keys import Keys
+from common.messages import (
+    JOINT_NAMES,
+    ErrorReport,
+    FkRequest,
+    IkReply,
+    IkRequest,
+    JointState,
+    Message,
+)
+from services.ik.seeds import IkConfig, choose_seed
+from services.ik.solver import IkSolver, answer_fk, answer_ik
+
+logger = logging.getLogger(__name__)
+
+SERVICE = "ik"
+
+
+class IkNode:
+    """Serves IK and FK on ``keys`` until :meth:`close`."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, solver: IkSolver, config: IkConfig) -> None:
+        self._solver = solver
+        self._config = config
+        self._keys = keys
+        self._latest: JointState | None = None  # replaced whole by the subscriber thread; read by the worker
+        self._queries: queue.Queue[tuple[str, zenoh.Query] | None] = queue.Queue()  # None stops the worker
+        self._errors = session.declare_publisher(keys.errors(SERVICE))
+        self._worker = threading.Thread(target=self._work, name="ik-worker", daemon=True)
+        self._worker.start()
+        self._subscriber = session.declare_subscriber(keys.joint_states, self._on_joint_state)
+        self._ik = session.declare_queryable(keys.ik_query, lambda q: self._queries.put((keys.ik_query, q)))
+        self._fk = session.declare_queryable(keys.ik_fk, lambda q: self._queries.put((keys.ik_fk, q)))
+        logger.info("serving %s and %s; seeding from %s", keys.ik_query, keys.ik_fk, keys.joint_states)
+
+    def close(self) -> None:
+        """Undeclare everything and stop the worker (pending queries are answered first)."""
+        for entity in (self._ik, self._fk, self._subscriber):
+            entity.undeclare()
+        self._queries.put(None)
+        self._worker.join(timeout=self._config.timeout_ms / 1000 + 1.0)
+        self._errors.undeclare()
+
+    # -- inputs
+
+    def _on_joint_state(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        try:
+            state = JointState.decode(payload)
+        except (DecodeError, ValidationError) as exc:
+            self._report(str(sample.key_expr), str(exc), len(payload))
+            return
+        if state.name != JOINT_NAMES:
+            reason = f"JointState.name: expected the UR order {list(JOINT_NAMES)}, got {list(state.name)}"
+            self._report(str(sample.key_expr), reason, len(payload))
+            return
+        self._latest = state
+
+    def _work(self) -> None:
+        while (item := self._queries.get()) is not None:
+            key, query = item
+            with query:  # drops (finalises) the query once answered
+                self._answer(key, query)
+
+    def _answer(self, key: str, query: zenoh.Query) -> None:
+        """Reply on ``key`` (the queryable's own key) to one query."""
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        reply: Message
+        try:
+            if key == self._keys.ik_fk:
+                reply = answer_fk(self._solver, FkRequest.decode(payload))
+            else:
+                reply = self._solve(IkRequest.decode(payload))
+        except (DecodeError, ValidationError) as exc:
+            query.reply_err(self._report(key, str(exc), len(payload)).encode())
+            return
+        except Exception as exc:  # noqa: BLE001 - the service answers and keeps serving, whatever happens
+            logger.exception("internal error answering %s", key)
+            query.reply_err(
+                self._report(
+                    key,
+                    f"internal error in the IK service: {exc!r}; please report it",
+                    len(payload),
+                ).encode()
+            )
+            return
+        if isinstance(reply, IkReply) and not reply.ok:
+            logger.warning("no IK solution on %s: %s", key, reply.message)
+        query.reply(key, reply.encode())
+
+    def _solve(self, request: IkRequest) -> IkReply:
+        seed, seed_used = choose_seed(
+            request,
+            latest=self._latest,
+            config=self._config,
+            lower=self._solver.lower,
+            upper=self._solver.upper,
+        )
+        budget_ms = request.timeout_ms or self._config.timeout_ms
+        deadline = self._solver.now() + budget_ms / 1000.0
+        return answer_ik(self._solver, request, seed=seed, seed_used=seed_used, deadline=deadline)
+
+    def _report(self, key: str, reason: str, size: int) -> ErrorReport:
+        logger.warning("rejected input on %s: %s", key, reason)
+        latest = self._latest
+        report = ErrorReport(
+            stamp_ns=latest.stamp_ns if latest is not None else 0,
+            service=SERVICE,
+            key=key[:512],
+            reason=reason[:2048],
+            received_bytes=size,
+        )
+        self._errors.put(report.encode())
+        return report
