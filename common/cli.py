@@ -64,7 +64,9 @@ def install_stop_handlers(stop: threading.Event) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def run_service(name: str, args: argparse.Namespace, body: Callable[[argparse.Namespace, threading.Event], None]) -> int:
+def run_service(
+    name: str, args: argparse.Namespace, body: Callable[[argparse.Namespace, threading.Event], None]
+) -> int:
     """Run ``body(args, stop)`` with logging and signals set up; map errors to exit codes."""
     setup_logging(args.log_level, name)
     stop = threading.Event()

@@ -45,9 +45,7 @@ TABLE_BODIES = ("table", "plate")
 # flange coordinates). Tool x runs along the spoon (= flange z), tool z is the
 # bowl's normal (= flange x). A level spoon pointing along world +x therefore
 # has tool roll = pitch = yaw = 0.
-R_FLANGE_TOOL: npt.NDArray[np.float64] = np.array(
-    [[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]]
-)
+R_FLANGE_TOOL: npt.NDArray[np.float64] = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
 
 
 def mat_to_quat(r: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -127,42 +125,87 @@ def _add_furniture(spec: mujoco.MjSpec, cfg: FeedingConfig) -> None:
     s = cfg.scene
     world = spec.worldbody
     floor = world.add_body(name="floor")
-    _scene_geom(floor, name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, s.floor_z],
-                rgba=[0.55, 0.55, 0.5, 1])
+    _scene_geom(
+        floor,
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[3, 3, 0.1],
+        pos=[0, 0, s.floor_z],
+        rgba=[0.55, 0.55, 0.5, 1],
+    )
     ped = world.add_body(name="pedestal")
     ph = -s.floor_z / 2
-    _scene_geom(ped, name="pedestal", type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=[s.pedestal.half_size[0], s.pedestal.half_size[1], ph - 0.0005],
-                pos=[0, 0, s.floor_z + ph - 0.0005], rgba=[0.3, 0.3, 0.32, 1])
+    _scene_geom(
+        ped,
+        name="pedestal",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[s.pedestal.half_size[0], s.pedestal.half_size[1], ph - 0.0005],
+        pos=[0, 0, s.floor_z + ph - 0.0005],
+        rgba=[0.3, 0.3, 0.32, 1],
+    )
 
     tb = s.table
     table = world.add_body(name="table")
-    _scene_geom(table, name="table_top", type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=[tb.half_size[0], tb.half_size[1], tb.thickness / 2],
-                pos=[tb.center[0], tb.center[1], tb.top_z - tb.thickness / 2], rgba=[0.6, 0.45, 0.3, 1])
+    _scene_geom(
+        table,
+        name="table_top",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[tb.half_size[0], tb.half_size[1], tb.thickness / 2],
+        pos=[tb.center[0], tb.center[1], tb.top_z - tb.thickness / 2],
+        rgba=[0.6, 0.45, 0.3, 1],
+    )
     leg_h = (tb.top_z - tb.thickness - s.floor_z) / 2
     for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
-        _scene_geom(table, name=f"table_leg{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 0.02, leg_h],
-                    pos=[tb.center[0] + sx * (tb.half_size[0] - 0.03), tb.center[1] + sy * (tb.half_size[1] - 0.03),
-                         s.floor_z + leg_h], rgba=[0.5, 0.38, 0.25, 1])
+        _scene_geom(
+            table,
+            name=f"table_leg{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[0.02, 0.02, leg_h],
+            pos=[
+                tb.center[0] + sx * (tb.half_size[0] - 0.03),
+                tb.center[1] + sy * (tb.half_size[1] - 0.03),
+                s.floor_z + leg_h,
+            ],
+            rgba=[0.5, 0.38, 0.25, 1],
+        )
     pl = s.plate
     plate = world.add_body(name="plate")
-    _scene_geom(plate, name="plate", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[pl.radius, pl.height / 2, 0],
-                pos=[pl.center[0], pl.center[1], tb.top_z + pl.height / 2], rgba=[0.95, 0.95, 0.92, 1])
+    _scene_geom(
+        plate,
+        name="plate",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[pl.radius, pl.height / 2, 0],
+        pos=[pl.center[0], pl.center[1], tb.top_z + pl.height / 2],
+        rgba=[0.95, 0.95, 0.92, 1],
+    )
 
     ch = s.chair
     chair = world.add_body(name="chair")
-    _scene_geom(chair, name="chair_seat", type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=[ch.seat_half_size[0], ch.seat_half_size[1], ch.seat_thickness / 2],
-                pos=[ch.seat_center[0], ch.seat_center[1], ch.seat_top_z - ch.seat_thickness / 2],
-                rgba=[0.25, 0.3, 0.45, 1])
-    _scene_geom(chair, name="chair_backrest", type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=[ch.backrest_thickness / 2, ch.seat_half_size[1], ch.backrest_height / 2],
-                pos=[ch.backrest_x + ch.backrest_thickness / 2, ch.seat_center[1], ch.seat_top_z + ch.backrest_height / 2],
-                rgba=[0.25, 0.3, 0.45, 1])
+    _scene_geom(
+        chair,
+        name="chair_seat",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[ch.seat_half_size[0], ch.seat_half_size[1], ch.seat_thickness / 2],
+        pos=[ch.seat_center[0], ch.seat_center[1], ch.seat_top_z - ch.seat_thickness / 2],
+        rgba=[0.25, 0.3, 0.45, 1],
+    )
+    _scene_geom(
+        chair,
+        name="chair_backrest",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[ch.backrest_thickness / 2, ch.seat_half_size[1], ch.backrest_height / 2],
+        pos=[ch.backrest_x + ch.backrest_thickness / 2, ch.seat_center[1], ch.seat_top_z + ch.backrest_height / 2],
+        rgba=[0.25, 0.3, 0.45, 1],
+    )
     seat_h = (ch.seat_top_z - ch.seat_thickness - s.floor_z) / 2
-    _scene_geom(chair, name="chair_base", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.05, seat_h],
-                pos=[ch.seat_center[0], ch.seat_center[1], s.floor_z + seat_h], rgba=[0.2, 0.2, 0.2, 1])
+    _scene_geom(
+        chair,
+        name="chair_base",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.05, 0.05, seat_h],
+        pos=[ch.seat_center[0], ch.seat_center[1], s.floor_z + seat_h],
+        rgba=[0.2, 0.2, 0.2, 1],
+    )
 
 
 def _add_person(spec: mujoco.MjSpec, cfg: FeedingConfig) -> None:
@@ -173,8 +216,13 @@ def _add_person(spec: mujoco.MjSpec, cfg: FeedingConfig) -> None:
     shirt = [0.35, 0.55, 0.45, 1]
     tc = s.torso_center
     torso = world.add_body(name="torso", pos=list(tc))
-    _scene_geom(torso, name="torso", type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=[p.torso_size[0] / 2, p.torso_size[1] / 2, p.torso_size[2] / 2], rgba=shirt)
+    _scene_geom(
+        torso,
+        name="torso",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[p.torso_size[0] / 2, p.torso_size[1] / 2, p.torso_size[2] / 2],
+        rgba=shirt,
+    )
 
     # Arms: upper arm hanging beside the torso, forearm forward on the lap.
     shoulder_z = tc[2] + p.torso_size[2] / 2 - p.arm_radius
@@ -183,11 +231,22 @@ def _add_person(spec: mujoco.MjSpec, cfg: FeedingConfig) -> None:
         # The person faces -x: their left is the robot's right (-y).
         y = -sign * (p.torso_size[1] / 2 + p.arm_radius)
         arm = world.add_body(name=f"arm_{side}")
-        _scene_geom(arm, name=f"upper_arm_{side}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                    fromto=[p.distance, y, shoulder_z, p.distance, y, elbow_z], size=[p.arm_radius, 0, 0], rgba=shirt)
-        _scene_geom(arm, name=f"forearm_{side}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                    fromto=[p.distance, y, elbow_z, p.distance - p.forearm_length, y, elbow_z],
-                    size=[p.arm_radius, 0, 0], rgba=skin)
+        _scene_geom(
+            arm,
+            name=f"upper_arm_{side}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[p.distance, y, shoulder_z, p.distance, y, elbow_z],
+            size=[p.arm_radius, 0, 0],
+            rgba=shirt,
+        )
+        _scene_geom(
+            arm,
+            name=f"forearm_{side}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[p.distance, y, elbow_z, p.distance - p.forearm_length, y, elbow_z],
+            size=[p.arm_radius, 0, 0],
+            rgba=skin,
+        )
 
     # Head on a driven, compliant neck: three slides with position actuators
     # whose gain is the neck stiffness (moving ctrl scripts head motion).
@@ -195,26 +254,47 @@ def _add_person(spec: mujoco.MjSpec, cfg: FeedingConfig) -> None:
     head = world.add_body(name=HEAD_BODY, pos=list(hc))
     head.gravcomp = 1.0  # the neck's muscles carry the head's weight
     for name, axis in zip(NECK_JOINTS, ((1, 0, 0), (0, 1, 0), (0, 0, 1)), strict=True):
-        head.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(axis),
-                       range=[-s.neck.range, s.neck.range], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                       damping=0.0)
-        spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                          gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[s.neck.stiffness] + [0] * 9,
-                          biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-                          biasprm=[0, -s.neck.stiffness, -s.neck.damping] + [0] * 7,
-                          ctrlrange=[-s.neck.range, s.neck.range], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE)
+        head.add_joint(
+            name=name,
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=list(axis),
+            range=[-s.neck.range, s.neck.range],
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            damping=0.0,
+        )
+        spec.add_actuator(
+            name=name,
+            target=name,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            gaintype=mujoco.mjtGain.mjGAIN_FIXED,
+            gainprm=[s.neck.stiffness] + [0] * 9,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            biasprm=[0, -s.neck.stiffness, -s.neck.damping] + [0] * 7,
+            ctrlrange=[-s.neck.range, s.neck.range],
+            ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        )
     hg = _scene_geom(head, name="head", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[p.head_radius, 0, 0], rgba=skin)
     hg.mass = p.head_mass
     hg.solref = list(face_solref(cfg))
     # Mouth marker (visual only) on the face, towards the robot.
-    mouth = head.add_geom(name="mouth", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=[0.005, 0.025, 0.008],
-                          pos=[-p.head_radius * 0.97, 0, -0.05], rgba=[0.6, 0.2, 0.2, 1])
+    mouth = head.add_geom(
+        name="mouth",
+        type=mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+        size=[0.005, 0.025, 0.008],
+        pos=[-p.head_radius * 0.97, 0, -0.05],
+        rgba=[0.6, 0.2, 0.2, 1],
+    )
     mouth.contype = mouth.conaffinity = 0
     mouth.mass = 0.0
     head.add_site(name="mouth", pos=[-p.head_radius, 0, -0.05], size=[0.004, 0, 0])
     # Safety sphere (paper §2.7), visual only, group 4 so it is hidden by default.
-    halo = head.add_geom(name="safety_sphere", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[p.safety_radius, 0, 0],
-                         rgba=[1, 0.5, 0, 0.08], group=4)
+    halo = head.add_geom(
+        name="safety_sphere",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[p.safety_radius, 0, 0],
+        rgba=[1, 0.5, 0, 0.08],
+        group=4,
+    )
     halo.contype = halo.conaffinity = 0
     halo.mass = 0.0
 
@@ -276,8 +356,9 @@ def index_scene(model: mujoco.MjModel) -> SceneIndex:
     return SceneIndex(
         arm_qpos=np.array([model.jnt_qposadr[j] for j in jids]),
         arm_dof=np.array([model.jnt_dofadr[j] for j in jids]),
-        arm_actuators=np.array([model.actuator(n).id for n in
-                                ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")]),
+        arm_actuators=np.array(
+            [model.actuator(n).id for n in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")]
+        ),
         neck_actuators=np.array([model.actuator(n).id for n in NECK_JOINTS]),
         tool_site=model.site(TOOL_SITE).id,
         flange_site=model.site(FLANGE_SITE).id,

@@ -54,7 +54,9 @@ def add_session_args(
 ) -> None:
     """Add --mode/--connect/--listen/--multicast/--namespace to a parser."""
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--mode", choices=("peer", "client", "router"), default="peer", help="zenoh session mode (default: peer)")
+    g.add_argument(
+        "--mode", choices=("peer", "client", "router"), default="peer", help="zenoh session mode (default: peer)"
+    )
     g.add_argument(
         "--connect",
         action="append",

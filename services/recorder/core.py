@@ -106,10 +106,7 @@ def _chunk_closer(writer: Writer) -> Callable[[], None]:
     # is the one way to close it early. pyproject pins mcap<2 and a unit test guards this.
     close = getattr(writer, "_Writer__finalize_chunk", None)
     if close is None:
-        raise RecordingError(
-            "this mcap version cannot close a chunk early; "
-            "install mcap 1.6 (pyproject pins >=1.6,<2)"
-        )
+        raise RecordingError("this mcap version cannot close a chunk early; install mcap 1.6 (pyproject pins >=1.6,<2)")
     return close  # type: ignore[no-any-return]
 
 
@@ -126,14 +123,10 @@ class ChannelRegistry:
     def schema(self, name: str, encoding: str, data: bytes) -> int:
         key = (name, encoding, data)
         if key not in self._schemas:
-            self._schemas[key] = self._writer.register_schema(
-                name=name, encoding=encoding, data=data
-            )
+            self._schemas[key] = self._writer.register_schema(name=name, encoding=encoding, data=data)
         return self._schemas[key]
 
-    def channel(
-        self, topic: str, encoding: str, schema_id: int, metadata: Mapping[str, str]
-    ) -> int:
+    def channel(self, topic: str, encoding: str, schema_id: int, metadata: Mapping[str, str]) -> int:
         key = (topic, encoding, schema_id, tuple(sorted(metadata.items())))
         if key not in self._channels:
             cid = self._writer.register_channel(
@@ -152,9 +145,7 @@ class ChannelRegistry:
         if cls.TYPE not in self._json_schemas:
             data = json.dumps(cls.json_schema(), sort_keys=True).encode()
             self._json_schemas[cls.TYPE] = self.schema(cls.TYPE, SchemaEncoding.JSONSchema, data)
-        return self.channel(
-            key + JSON_SUFFIX, MessageEncoding.JSON, self._json_schemas[cls.TYPE], {}
-        )
+        return self.channel(key + JSON_SUFFIX, MessageEncoding.JSON, self._json_schemas[cls.TYPE], {})
 
 
 @dataclass(slots=True)
@@ -201,9 +192,7 @@ class McapRecorder:
         self._finished = False
         with self._io("cannot start the recording"):
             sink = cast(IO[bytes], self._out)  # the Writer only calls write() and tell()
-            self._writer = Writer(
-                sink, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True
-            )
+            self._writer = Writer(sink, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True)
             self._close_chunk = _chunk_closer(self._writer)
             self._writer.start(profile="", library=LIBRARY)
             if metadata:
@@ -265,18 +254,14 @@ class McapRecorder:
                     channels[rec.id] = self._import_channel(rec, schemas)
                 elif isinstance(rec, McapMessage):
                     if rec.channel_id not in channels:
-                        raise RecordingError(
-                            f"message on unknown channel {rec.channel_id}; the file is corrupt"
-                        )
+                        raise RecordingError(f"message on unknown channel {rec.channel_id}; the file is corrupt")
                     cid = channels[rec.channel_id]
                     self._add(cid, rec.log_time, rec.publish_time, rec.data, rec.sequence)
                     result.counts[self.channels.topics[cid]] += 1
                 elif isinstance(rec, Metadata):
                     self._writer.add_metadata(rec.name, rec.metadata)
                 elif isinstance(rec, Attachment):
-                    self._writer.add_attachment(
-                        rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data
-                    )
+                    self._writer.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
             self._close_chunk()
         self._open_since = None
         result.complete = reader.complete
@@ -297,10 +282,7 @@ class McapRecorder:
         schema_id = 0
         if rec.schema_id:
             if rec.schema_id not in schemas:
-                raise RecordingError(
-                    f"channel {rec.topic!r} names unknown schema {rec.schema_id}; "
-                    "the file is corrupt"
-                )
+                raise RecordingError(f"channel {rec.topic!r} names unknown schema {rec.schema_id}; the file is corrupt")
             s = schemas[rec.schema_id]
             schema_id = self.channels.schema(s.name, s.encoding, s.data)
         return self.channels.channel(rec.topic, rec.message_encoding, schema_id, rec.metadata)

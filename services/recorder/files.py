@@ -45,12 +45,7 @@ def is_finished(path: Path) -> bool:
         f.seek(size - tail_len)
         tail = f.read(tail_len)
     opcode, length = struct.unpack_from("<BQ", tail)
-    return (
-        head == MCAP0_MAGIC
-        and tail.endswith(MCAP0_MAGIC)
-        and opcode == Opcode.FOOTER
-        and length == 20
-    )
+    return head == MCAP0_MAGIC and tail.endswith(MCAP0_MAGIC) and opcode == Opcode.FOOTER and length == 20
 
 
 def _require_finished(path: Path) -> None:
@@ -58,8 +53,7 @@ def _require_finished(path: Path) -> None:
         raise RecordingError("no such file; give the path of a recording", path=str(path))
     if not is_finished(path):
         raise RecordingError(
-            "is not a finished recording (recorder killed?); "
-            "run feeding-recorder --recover FILE first",
+            "is not a finished recording (recorder killed?); run feeding-recorder --recover FILE first",
             path=str(path),
         )
 
@@ -147,13 +141,7 @@ def recording_info(path: Path) -> RecordingInfo:
     if summary is None or summary.statistics is None:
         raise RecordingError("has no summary statistics; rewrite it with --recover", path=str(path))
     stats = summary.statistics
-    topics = sorted(
-        {
-            c.topic
-            for c in summary.channels.values()
-            if c.message_encoding == MessageEncoding.MessagePack
-        }
-    )
+    topics = sorted({c.topic for c in summary.channels.values() if c.message_encoding == MessageEncoding.MessagePack})
     return RecordingInfo(
         tuple(topics),
         metadata,
@@ -189,9 +177,7 @@ class Recovery:
 def recover_file(path: Path, *, chunk_size: int = CHUNK_SIZE) -> Recovery:
     """Rewrite a cut recording as an indexed one at the same path; the original becomes FILE.cut."""
     if not path.is_file():
-        raise RecordingError(
-            "no such file; give the path of a recording to recover", path=str(path)
-        )
+        raise RecordingError("no such file; give the path of a recording to recover", path=str(path))
     if is_finished(path):
         return Recovery(path, None, ImportResult(complete=True))
     tmp = path.with_name(path.name + ".recovering")
@@ -225,9 +211,7 @@ class RecordingFile:
     of the new recording, which then goes on at the same path.
     """
 
-    def __init__(
-        self, path: Path, *, metadata: Mapping[str, str], chunk_size: int = CHUNK_SIZE
-    ) -> None:
+    def __init__(self, path: Path, *, metadata: Mapping[str, str], chunk_size: int = CHUNK_SIZE) -> None:
         self.path = path
         self.backup: Path | None = None
         self.resumed: ImportResult | None = None
@@ -251,9 +235,7 @@ class RecordingFile:
                 f"cannot create the recording: {exc}; check the path and permissions", path=name
             ) from exc
         try:
-            self.recorder = McapRecorder(
-                self._file, name=name, chunk_size=chunk_size, metadata=metadata
-            )
+            self.recorder = McapRecorder(self._file, name=name, chunk_size=chunk_size, metadata=metadata)
             if self.backup is not None:
                 with open(self.backup, "rb") as src:
                     self.resumed = self.recorder.import_recording(src)

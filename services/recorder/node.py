@@ -78,9 +78,7 @@ class RecorderNode:
         while limit is None or n < limit:
             try:
                 wait = n == 0 and timeout > 0
-                key, payload, receive_ns = (
-                    self._queue.get(timeout=timeout) if wait else self._queue.get_nowait()
-                )
+                key, payload, receive_ns = self._queue.get(timeout=timeout) if wait else self._queue.get_nowait()
             except queue.Empty:
                 return
             n += 1
@@ -142,8 +140,7 @@ class _Progress:
         total = sum(self._rec.undecodable.values())
         if total > self._last_undecodable:
             logger.warning(
-                "%d payloads were not feeding messages and are recorded raw only (no JSON copy): "
-                "%s; last: %s",
+                "%d payloads were not feeding messages and are recorded raw only (no JSON copy): %s; last: %s",
                 total,
                 dict(self._rec.undecodable),
                 self._rec.last_decode_error,

@@ -102,9 +102,7 @@ def play(
     return n
 
 
-def _wait_for_subscribers(
-    publishers: dict[str, zenoh.Publisher], timeout: float, stop: threading.Event
-) -> None:
+def _wait_for_subscribers(publishers: dict[str, zenoh.Publisher], timeout: float, stop: threading.Event) -> None:
     deadline = time.monotonic() + timeout
     while not stop.is_set():
         missing = [k for k, p in publishers.items() if not p.matching_status]
@@ -144,9 +142,7 @@ def _replay(args: argparse.Namespace, stop: threading.Event) -> None:
             total += n
             if not args.loop or n == 0:
                 break
-        print(
-            f"replayed {total} messages on {len(publishers)} keys in {time.monotonic() - t0:.2f} s"
-        )
+        print(f"replayed {total} messages on {len(publishers)} keys in {time.monotonic() - t0:.2f} s")
     finally:
         session.close()
 

@@ -296,9 +296,7 @@ def test_recover_rewrites_a_killed_file_losing_well_under_a_second(killed: Kille
     assert 0 <= lost < 0.5 * RATE_HZ
 
 
-def test_recorder_started_on_a_killed_file_recovers_and_continues_it(
-    bus: Bus, killed: Killed
-) -> None:
+def test_recorder_started_on_a_killed_file_recovers_and_continues_it(bus: Bus, killed: Killed) -> None:
     """A recorder whose --output was cut keeps it as .cut, continues it; SIGTERM finishes it."""
     path = copy_of(killed, "resume")
     rec = start_recorder(bus, path, path.parent, "resume")
@@ -306,9 +304,7 @@ def test_recorder_started_on_a_killed_file_recovers_and_continues_it(
         feeder = Feeder(bus.session, KEYS.joint_states, first_seq=100_000)
         feeder.warm_up(path, rec)
         burst = feeder.burst(50, RATE_HZ)
-        wait_for(
-            lambda: burst[-1] in seqs(on_disk(path), KEYS.joint_states), 10, "the last message"
-        )
+        wait_for(lambda: burst[-1] in seqs(on_disk(path), KEYS.joint_states), 10, "the last message")
         rc, _ = stop_and_time(rec, signal.SIGTERM)
         assert rc == 0, log_of(rec)
     finally:
@@ -397,9 +393,7 @@ def replay_span(bus: Bus, full_rate: FullRate, tmp_path: Path, rate: float, ns: 
     return got.samples[-1][0] - got.samples[0][0]
 
 
-def test_replay_republishes_at_recorded_pace_scaled_by_rate(
-    bus: Bus, full_rate: FullRate, tmp_path: Path
-) -> None:
+def test_replay_republishes_at_recorded_pace_scaled_by_rate(bus: Bus, full_rate: FullRate, tmp_path: Path) -> None:
     """Replay sends every recorded msgpack message once, in order, over duration/rate."""
     messages = [m for m in read_messages(full_rate.path) if m.message_encoding == "msgpack"]
     recorded_s = (messages[-1].log_time_ns - messages[0].log_time_ns) / 1e9

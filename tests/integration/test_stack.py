@@ -50,8 +50,9 @@ def test_trajectory_executed_and_everything_recorded(
         bus.put(KEYS.trajectory, payload)
         wait_alive(
             sim,
-            lambda: any(isinstance(s, SimStatus) and s.trajectory_id == "stack" and s.state == "idle"
-                        for s in status.snapshot()),
+            lambda: any(
+                isinstance(s, SimStatus) and s.trajectory_id == "stack" and s.state == "idle" for s in status.snapshot()
+            ),
             20,
             "the trajectory to finish",
         )

@@ -48,18 +48,45 @@ SAMPLES: list[Message] = [
     joint_state(),
     TrajectoryPoint(positions=Q, velocities=(0.0,) * 6, accelerations=(0.0,) * 6, time_from_start=0.5),
     trajectory(waypoint="at_plate", stamp_ns=5),
-    Contacts(stamp_ns=1, seq=2, person_n=1.5, head_n=1.5, torso_n=0.0, arms_n=0.0, table_n=0.0, other_n=0.0,
-             max_n=1.5, max_robot_body="spoon", max_scene_body="head", count=1),
-    SimStatus(stamp_ns=1, real_time_factor=1.0, speed=1.0, state="executing", trajectory_id="t1",
-              phase="transport", waypoint="home", progress=0.5, reason=""),
+    Contacts(
+        stamp_ns=1,
+        seq=2,
+        person_n=1.5,
+        head_n=1.5,
+        torso_n=0.0,
+        arms_n=0.0,
+        table_n=0.0,
+        other_n=0.0,
+        max_n=1.5,
+        max_robot_body="spoon",
+        max_scene_body="head",
+        count=1,
+    ),
+    SimStatus(
+        stamp_ns=1,
+        real_time_factor=1.0,
+        speed=1.0,
+        state="executing",
+        trajectory_id="t1",
+        phase="transport",
+        waypoint="home",
+        progress=0.5,
+        reason="",
+    ),
     ErrorReport(stamp_ns=0, service="sim", key="robot/trajectory", reason="bad", received_bytes=3),
 ]
 
 
 def test_every_registered_type_has_a_sample() -> None:
     """The round-trip samples cover every message type of the contract."""
-    assert {type(m).TYPE for m in SAMPLES} >= {"JointState", "TrajectoryPoint", "JointTrajectory", "Contacts",
-                                                "SimStatus", "ErrorReport"}
+    assert {type(m).TYPE for m in SAMPLES} >= {
+        "JointState",
+        "TrajectoryPoint",
+        "JointTrajectory",
+        "Contacts",
+        "SimStatus",
+        "ErrorReport",
+    }
     core = {"JointState", "TrajectoryPoint", "JointTrajectory", "Contacts", "SimStatus", "ErrorReport"}
     assert core <= set(message_types())
 

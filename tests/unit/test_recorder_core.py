@@ -121,9 +121,7 @@ def test_undecodable_payload_is_recorded_raw_only_and_counted() -> None:
     assert rec.write("x/garbage", b"\xc1not msgpack", T0) is None
     rec.finish()
     got = cut_messages(buf.getvalue())
-    assert [(m.topic, m.data, m.publish_time_ns) for m in got] == [
-        ("x/garbage", b"\xc1not msgpack", T0)
-    ]
+    assert [(m.topic, m.data, m.publish_time_ns) for m in got] == [("x/garbage", b"\xc1not msgpack", T0)]
     assert rec.undecodable == {"x/garbage": 1}
     assert "payload is not msgpack" in rec.last_decode_error
 
@@ -250,10 +248,7 @@ def test_recover_file_rewrites_in_place_and_keeps_the_cut_original(tmp_path: Pat
     assert result.result.messages == len(expected) and not result.result.complete
     text = result.describe()
     assert text.startswith(f"recovered {path}: {len(expected)} messages (")
-    assert (
-        f"{KEY} {len(expected) // 2}" in text
-        and "stopped: the file ends inside a record (cut by a kill)" in text
-    )
+    assert f"{KEY} {len(expected) // 2}" in text and "stopped: the file ends inside a record (cut by a kill)" in text
 
 
 def test_recover_file_leaves_a_finished_file_alone(tmp_path: Path) -> None:
