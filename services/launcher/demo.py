@@ -166,8 +166,22 @@ class Demo:
                 s.undeclare()
             session.close()
             self.stop_services()
-        self.say(f"recording: {self.mcap} ({self.mcap.stat().st_size / 1e6:.2f} MB); logs in {self.log_dir}")
+        self.say(f"recording: {self.mcap}")
+        self.say(f"  {self._describe_recording()}")
+        self.say(f"logs: {self.log_dir}")
         return 0
+
+    def _describe_recording(self) -> str:
+        from services.recorder.files import recording_info
+
+        try:
+            info = recording_info(self.mcap)
+        except FeedingError as exc:
+            return f"(could not read its summary: {exc})"
+        return (
+            f"{info.message_count} messages on {len(info.raw_topics)} keys (each with its JSON copy), "
+            f"{info.duration_ns / 1e9:.1f} s, {self.mcap.stat().st_size / 1e6:.2f} MB"
+        )
 
     def _ik_ready(self, session: zenoh.Session) -> bool:
         """The IK queryable answers (any reply, even an error, means it is serving)."""
@@ -194,32 +208,36 @@ class Demo:
                 points=(TrajectoryPoint(positions=wp.positions, time_from_start=wp.duration),),
             )
             pub.put(traj.encode())
-            self.say(f"[{i}/{n}] {wp.phase:<9} -> {wp.name} ({wp.duration:.1f} s)")
-            last_shown = -1
+            print(f"[{i}/{n}] {wp.phase:<9} -> {wp.name:<12} ({wp.duration:4.1f} s) ", end="", flush=True)
+            shown = -1
 
             def done(tid: str = tid) -> bool:
                 st = self.status()
                 if st is None or st.trajectory_id != tid:
                     return False
-                if st.state == "rejected" or st.state == "holding":
+                if st.state in ("rejected", "holding"):
                     raise ServiceError(f"the sim stopped segment {tid}: {st.state}: {st.reason}")
                 return st.state == "idle"
 
             deadline = time.monotonic() + wp.duration / speed * self.cfg.segment_timeout_factor + 5
-            while not done():
-                self.wait(lambda: True, 1, "")
+            while True:
+                self.check_children()
+                if self.stop.is_set():
+                    raise KeyboardInterrupt
+                if done():
+                    break
                 st = self.status()
-                if st is not None and st.trajectory_id == tid:
-                    pct = int(st.progress * 100) // 25 * 25
-                    if pct > last_shown and pct < 100:
-                        self.say(f"        {pct:3d} %")
-                        last_shown = pct
+                if st is not None and st.trajectory_id == tid and st.state == "executing":
+                    quarter = int(st.progress * 4)
+                    if quarter > shown:
+                        print(f"{quarter * 25}% ", end="", flush=True)
+                        shown = quarter
                 if time.monotonic() > deadline:
                     raise ServiceError(f"segment {tid} did not finish in time; see {self.log_dir}/sim.log")
                 self.stop.wait(0.05)
             js = self.joint_state()
             err = float(np.abs(np.array(js.position) - np.array(wp.positions)).max()) if js else float("nan")
-            self.say(f"        reached {wp.name} (max joint error {err * 1e3:.2f} mrad)")
+            self.say(f"done, joint error {err * 1e3:.2f} mrad")
         pub.undeclare()
 
 

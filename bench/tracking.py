@@ -1,0 +1,70 @@
+"""Tool tracking error of the sim's servo, with and without feed-forward.
+
+Run:  .venv/bin/python bench/tracking.py
+
+Moves the arm through the scripted demo's waypoints (``[demo]`` in the config)
+in process and compares, every physics step, the spoon tip's actual position
+with the position the reference joint trajectory puts it at (same MuJoCo
+model, forward kinematics of the reference). Prints max / p99 / RMS error per
+case: the Menagerie servo alone (ctrl = q_ref) and the sim's default servo
+(inverse-dynamics and velocity feed-forward).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from common.config import DEFAULT_CONFIG, load_config, load_section  # noqa: E402
+from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint  # noqa: E402
+from services.launcher.demo import DemoConfig  # noqa: E402
+from services.sim.core import Executor  # noqa: E402
+from services.sim.physics import SimWorld  # noqa: E402
+from services.sim.trajectory import Limits  # noqa: E402
+
+
+def run(feedforward: bool) -> np.ndarray:
+    cfg = load_config()
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, feedforward=feedforward))
+    demo = load_section(DEFAULT_CONFIG, "demo", DemoConfig)
+    w = SimWorld(cfg)
+    lim = Limits(w.lower, w.upper, np.array(cfg.sim.velocity_limits), cfg.sim.start_tolerance, 16)
+    ex = Executor(lim, w.q())
+    ref = mujoco.MjData(w.model)
+    errors = []
+    dt = cfg.sim.timestep
+    for wp in demo.waypoints:
+        traj = JointTrajectory(
+            id=wp.name,
+            source="bench",
+            phase=wp.phase,
+            joint_names=JOINT_NAMES,
+            points=[TrajectoryPoint(positions=wp.positions, time_from_start=wp.duration)],
+        )
+        out = ex.command(traj, w.time, w.q(), w.qd())
+        assert out.accepted, out.reason
+        for _ in range(int((wp.duration + 0.5) / dt)):
+            q, qd, qdd = ex.reference(w.time + dt)
+            w.step(q, qd, qdd)
+            ref.qpos[w.idx.arm_qpos] = ex.reference(w.time)[0]
+            mujoco.mj_kinematics(w.model, ref)
+            errors.append(np.linalg.norm(ref.site_xpos[w.idx.tool_site] - w.data.site_xpos[w.idx.tool_site]))
+    return np.array(errors)
+
+
+def main() -> None:
+    print("spoon-tip tracking error over the scripted demo (mm)")
+    print(f"{'servo':<46} {'max':>8} {'p99':>8} {'rms':>8}")
+    for name, ff in (("Menagerie position servo alone", False), ("+ inverse-dynamics/velocity feed-forward", True)):
+        e = run(ff) * 1e3
+        print(f"{name:<46} {e.max():>8.3f} {np.percentile(e, 99):>8.3f} {np.sqrt(np.mean(e**2)):>8.3f}")
+
+
+if __name__ == "__main__":
+    main()

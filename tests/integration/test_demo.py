@@ -1,0 +1,124 @@
+"""`feeding demo` as a user runs it: the job, the recording, Ctrl-C, a dying child, nothing left behind."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from services.recorder.files import is_finished, recording_info
+from tests.support import REPO, wait_for
+
+pytestmark = pytest.mark.integration
+
+
+class DemoRun:
+    """The demo CLI as a subprocess, its output collected line by line."""
+
+    def __init__(self, runs: Path, *extra: str) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "services.launcher", "demo", "--runs", str(runs), *extra],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+            start_new_session=True,
+        )
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def text(self) -> str:
+        return "\n".join(self.lines)
+
+    def endpoint(self) -> str:
+        m = wait_for(lambda: re.search(r"Zenoh peers on (tcp/\S+)\)", self.text()), 60, "services up")
+        return m.group(1)
+
+    def finish(self, timeout: float = 120) -> int:
+        try:
+            return self.proc.wait(timeout)
+        finally:
+            if self.proc.poll() is None:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            self._reader.join(5)
+
+
+def processes_with(needle: str) -> list[int]:
+    """Pids of live processes whose command line contains ``needle``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = (entry / "stat").read_text().split()[2]
+        except OSError:
+            continue
+        if needle in cmd and state != "Z":
+            pids.append(int(entry.name))
+    return pids
+
+
+def run_dir(demo: DemoRun) -> Path:
+    m = re.search(r"run directory (\S+)", demo.text())
+    assert m, demo.text()
+    return Path(m.group(1))
+
+
+def test_demo_runs_the_job_and_records_it(tmp_path: Path) -> None:
+    """The whole scripted job runs, every segment reached, the MCAP is finished, no child is left."""
+    demo = DemoRun(tmp_path, "--speed", "max")
+    endpoint = demo.endpoint()
+    rc = demo.finish()
+    out = demo.text()
+    assert rc == 0, out
+    assert "demo finished: the arm is back home" in out
+    segments = re.findall(r"^\[(\d)/(\d)\] .* done, joint error ([0-9.]+) mrad$", out, flags=re.M)
+    assert len(segments) == int(segments[0][1]) >= 5
+    assert all(float(err) < 1.0 for _, _, err in segments)
+    mcap = run_dir(demo) / "run.mcap"
+    assert is_finished(mcap)
+    topics = set(recording_info(mcap).raw_topics)
+    assert {"robot/joint_states", "robot/trajectory", "sim/contacts", "sim/status"} <= topics
+    assert processes_with(endpoint) == []
+
+
+def test_ctrl_c_stops_every_child_cleanly(tmp_path: Path) -> None:
+    """SIGINT mid-job: the demo exits 130, the recording is finished, no process is left behind."""
+    demo = DemoRun(tmp_path, "--speed", "1")
+    endpoint = demo.endpoint()
+    wait_for(lambda: "[1/" in demo.text(), 60, "the first segment")
+    os.killpg(demo.proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    rc = demo.finish(timeout=30)
+    assert rc == 130, demo.text()
+    assert "interrupted: stopping every service" in demo.text()
+    assert is_finished(run_dir(demo) / "run.mcap")
+    assert processes_with(endpoint) == []
+
+
+def test_a_dying_child_stops_the_demo_with_its_error(tmp_path: Path) -> None:
+    """When the sim is killed, the demo stops with the sim's failure and stops the others."""
+    demo = DemoRun(tmp_path, "--speed", "1")
+    endpoint = demo.endpoint()
+    wait_for(lambda: "[1/" in demo.text(), 60, "the first segment")
+    sims = [p for p in processes_with(endpoint) if "services.sim" in Path(f"/proc/{p}/cmdline").read_text()]
+    assert len(sims) == 1
+    os.kill(sims[0], signal.SIGKILL)
+    rc = demo.finish(timeout=30)
+    assert rc == 1, demo.text()
+    assert "sim exited with code -9" in demo.text()
+    assert processes_with(endpoint) == []
