@@ -1,10 +1,6 @@
-"""The sim as a process: follows trajectories, rejects bad ones without moving, exits on SIGINT."""
+"""The sim as a process: follows trajectories, rejects bad ones without moving (SIGINT: test_shutdown.py)."""
 
 from __future__ import annotations
-
-import signal
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +11,7 @@ from common.keys import Keys
 from common.messages import JOINT_NAMES, ErrorReport, JointState, JointTrajectory, SimStatus, TrajectoryPoint
 from services.sim.trajectory import Limits, plan_trajectory
 from tests.integration.conftest import wait_alive
-from tests.support import Collector, ServiceProcess, free_port
+from tests.support import Collector, ServiceProcess
 
 pytestmark = pytest.mark.integration
 KEYS = Keys()
@@ -126,13 +122,11 @@ def _assert_rejected_and_still(
     send(bus, payload)
     report = wait_alive(sim, lambda: errors.count() > n_err and errors.last(), 10, "error report")
     assert isinstance(report, ErrorReport) and report.key == KEYS.trajectory and match in report.reason
-    wait_alive(
-        sim,
-        lambda: isinstance(streams["status"].last(), SimStatus) and streams["status"].last().state == "rejected",
-        10,
-        "rejected status",
-    )
-    assert match in streams["status"].last().reason
+    def rejected_for_this() -> bool:
+        last = streams["status"].last()
+        return isinstance(last, SimStatus) and last.state == "rejected" and match in last.reason
+
+    wait_alive(sim, rejected_for_this, 10, f"a rejected status saying {match!r}")
     wait_sim_time(sim, streams["js"], 0.5)
     assert np.abs(np.array(latest_state(streams["js"]).position) - q_before).max() < 1e-4
 
@@ -171,26 +165,3 @@ def test_too_fast_trajectory_rejected(sim: ServiceProcess, bus: zenoh.Session, s
         points=[TrajectoryPoint(positions=q, time_from_start=0.2)],
     )
     _assert_rejected_and_still(sim, bus, streams, traj, "give the points more time")
-
-
-def test_sigint_ends_sim_within_a_second(tmp_path: Path) -> None:
-    """SIGINT ends the sim, session closed, in under a second."""
-    hub = f"tcp/127.0.0.1:{free_port()}"
-    proc = ServiceProcess("services.sim", ["--listen", hub], tmp_path, name="sim_sigint")
-    try:
-        from tests.support import open_test_session
-
-        session = open_test_session(hub)
-        try:
-            col = Collector(session, KEYS.joint_states)
-            wait_alive(proc, lambda: col.count() > 0, 30, "sim up")
-        finally:
-            session.close()
-        t0 = time.monotonic()
-        proc.signal(signal.SIGINT)
-        proc.proc.wait(5)
-        elapsed = time.monotonic() - t0
-    finally:
-        proc.stop()
-    assert proc.proc.returncode == 0
-    assert elapsed < 1.0
