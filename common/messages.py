@@ -696,6 +696,34 @@ class FkReply(Message):
     within_limits: bool = f_bool("the joint positions are inside the model's joint limits")
 
 
+# --------------------------------------------------------------------------- safety (shared)
+
+SAFETY_STATES: tuple[str, ...] = ("ok", "tripped", "fault")
+
+
+@message
+class SafetyStatus(Message):
+    """The safety monitor's verdict, published at >= 20 Hz as its heartbeat.
+
+    ``tripped``: an estimator crossed its threshold and the monitor holds the arm
+    (latched until reset); ``fault``: its inputs are missing or stale, so it holds
+    the arm too. Only ``ok`` lets anything move.
+    """
+
+    TYPE: ClassVar[str] = "SafetyStatus"
+
+    stamp_ns: int = f_int("sim time of the joint state the verdict is based on (0 before any)", unit="ns")
+    seq: int = f_int("heartbeat counter")
+    state: str = f_str("verdict", choices=SAFETY_STATES)
+    estimator: str = f_str("estimator(s) that tripped, or the active set when ok", max_len=128)
+    force_n: float = f_float("raw estimated contact force of the deciding estimator", unit="N", minimum=0.0)
+    filtered_n: float = f_float("filtered estimate compared with the threshold", unit="N", minimum=0.0)
+    threshold_n: float = f_float("threshold", unit="N", minimum=0.0)
+    phase: str = f_str("task phase the gain was taken from", choices=PHASES)
+    gain: float = f_float("phase gain applied to the stiffness (paper Table 1)", minimum=0.0)
+    reason: str = f_str("why tripped or faulted ('' when ok)", max_len=1024)
+
+
 # --------------------------------------------------------------------------- docs
 
 
