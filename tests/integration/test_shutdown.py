@@ -75,3 +75,17 @@ def test_sigint_ends_service_within_a_second(service: str, tmp_path: Path) -> No
         proc.stop()
     assert proc.proc.returncode == 0, proc.log()[-2000:]
     assert elapsed < 1.0, f"{service} took {elapsed:.2f} s"
+
+
+@pytest.mark.parametrize("tool", ["demo", "render", "replay"])
+def test_umbrella_tools_have_help(tool: str) -> None:
+    """`feeding demo|render|replay --help` reach each tool's own parser."""
+    out = subprocess.run(
+        [sys.executable, "-m", "services.launcher", tool, "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("usage:") and ("--rate" in out.stdout if tool == "replay" else True)
