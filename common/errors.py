@@ -7,7 +7,11 @@ class FeedingError(Exception):
     """Root of every error this project raises on purpose."""
 
 
-class ValidationError(FeedingError):
+class MessageError(FeedingError):
+    """The one error type the message contract raises: catch this to refuse any bad payload."""
+
+
+class ValidationError(MessageError):
     """A message or value failed validation.
 
     Carries the offending field, what was expected and what was received, so a
@@ -25,7 +29,7 @@ class ValidationError(FeedingError):
         super().__init__(f"{message_type}.{field}: expected {expected}, got {shown}")
 
 
-class DecodeError(FeedingError):
+class DecodeError(MessageError):
     """A payload is not a valid envelope (not msgpack, unknown type, wrong version)."""
 
 

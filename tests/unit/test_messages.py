@@ -231,3 +231,12 @@ def test_interfaces_doc_is_current() -> None:
 
     text = DOC.read_text(encoding="utf-8")
     assert render(text) == text
+
+
+@pytest.mark.parametrize("payload", [b"\xc1", msgpack.packb({"type": "JointState", "v": 1, "data": {"seq": -1}})])
+def test_one_error_type_for_any_bad_payload(payload: bytes) -> None:
+    """Garbage and invalid fields both raise MessageError, the contract's one error type."""
+    from common.errors import MessageError
+
+    with pytest.raises(MessageError):
+        JointState.decode(payload)
