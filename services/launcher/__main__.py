@@ -1,4 +1,4 @@
-"""feeding: the umbrella CLI (demo, render, replay; report comes with issue #6)."""
+"""feeding: the umbrella CLI (demo, render, replay, report)."""
 
 from __future__ import annotations
 
@@ -46,7 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"))
 
     sub.add_parser("replay", help="republish a recording at recorded pace (see: feeding replay --help)", add_help=False)
-    sub.add_parser("report", help="dashboard and metrics from a recording (issue #6, not yet)", add_help=False)
+    rp = sub.add_parser("report", help="dashboard.png, metrics.json and metrics.md from a recording")
+    rp.add_argument("mcap", type=Path, help="the recording (finished or cut by a kill)")
+    rp.add_argument("--output", type=Path, help="output directory (default: next to the recording)")
+    rp.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
     return p
 
 
@@ -63,19 +66,27 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from services.report import metrics_markdown, write_report
+
+    out, rep = write_report(args.mcap, args.output, config=args.config)
+    print(metrics_markdown(rep, args.mcap))
+    print(f"wrote {out / 'dashboard.png'}, {out / 'metrics.json'}, {out / 'metrics.md'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "replay":
         from services.recorder.replay import main as replay_main
 
         return replay_main(argv[1:])
-    if argv and argv[0] == "report":
-        print("feeding report is not implemented yet (issue #6)", file=sys.stderr)
-        return 2
     args = build_parser().parse_args(argv)
     try:
         if args.command == "render":
             return _render(args)
+        if args.command == "report":
+            return _report(args)
         if args.command == "demo":
             from services.launcher.demo import run_demo
 

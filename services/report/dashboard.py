@@ -1,0 +1,119 @@
+"""The dashboard PNG: the paper's four panels (Figs. 2–6) plus true vs estimated force.
+
+Time on one shared axis (sim seconds), waypoint segments shaded by phase and
+labelled, safety trips marked. Drawn with matplotlib's Agg backend (no display).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from common.messages import JOINT_NAMES, Contacts, Message, SafetyStatus  # noqa: E402
+from services.report.metrics import Segment, jerk_10hz, joint_arrays  # noqa: E402
+
+WIDTH_PX, HEIGHT_PX, DPI = 1600, 2000, 100
+PHASE_COLOURS = {"transport": "#dde8f7", "approach": "#fdebd0", "contact": "#f9d5d3", "retract": "#e3f4e1"}
+THRESHOLD_N = 25.0  # paper §2.5
+
+
+def _shade(ax: plt.Axes, segments: list[Segment], label: bool) -> None:
+    for s in segments:
+        ax.axvspan(s.t0, max(s.t1, s.t0 + 1e-3), color=PHASE_COLOURS.get(s.phase, "#eeeeee"), alpha=0.8, lw=0)
+        if label:
+            ax.text(
+                (s.t0 + s.t1) / 2,
+                1.01,
+                s.waypoint or s.phase,
+                transform=ax.get_xaxis_transform(),
+                ha="center",
+                va="bottom",
+                fontsize=8,
+                rotation=20,
+            )
+
+
+def draw(
+    path: Path,
+    *,
+    joint_states: list[Message],
+    contacts: list[Message],
+    safety_status: list[Message],
+    segments: list[Segment],
+    title: str,
+) -> Path:
+    """Write the dashboard to ``path`` (PNG, WIDTH_PX × HEIGHT_PX)."""
+    t, q, v = joint_arrays(joint_states)
+    tj, jerk = jerk_10hz(t, v)
+    ss = [m for m in safety_status if isinstance(m, SafetyStatus)]
+    cs = [m for m in contacts if isinstance(m, Contacts)]
+    fig, axes = plt.subplots(5, 1, figsize=(WIDTH_PX / DPI, HEIGHT_PX / DPI), dpi=DPI, sharex=True)
+    fig.suptitle(title, fontsize=14)
+    for i, ax in enumerate(axes):
+        _shade(ax, segments, label=i == 0)
+        ax.grid(True, alpha=0.3)
+
+    ax = axes[0]
+    for j, name in enumerate(JOINT_NAMES):
+        if len(t):
+            ax.plot(t, q[:, j], label=name, lw=1.2)
+    ax.set_ylabel("joint position [rad]")
+    if len(t):
+        ax.legend(loc="upper right", fontsize=8, ncol=3)
+
+    ax = axes[1]
+    for j, name in enumerate(JOINT_NAMES):
+        if len(t):
+            ax.plot(t, v[:, j], label=name, lw=1.2)
+    ax.set_ylabel("joint velocity [rad/s]")
+
+    ax = axes[2]
+    if ss:
+        ts = np.array([m.stamp_ns for m in ss]) * 1e-9
+        for name in sorted({m.estimator for m in ss}):
+            sel = [i for i, m in enumerate(ss) if m.estimator == name]
+            ax.plot(ts[sel], [ss[i].filtered_n for i in sel], lw=1.2, label=f"estimated ({name or 'safety'})")
+        trips = [
+            m.stamp_ns * 1e-9
+            for a, m in zip([None, *ss[:-1]], ss, strict=False)
+            if m.state == "tripped" and (a is None or a.state != "tripped")
+        ]
+        for tt in trips:
+            for a in axes:
+                a.axvline(tt, color="red", lw=1.5, ls="-")
+        ax.legend(loc="upper right", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no safety/status in this recording", transform=ax.transAxes, ha="center", color="grey")
+    ax.axhline(THRESHOLD_N, color="red", ls="--", lw=1)
+    ax.set_ylabel("estimated force [N]")
+
+    ax = axes[3]
+    for j, name in enumerate(JOINT_NAMES):
+        if len(tj):
+            ax.plot(tj, jerk[:, j], label=name, lw=1.0)
+    ax.set_ylabel("jerk, 10 Hz [rad/s³]")
+
+    ax = axes[4]
+    if cs:
+        tc = np.array([m.stamp_ns for m in cs]) * 1e-9
+        ax.plot(tc, [m.person_n for m in cs], color="black", lw=1.2, label="true, on the person")
+        ax.plot(tc, [m.max_n for m in cs], color="grey", lw=0.8, ls=":", label="true, largest contact")
+    if ss:
+        ax.plot(np.array([m.stamp_ns for m in ss]) * 1e-9, [m.force_n for m in ss], lw=1.0, label="estimated (raw)")
+    if not cs and not ss:
+        ax.text(0.5, 0.5, "no contact data in this recording", transform=ax.transAxes, ha="center", color="grey")
+    ax.axhline(THRESHOLD_N, color="red", ls="--", lw=1)
+    ax.set_ylabel("force [N]")
+    ax.set_xlabel("sim time [s]")
+    if cs or ss:
+        ax.legend(loc="upper right", fontsize=8)
+
+    fig.tight_layout(rect=(0, 0, 1, 0.98))
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path

@@ -1,0 +1,256 @@
+"""The paper's metrics (Table 2) and ours, from decoded messages. Pure: numpy and Pinocchio.
+
+Each metric carries its value, unit, the paper's value and threshold where the
+paper has them, and pass/fail. A metric whose data is missing has value None
+and a note saying what is missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from common.messages import Contacts, JointState, Message, SafetyStatus, SimStatus
+from common.model import RobotModel
+
+Array = npt.NDArray[np.float64]
+
+FEEDING_PHASES = ("approach", "contact")
+"""Trajectory phases of the feeding segment (plate to mouth), where the spoon must stay level."""
+
+MOTION_EPS = 1e-3  # rad/s: a joint faster than this counts as moving
+
+
+@dataclass
+class Metric:
+    key: str
+    name: str
+    unit: str
+    value: float | int | None
+    paper: str = ""  # the paper's published value (Table 2 / §3), as text
+    threshold: float | None = None  # pass if value < threshold (or == for counts with threshold 0)
+    note: str = ""
+
+    @property
+    def passed(self) -> bool | None:
+        if self.value is None or self.threshold is None:
+            return None
+        if self.threshold == 0:
+            return self.value == 0
+        return self.value < self.threshold
+
+
+@dataclass
+class Segment:
+    """A stretch of sim time during which one trajectory executed."""
+
+    trajectory_id: str
+    phase: str
+    waypoint: str
+    t0: float  # s, sim time
+    t1: float
+
+
+@dataclass
+class Report:
+    metrics: list[Metric] = field(default_factory=list)
+    segments: list[Segment] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "metrics": [{**asdict(m), "passed": m.passed} for m in self.metrics],
+            "segments": [asdict(s) for s in self.segments],
+            "notes": list(self.notes),
+        }
+
+
+def segments_from_status(status: list[Message]) -> list[Segment]:
+    """Executing stretches from sim/status: one per trajectory id."""
+    out: list[Segment] = []
+    cur: Segment | None = None
+    for s in status:
+        if not isinstance(s, SimStatus):
+            continue
+        t = s.stamp_ns * 1e-9
+        if s.state == "executing":
+            if cur is None or cur.trajectory_id != s.trajectory_id:
+                if cur is not None:
+                    out.append(cur)
+                cur = Segment(s.trajectory_id, s.phase, s.waypoint, t, t)
+            cur.t1 = t
+        elif cur is not None:
+            cur.t1 = t
+            out.append(cur)
+            cur = None
+    if cur is not None:
+        out.append(cur)
+    return out
+
+
+def joint_arrays(states: list[Message]) -> tuple[Array, Array, Array]:
+    """Times (s), positions (n, 6) rad and velocities (n, 6) rad/s, sorted by stamp."""
+    js = sorted((m for m in states if isinstance(m, JointState)), key=lambda m: m.stamp_ns)
+    if not js:
+        return np.zeros(0), np.zeros((0, 6)), np.zeros((0, 6))
+    t = np.array([m.stamp_ns for m in js], dtype=np.float64) * 1e-9
+    return t, np.array([m.position for m in js]), np.array([m.velocity for m in js])
+
+
+def jerk_10hz(t: Array, v: Array) -> tuple[Array, Array]:
+    """Joint jerk from velocities resampled at 10 Hz (the paper's logging rate): times, (n, 6) rad/s³."""
+    if len(t) < 2 or t[-1] - t[0] < 0.4:
+        return np.zeros(0), np.zeros((0, 6))
+    grid = np.arange(t[0], t[-1], 0.1)
+    vs = np.stack([np.interp(grid, t, v[:, j]) for j in range(6)], axis=1)
+    acc = np.diff(vs, axis=0) / 0.1
+    jerk = np.diff(acc, axis=0) / 0.1
+    return grid[1:-1], jerk
+
+
+def tilt_deg(robot: RobotModel, q: Array) -> Array:
+    """Angle of the spoon's bowl normal (tool z) from world z, degrees, per configuration (n, 6)."""
+    data = robot.new_data()
+    out = np.empty(len(q))
+    for i, qi in enumerate(q):
+        z = robot.frame_pose(data, qi).rotation[:, 2]
+        out[i] = np.degrees(np.arccos(np.clip(z[2], -1.0, 1.0)))
+    return out
+
+
+def compute(
+    *,
+    joint_states: list[Message],
+    contacts: list[Message],
+    sim_status: list[Message],
+    safety_status: list[Message],
+    robot: RobotModel,
+) -> Report:
+    """Every metric the data allows; missing data gives a None value with a note."""
+    rep = Report()
+    t, q, v = joint_arrays(joint_states)
+    rep.segments = segments_from_status(sim_status)
+    missing_js = "no joint states" if len(t) == 0 else ""
+
+    moving = np.flatnonzero(np.abs(v).max(axis=1) > MOTION_EPS) if len(t) else np.zeros(0, dtype=int)
+    duration = float(t[moving[-1]] - t[moving[0]]) if len(moving) else (None if missing_js else 0.0)
+    rep.metrics.append(
+        Metric(
+            "total_time_s", "Total execution time (first to last motion)", "s", duration, "82.51 s", 120.0, missing_js
+        )
+    )
+    peak_v = float(np.abs(v).max()) if len(t) else None
+    rep.metrics.append(
+        Metric("peak_joint_velocity", "Peak joint velocity", "rad/s", peak_v, "0.148 rad/s", 0.5, missing_js)
+    )
+
+    _, jerk = jerk_10hz(t, v)
+    peak_jerk = float(np.abs(jerk).max()) if len(jerk) else None
+    rep.metrics.append(
+        Metric(
+            "peak_jerk",
+            "Peak joint jerk (velocities resampled at 10 Hz, as the paper logged)",
+            "rad/s³",
+            peak_jerk,
+            "about 0.015 rad/s³ (Fig. 6)",
+            None,
+            "" if peak_jerk is not None else "too few joint states",
+        )
+    )
+
+    # Estimated force, per estimator name as the safety service reports it.
+    ss = [m for m in safety_status if isinstance(m, SafetyStatus)]
+    if ss:
+        filtered = np.array([m.filtered_n for m in ss])
+        rep.metrics.append(
+            Metric(
+                "peak_estimated_force", "Peak estimated force (filtered)", "N", float(filtered.max()), "19.12 N", 25.0
+            )
+        )
+        rep.metrics.append(
+            Metric(
+                "mean_estimated_force", "Mean estimated force (filtered)", "N", float(filtered.mean()), "5.72 N", 10.0
+            )
+        )
+        for name in sorted({m.estimator for m in ss}):
+            f = np.array([m.filtered_n for m in ss if m.estimator == name])
+            rep.metrics.append(Metric(f"peak_force_{name}", f"Peak estimated force, {name}", "N", float(f.max())))
+        trips = sum(1 for a, b in zip(ss, ss[1:], strict=False) if a.state != "tripped" and b.state == "tripped")
+        trips += 1 if ss[0].state == "tripped" else 0
+        rep.metrics.append(Metric("safety_violations", "Safety violations (trips)", "", trips, "0", 0))
+    else:
+        note = "no safety/status in the recording (no safety service ran)"
+        for key, name, unit, paper, thr in (
+            ("peak_estimated_force", "Peak estimated force (filtered)", "N", "19.12 N", 25.0),
+            ("mean_estimated_force", "Mean estimated force (filtered)", "N", "5.72 N", 10.0),
+            ("safety_violations", "Safety violations (trips)", "", "0", 0.0),
+        ):
+            rep.metrics.append(Metric(key, name, unit, None, paper, thr, note))
+
+    # Spoon orientation in the feeding segment, on the actual joint states.
+    feeding = [s for s in rep.segments if s.phase in FEEDING_PHASES]
+    if len(t) and feeding:
+        mask = np.zeros(len(t), dtype=bool)
+        for s in feeding:
+            mask |= (t >= s.t0) & (t < s.t1)  # at t1 the sim already reported the segment over
+        tilt = tilt_deg(robot, q[mask]) if mask.any() else np.zeros(0)
+        value = float(tilt.max()) if len(tilt) else None
+        rep.metrics.append(
+            Metric(
+                "feeding_orientation_deviation",
+                "Spoon tilt from level, feeding phase (actual)",
+                "deg",
+                value,
+                "< 2°",
+                5.0,
+            )
+        )
+    else:
+        rep.metrics.append(
+            Metric(
+                "feeding_orientation_deviation",
+                "Spoon tilt from level, feeding phase (actual)",
+                "deg",
+                None,
+                "< 2°",
+                5.0,
+                "no feeding-phase segment in sim/status" if len(t) else missing_js,
+            )
+        )
+
+    cs = [m for m in contacts if isinstance(m, Contacts)]
+    if cs:
+        rep.metrics.append(
+            Metric(
+                "peak_true_person_force",
+                "Peak true contact force on the person",
+                "N",
+                float(max(m.person_n for m in cs)),
+                "",
+                25.0,
+            )
+        )
+        rep.metrics.append(
+            Metric(
+                "peak_true_contact_force",
+                "Peak true contact force, any robot–scene contact",
+                "N",
+                float(max(m.max_n for m in cs)),
+            )
+        )
+    else:
+        rep.metrics.append(
+            Metric(
+                "peak_true_person_force",
+                "Peak true contact force on the person",
+                "N",
+                None,
+                "",
+                25.0,
+                "no sim/contacts in the recording",
+            )
+        )
+    return rep
