@@ -9,9 +9,11 @@ import sys
 import threading
 from pathlib import Path
 
+import numpy as np
+
 from common.cli import install_stop_handlers, setup_logging
 from common.config import DEFAULT_CONFIG, load_config
-from common.errors import FeedingError
+from common.errors import ConfigError, FeedingError
 
 logger = logging.getLogger(__name__)
 
@@ -44,6 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--joints", type=float, nargs=6, metavar="Q", help="arm joint positions, rad (default: home)")
     r.add_argument("--camera", action="append", choices=("overview", "side"), help="camera, repeatable (default: all)")
     r.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"))
+    r.add_argument("mcap", type=Path, nargs="?", help="a recording: draw the arm where it was (with --at or --strip)")
+    r.add_argument("--at", type=float, action="append", metavar="T", help="sim time in s of the recording, repeatable")
+    r.add_argument("--strip", type=int, metavar="N", help="N frames evenly over the recording, side by side")
 
     sub.add_parser("replay", help="republish a recording at recorded pace (see: feeding replay --help)", add_help=False)
     rp = sub.add_parser("report", help="dashboard.png, metrics.json and metrics.md from a recording")
@@ -58,12 +63,47 @@ def _render(args: argparse.Namespace) -> int:
     from services.sim.render import CAMERAS, render_views
 
     cams = tuple(args.camera) if args.camera else CAMERAS
-    paths = render_views(
-        load_config(args.config), args.output, joints=args.joints, cameras=cams, width=args.size[0], height=args.size[1]
-    )
+    cfg = load_config(args.config)
+    if args.mcap is None:
+        if args.at or args.strip:
+            raise ConfigError("--at and --strip need a recording: feeding render RUN.mcap --at T")
+        paths = render_views(
+            cfg, args.output, joints=args.joints, cameras=cams, width=args.size[0], height=args.size[1]
+        )
+    else:
+        from services.sim.render import render_frames
+
+        frames = recorded_frames(args.mcap, at=args.at or [], strip=args.strip or 0)
+        paths = render_frames(
+            cfg, args.output, frames, cameras=cams, width=args.size[0], height=args.size[1], strip=bool(args.strip)
+        )
     for path in paths:
         print(path)
     return 0
+
+
+def recorded_frames(mcap: Path, *, at: list[float], strip: int) -> list[tuple[str, np.ndarray]]:
+    """(label, joints) at the recorded joint states nearest to each time in ``at`` (sim s), or ``strip``
+    evenly spaced ones; ConfigError when the recording has no joint states."""
+    from services.report.load import load_recording
+    from services.report.metrics import joint_arrays
+
+    rec = load_recording(mcap)
+    t, q, _ = joint_arrays(rec.get("joint_states"))
+    if not len(t):
+        raise ConfigError(f"{mcap} holds no robot/joint_states to draw: " + "; ".join(rec.notes))
+    times = list(at)
+    if strip:
+        times += list(np.linspace(t[0], t[-1], strip))
+    if not times:
+        raise ConfigError("give --at T (sim seconds) or --strip N with a recording")
+    frames = []
+    for want in sorted(times):
+        i = int(np.argmin(np.abs(t - want)))
+        if abs(t[i] - want) > 0.5:
+            raise ConfigError(f"--at {want:g}: the recording's joint states span {t[0]:.2f}–{t[-1]:.2f} s of sim time")
+        frames.append((f"t{t[i]:08.3f}", q[i]))
+    return frames
 
 
 def _report(args: argparse.Namespace) -> int:

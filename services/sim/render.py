@@ -46,22 +46,51 @@ def render_views(
     show_safety_sphere: bool = True,
 ) -> list[Path]:
     """Render the scene with the arm at ``joints`` (default: initial) from each camera."""
+    q = np.asarray(cfg.sim.initial_positions if joints is None else joints, dtype=np.float64)
+    return render_frames(
+        cfg, out_dir, [("", q)], cameras=cameras, width=width, height=height, show_safety_sphere=show_safety_sphere
+    )
+
+
+def render_frames(
+    cfg: FeedingConfig,
+    out_dir: Path,
+    frames: list[tuple[str, npt.NDArray[np.float64]]],
+    *,
+    cameras: tuple[str, ...] = CAMERAS,
+    width: int = 960,
+    height: int = 720,
+    strip: bool = False,
+    show_safety_sphere: bool = True,
+) -> list[Path]:
+    """Render (label, joints) frames from each camera: one PNG per frame and camera, or with
+    ``strip`` one PNG per camera with the frames side by side (label in the file name)."""
     spec = build_spec(cfg)
     spec.visual.global_.offwidth = max(width, 640)
     spec.visual.global_.offheight = max(height, 480)
     model = spec.compile()
     idx = index_scene(model)
     data = mujoco.MjData(model)
-    data.qpos[idx.arm_qpos] = cfg.sim.initial_positions if joints is None else np.asarray(joints, dtype=float)
-    mujoco.mj_forward(model, data)
     opt = mujoco.MjvOption()
     opt.geomgroup[4] = 1 if show_safety_sphere else 0
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     with mujoco.Renderer(model, height, width) as renderer:
         for cam in cameras:
-            renderer.update_scene(data, camera=cam, scene_option=opt)
-            path = out_dir / f"scene_{cam}.png"
-            write_png(path, renderer.render())
-            paths.append(path)
+            images = []
+            for label, q in frames:
+                data.qpos[idx.arm_qpos] = q
+                mujoco.mj_forward(model, data)
+                renderer.update_scene(data, camera=cam, scene_option=opt)
+                img = renderer.render()
+                if strip:
+                    images.append(img)
+                    continue
+                path = out_dir / (f"scene_{cam}_{label}.png" if label else f"scene_{cam}.png")
+                write_png(path, img)
+                paths.append(path)
+            if strip and images:
+                path = out_dir / f"scene_{cam}_strip.png"
+                write_png(path, np.concatenate(images, axis=1))
+                paths.append(path)
     return paths
