@@ -13,7 +13,7 @@ from common.errors import ConfigError
 
 _NS_RE = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
 
-SERVICES: tuple[str, ...] = ("sim", "ik", "planner", "safety", "recorder", "replay", "launcher")
+SERVICES: tuple[str, ...] = ("sim", "ik", "planner", "safety", "recorder", "replay", "launcher", "viz")
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +49,11 @@ class Keys:
     @property
     def sim_status(self) -> str:
         return self.join("sim/status")
+
+    @property
+    def head(self) -> str:
+        """The person's head pose, published by the sim (issue #5)."""
+        return self.join("sim/head")
 
     # ik
     @property

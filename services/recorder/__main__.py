@@ -16,6 +16,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from common.cli import run_service, service_parser
+from common.config import load_config
 from common.keys import Keys
 from common.session import open_session, options_from_args
 from services.recorder.core import RecordingError
@@ -48,6 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         metavar="DIR",
         help=f"write DIR/<UTC timestamp>/run.mcap (default: {DEFAULT_DIR})",
+    )
+    parser.add_argument(
+        "--no-3d",
+        action="store_true",
+        help="do not write the Foxglove 3D channels (/tf, /scene, /joint_states) derived from joint states",
     )
     parser.add_argument(
         "--recover",
@@ -87,7 +93,12 @@ def _record(args: argparse.Namespace, stop: threading.Event) -> None:
     try:
         node = RecorderNode(session, keys)
         try:
-            out = RecordingFile(path, metadata=metadata)
+            derive = None
+            if not args.no_3d:
+                from services.viz.scene3d import TypedRecording
+
+                derive = TypedRecording(load_config(args.config), keys)
+            out = RecordingFile(path, metadata=metadata, derive=derive)
         except RecordingError as exc:
             node.report(keys.everything, str(exc), 0)
             raise

@@ -25,7 +25,7 @@ import json
 import logging
 import struct
 from collections import Counter
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field
 from typing import IO, BinaryIO, cast
@@ -110,6 +110,22 @@ def _chunk_closer(writer: Writer) -> Callable[[], None]:
     return close  # type: ignore[no-any-return]
 
 
+@dataclass(frozen=True, slots=True)
+class Derived:
+    """An extra message written beside a recorded one (e.g. Foxglove's typed 3D channels)."""
+
+    topic: str
+    schema_name: str
+    schema_encoding: str  # e.g. "protobuf"
+    schema_data: bytes
+    message_encoding: str  # e.g. "protobuf"
+    data: bytes
+
+
+Derive = Callable[[str, Message], Iterable[Derived]]
+"""Given a recorded key and its decoded message, the extra messages to write with the same times."""
+
+
 class ChannelRegistry:
     """Schemas and channels of one MCAP writer, registered once each and found again by content."""
 
@@ -180,8 +196,10 @@ class McapRecorder:
         chunk_size: int = CHUNK_SIZE,
         max_chunk_age_ns: int = MAX_CHUNK_AGE_NS,
         metadata: Mapping[str, str] | None = None,
+        derive: Derive | None = None,
     ) -> None:
         self.name = name
+        self._derive = derive
         self._out = _WriteThrough(stream)
         self._max_age = max_chunk_age_ns
         self._open_since: int | None = None  # log_time of the first message of the open chunk
@@ -225,6 +243,12 @@ class McapRecorder:
             if msg is not None:
                 body = json.dumps(msg.to_dict(), separators=(",", ":"), allow_nan=False).encode()
                 self._add(self.channels.json(key, type(msg)), receive_ns, publish_ns, body, seq)
+        if msg is not None and self._derive is not None:
+            for d in self._derive(key, msg):
+                with self._io("cannot write a derived message", key=d.topic):
+                    sid = self.channels.schema(d.schema_name, d.schema_encoding, d.schema_data)
+                    cid = self.channels.channel(d.topic, d.message_encoding, sid, {})
+                    self._add(cid, receive_ns, publish_ns, d.data, None)
         return msg
 
     def poll(self, now_ns: int) -> bool:

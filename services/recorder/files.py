@@ -26,6 +26,7 @@ from services.recorder.core import (
     CHUNK_SIZE,
     METADATA_NAME,
     CutReader,
+    Derive,
     ImportResult,
     McapRecorder,
     RecordingError,
@@ -211,7 +212,14 @@ class RecordingFile:
     of the new recording, which then goes on at the same path.
     """
 
-    def __init__(self, path: Path, *, metadata: Mapping[str, str], chunk_size: int = CHUNK_SIZE) -> None:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        metadata: Mapping[str, str],
+        chunk_size: int = CHUNK_SIZE,
+        derive: Derive | None = None,
+    ) -> None:
         self.path = path
         self.backup: Path | None = None
         self.resumed: ImportResult | None = None
@@ -235,7 +243,7 @@ class RecordingFile:
                 f"cannot create the recording: {exc}; check the path and permissions", path=name
             ) from exc
         try:
-            self.recorder = McapRecorder(self._file, name=name, chunk_size=chunk_size, metadata=metadata)
+            self.recorder = McapRecorder(self._file, name=name, chunk_size=chunk_size, metadata=metadata, derive=derive)
             if self.backup is not None:
                 with open(self.backup, "rb") as src:
                     self.resumed = self.recorder.import_recording(src)

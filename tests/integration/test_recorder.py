@@ -77,7 +77,7 @@ def zenoh_args(bus: Bus) -> list[str]:
 
 
 def start_recorder(bus: Bus, output: Path, log_dir: Path, name: str) -> ServiceProcess:
-    args = ["--namespace", NS, "--output", str(output), *zenoh_args(bus)]
+    args = ["--namespace", NS, "--output", str(output), "--no-3d", *zenoh_args(bus)]  # raw + JSON only
     return ServiceProcess("services.recorder", args, log_dir, name=name)
 
 

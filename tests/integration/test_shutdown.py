@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -32,7 +33,12 @@ def test_every_console_script_has_help(script: str) -> None:
     assert out.stdout.startswith(f"usage: {script}")
 
 
-@pytest.mark.parametrize("service", ["sim", "ik", "recorder"])
+def _accepts(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+@pytest.mark.parametrize("service", ["sim", "ik", "recorder", "viz"])
 def test_sigint_ends_service_within_a_second(service: str, tmp_path: Path) -> None:
     """Started and serving, each service exits 0 within 1 s of SIGINT (its Zenoh session closed)."""
     hub = f"tcp/127.0.0.1:{free_port()}"
@@ -52,6 +58,9 @@ def test_sigint_ends_service_within_a_second(service: str, tmp_path: Path) -> No
             args = ["--connect", hub]
             if service == "recorder":
                 args += ["--output", str(tmp_path / "r.mcap")]
+            ws_port = free_port()
+            if service == "viz":
+                args += ["--ws-port", str(ws_port)]
             proc = ServiceProcess(f"services.{service}", args, tmp_path, name=service)
             if service == "ik":
                 wait_alive(
@@ -60,6 +69,8 @@ def test_sigint_ends_service_within_a_second(service: str, tmp_path: Path) -> No
                     30,
                     "the IK queryable",
                 )
+            elif service == "viz":
+                wait_alive(proc, lambda: _accepts(ws_port), 30, "the WebSocket server")
             else:
                 wait_alive(proc, lambda: (tmp_path / "r.mcap").exists(), 30, "the recording file")
                 pub = listener.declare_publisher(Keys().sim_status)

@@ -30,7 +30,8 @@ def test_trajectory_executed_and_everything_recorded(
     sim: ServiceProcess, bus: zenoh.Session, hub: str, logdir: Path, tmp_path: Path
 ) -> None:
     """The MCAP holds every joint state between its first and last (no gap), byte for byte what the
-    bus carried, the trajectory the test sent, and the sim's status through the motion."""
+    bus carried, the trajectory the test sent, the sim's status through the motion, and Foxglove's
+    typed 3D channels (/tf at 50 Hz, /joint_states, /scene) derived from the joint states."""
     js = Collector(bus, KEYS.joint_states)
     status = Collector(bus, KEYS.sim_status)
     wait_alive(sim, lambda: js.count() > 0, 30, "joint states")
@@ -77,6 +78,14 @@ def test_trajectory_executed_and_everything_recorded(
     assert [m.data for m in messages if m.topic == KEYS.trajectory] == [payload]
     states = {decode_any(m.data).state for m in messages if m.topic == KEYS.sim_status}  # type: ignore[attr-defined]
     assert {"executing", "idle"} <= states
+    typed = {m.topic: (m.message_encoding, m.schema_name) for m in messages if m.topic.startswith("/")}
+    assert typed == {
+        "/tf": ("protobuf", "foxglove.FrameTransforms"),
+        "/joint_states": ("protobuf", "foxglove.JointStates"),
+        "/scene": ("protobuf", "foxglove.SceneUpdate"),
+    }
+    n_tf = sum(1 for m in messages if m.topic == "/tf")
+    assert n_tf == pytest.approx(len(raw_js) / 5, abs=2)  # 50 Hz of the 250 Hz joint states
     for key in (KEYS.joint_states, KEYS.contacts, KEYS.sim_status, KEYS.trajectory):
         raw = sum(1 for m in messages if m.topic == key)
         assert raw > 0 and raw == sum(1 for m in messages if m.topic == key + "/json"), key
