@@ -1,4 +1,4 @@
-# One image for every service of the feeding stack (issue #7 adds compose, pinning and the router).
+# One image for every service of the feeding stack; docker/compose.yaml runs them with a Zenoh router.
 # Build from the repository root:  docker build -f docker/Dockerfile -t feeding-stack .
 FROM python:3.11-slim
 
@@ -13,12 +13,13 @@ RUN apt-get update \
 
 RUN useradd --create-home --uid 1000 feeding
 WORKDIR /opt/feeding
+COPY docker/constraints.txt ./docker/constraints.txt
 COPY pyproject.toml README.md ./
 COPY common ./common
 COPY services ./services
 COPY config ./config
-# Editable install keeps config/ beside the code, where common.config finds it.
-RUN pip install -e . && mkdir -p /opt/feeding/runs && chown feeding /opt/feeding/runs
+# Pinned by docker/constraints.txt. Editable, so config/ stays beside the code where common.config finds it.
+RUN pip install -c docker/constraints.txt -e . && mkdir -p /opt/feeding/runs && chown feeding /opt/feeding/runs
 
 USER feeding
 # Each service is started by its console script, e.g.:  docker run feeding-stack feeding-sim --help

@@ -14,6 +14,7 @@ import numpy as np
 from common.cli import install_stop_handlers, setup_logging
 from common.config import DEFAULT_CONFIG, load_config
 from common.errors import ConfigError, FeedingError
+from common.session import add_session_args
 
 logger = logging.getLogger(__name__)
 
@@ -51,6 +52,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--strip", type=int, metavar="N", help="N frames evenly over the recording, side by side")
 
     sub.add_parser("replay", help="republish a recording at recorded pace (see: feeding replay --help)", add_help=False)
+    h = sub.add_parser("health", help="exit 0 if a service answers on its key (for container health checks)")
+    g = h.add_mutually_exclusive_group(required=True)
+    g.add_argument("--key", help="a key the service publishes (e.g. sim/status): wait for one sample")
+    g.add_argument("--query", help="a queryable the service serves (e.g. ik/fk): any reply counts")
+    h.add_argument("--timeout", type=float, default=3.0, help="seconds to wait (default: 3)")
+    add_session_args(h)
+
     rp = sub.add_parser("report", help="dashboard.png, metrics.json and metrics.md from a recording")
     rp.add_argument("mcap", type=Path, help="the recording (finished or cut by a kill)")
     rp.add_argument("--output", type=Path, help="output directory (default: next to the recording)")
@@ -106,6 +114,32 @@ def recorded_frames(mcap: Path, *, at: list[float], strip: int) -> list[tuple[st
     return frames
 
 
+def _health(args: argparse.Namespace) -> int:
+    """0 when the key delivers a sample (or the queryable a reply) within --timeout, else 1."""
+    import time
+
+    from common.keys import Keys
+    from common.session import open_session, options_from_args
+
+    keys = Keys(args.namespace)
+    session = open_session(options_from_args(args))
+    try:
+        if args.query:
+            replies = list(session.get(keys.join(args.query), payload=b"health", timeout=args.timeout))
+            ok = bool(replies)
+        else:
+            got = threading.Event()
+            sub = session.declare_subscriber(keys.join(args.key), lambda _s: got.set())
+            deadline = time.monotonic() + args.timeout
+            ok = got.wait(max(0.0, deadline - time.monotonic()))
+            sub.undeclare()
+    finally:
+        session.close()
+    what = args.query or args.key
+    print(f"{what}: {'ok' if ok else f'nothing within {args.timeout:g} s'}")
+    return 0 if ok else 1
+
+
 def _report(args: argparse.Namespace) -> int:
     from services.report import metrics_markdown, write_report
 
@@ -127,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
             return _render(args)
         if args.command == "report":
             return _report(args)
+        if args.command == "health":
+            return _health(args)
         if args.command == "demo":
             from services.launcher.demo import run_demo
 

@@ -1,0 +1,86 @@
+# The feeding stack on one Docker network: a Zenoh router and every service as a client of it.
+#   docker build -f docker/Dockerfile -t feeding-stack .
+#   docker compose -f docker/compose.yaml up
+name: feeding
+
+x-service: &service
+  image: feeding-stack:latest
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+  depends_on:
+    zenoh:
+      condition: service_started
+  environment:
+    MUJOCO_GL: egl
+  init: true
+  stop_signal: SIGINT
+  stop_grace_period: 10s
+
+services:
+  zenoh:
+    image: eclipse/zenoh:1.10.2 # the router, pinned to the eclipse-zenoh Python package's version
+    command: ["--config", "/etc/zenoh/router.json5"]
+    volumes:
+      - ./zenoh-router.json5:/etc/zenoh/router.json5:ro
+    ports:
+      - "7447:7447"
+    restart: unless-stopped
+
+  sim:
+    <<: *service
+    command: ["feeding-sim", "--mode", "client", "--connect", "tcp/zenoh:7447", "--speed", "1"]
+    restart: unless-stopped # the sim holds the arm on its own while the safety monitor is gone
+    healthcheck:
+      test: ["CMD", "feeding", "health", "--mode", "client", "--connect", "tcp/zenoh:7447", "--key", "sim/status"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 20s
+
+  ik:
+    <<: *service
+    command: ["feeding-ik", "--mode", "client", "--connect", "tcp/zenoh:7447"]
+    restart: on-failure
+    healthcheck:
+      test: ["CMD", "feeding", "health", "--mode", "client", "--connect", "tcp/zenoh:7447", "--query", "ik/fk"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 20s
+
+  safety:
+    <<: *service
+    command: ["feeding-safety", "--mode", "client", "--connect", "tcp/zenoh:7447"]
+    restart: always # the monitor must always come back; the sim refuses motion until it is reset
+    healthcheck:
+      test: ["CMD", "feeding", "health", "--mode", "client", "--connect", "tcp/zenoh:7447", "--key", "safety/status"]
+      interval: 5s
+      timeout: 3s
+      retries: 2
+      start_period: 20s
+
+  planner:
+    <<: *service
+    command: ["feeding-planner", "--mode", "client", "--connect", "tcp/zenoh:7447"]
+    depends_on:
+      zenoh:
+        condition: service_started
+      sim:
+        condition: service_healthy
+      ik:
+        condition: service_healthy
+    restart: on-failure
+    healthcheck:
+      test: ["CMD", "feeding", "health", "--mode", "client", "--connect", "tcp/zenoh:7447", "--key", "planner/status"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 20s
+
+  recorder:
+    <<: *service
+    command: ["feeding-recorder", "--mode", "client", "--connect", "tcp/zenoh:7447", "--output-dir", "/opt/feeding/runs"]
+    volumes:
+      - ../runs:/opt/feeding/runs
+    restart: unless-stopped
