@@ -49,13 +49,15 @@ def wait_for(predicate: Callable[[], Any], timeout: float, what: str, interval: 
 class ServiceProcess:
     """A service started from its console-script module, in its own process group."""
 
-    def __init__(self, module: str, args: list[str], log_dir: Path, name: str | None = None) -> None:
+    def __init__(
+        self, module: str, args: list[str], log_dir: Path, name: str | None = None, prefix: list[str] | None = None
+    ) -> None:
         self.name = name or module.rsplit(".", 1)[-1]
         self.log_path = log_dir / f"{self.name}.log"
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
         env = dict(os.environ, PYTHONUNBUFFERED="1", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", module, *args],
+            [*(prefix or []), sys.executable, "-m", module, *args],  # prefix: e.g. ip netns exec NS
             cwd=REPO,
             stdout=self._log,
             stderr=subprocess.STDOUT,

@@ -59,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--timeout", type=float, default=3.0, help="seconds to wait (default: 3)")
     add_session_args(h)
 
+    ro = sub.add_parser("router", help="a Zenoh router in Python (for --router demos and multi-host tests)")
+    add_session_args(ro, default_listen=("tcp/127.0.0.1:7447",), default_connect=())
+    ro.set_defaults(mode="router")
+    ro.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+
     rp = sub.add_parser("report", help="dashboard.png, metrics.json and metrics.md from a recording")
     rp.add_argument("mcap", type=Path, help="the recording (finished or cut by a kill)")
     rp.add_argument("--output", type=Path, help="output directory (default: next to the recording)")
@@ -114,6 +119,24 @@ def recorded_frames(mcap: Path, *, at: list[float], strip: int) -> list[tuple[st
     return frames
 
 
+def _router(args: argparse.Namespace) -> int:
+    """Run a router-mode Zenoh session until SIGINT/SIGTERM."""
+    from common.cli import run_service
+    from common.session import open_session, options_from_args
+
+    def body(a: argparse.Namespace, stop: threading.Event) -> None:
+        opts = options_from_args(a)
+        session = open_session(opts)
+        try:
+            logger.info("zenoh router listening on %s", ", ".join(opts.listen))
+            stop.wait()
+        finally:
+            session.close()
+
+    args.mode = "router"
+    return run_service("router", args, body)
+
+
 def _health(args: argparse.Namespace) -> int:
     """0 when the key delivers a sample (or the queryable a reply) within --timeout, else 1."""
     import time
@@ -163,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
             return _report(args)
         if args.command == "health":
             return _health(args)
+        if args.command == "router":
+            return _router(args)
         if args.command == "demo":
             from services.launcher.demo import run_demo
 
