@@ -118,6 +118,20 @@ class Tool:
 
 
 @dataclass(frozen=True, slots=True)
+class Imperfections:
+    """Realistic differences between the sim and the safety service's model (issue #5); off by default."""
+
+    enabled: bool = False  # apply them (CLI: feeding-sim --imperfect)
+    effort_noise: float = 0.0  # N·m, std of white noise on the published joint efforts
+    encoder_noise: float = 0.0  # rad, std of white noise on the published joint positions
+    velocity_noise: float = 0.0  # rad/s, std of white noise on the published joint velocities
+    friction: float = 0.0  # N·m, Coulomb friction (MuJoCo frictionloss) of every arm joint
+    damping: float = 0.0  # N·m·s/rad, viscous friction of every arm joint
+    payload_factor: float = 1.0  # the sim's spoon mass and inertia = this x the config's (the model keeps 1)
+    seed: int = 0  # noise generator seed
+
+
+@dataclass(frozen=True, slots=True)
 class Sim:
     timestep: float  # s, physics step
     publish_rate_hz: float  # Hz, joint_states and contacts
@@ -128,6 +142,9 @@ class Sim:
     start_tolerance: float  # rad, a first point at t=0 must be this close to the current state
     sample_checks_per_segment: int  # interpolated samples per segment checked against the limits
     feedforward: bool  # inverse-dynamics and velocity feed-forward on the servo
+    safety_timeout_s: float = 0.2  # s of wall time without safety/status heartbeats before the sim holds
+    require_safety: bool = False  # the safety gate is armed from the start (CLI: --require-safety)
+    imperfections: Imperfections = Imperfections()
 
 
 @dataclass(frozen=True, slots=True)
@@ -201,6 +218,11 @@ def _check(cfg: FeedingConfig) -> None:
         raise ConfigError(f"sim.publish_rate_hz must be in (0, {1.0 / s.timestep:g}] (one per physics step at most)")
     if any(v <= 0 for v in s.velocity_limits):
         raise ConfigError("sim.velocity_limits must be positive")
+    if s.safety_timeout_s <= 0 or s.imperfections.payload_factor <= 0:
+        raise ConfigError("sim.safety_timeout_s and sim.imperfections.payload_factor must be positive")
+    imp = s.imperfections
+    if min(imp.effort_noise, imp.encoder_noise, imp.velocity_noise, imp.friction, imp.damping) < 0:
+        raise ConfigError("sim.imperfections: noise, friction and damping must be >= 0")
     if s.start_tolerance <= 0 or s.sample_checks_per_segment < 1:
         raise ConfigError("sim.start_tolerance must be > 0 and sim.sample_checks_per_segment >= 1")
     for name in ("head_radius", "safety_radius", "head_mass", "arm_radius"):

@@ -55,6 +55,11 @@ class Keys:
         """The person's head pose, published by the sim (issue #5)."""
         return self.join("sim/head")
 
+    @property
+    def scene_command(self) -> str:
+        """Scene commands to the sim: head motion, obstacle hand (issue #5 scenarios)."""
+        return self.join("sim/scene")
+
     # ik
     @property
     def ik_query(self) -> str:
@@ -81,6 +86,17 @@ class Keys:
     @property
     def safety_reset(self) -> str:
         return self.join("safety/reset")
+
+    def safety_alive(self, instance: str) -> str:
+        """Liveliness token of one safety service instance (gone ~ms after it dies; a hang needs the heartbeat)."""
+        if not instance or not _NS_RE.match(instance) or "/" in instance:
+            raise ConfigError(f"safety instance id {instance!r} must be letters, digits, '_' or '-'")
+        return self.join(f"safety/alive/{instance}")
+
+    @property
+    def safety_alive_any(self) -> str:
+        """Every safety instance's liveliness token (what the sim watches)."""
+        return self.join("safety/alive/*")
 
     # errors and wildcards
     def errors(self, service: str) -> str:

@@ -724,6 +724,116 @@ class SafetyStatus(Message):
     reason: str = f_str("why tripped or faulted ('' when ok)", max_len=1024)
 
 
+# --------------------------------------------------------------------------- ---- safety
+# The safety service's reset reply and the sim's head pose (issue #5, docs/safety.md).
+
+
+@message
+class SafetyResetReply(Message):
+    """The answer on safety/reset: whether the latch was cleared, and why (not)."""
+
+    TYPE: ClassVar[str] = "SafetyResetReply"
+
+    ok: bool = f_bool("the monitor is ok after the request")
+    state: str = f_str("state after the request", choices=SAFETY_STATES)
+    reason: str = f_str("what was reset, or why it was refused", max_len=1024)
+
+
+@message
+class HeadPose(Message):
+    """Where the person's head is: centre of the head sphere, from the sim."""
+
+    TYPE: ClassVar[str] = "HeadPose"
+
+    stamp_ns: int = f_int("sim time", unit="ns")
+    center: tuple[float, ...] = f_floats("head sphere centre in the robot base frame", unit="m", length=3)
+    offset: tuple[float, ...] = f_floats("displacement of the head from its rest position", unit="m", length=3)
+
+
+@message
+class SceneCommand(Message):
+    """A command on sim/scene: move the person's head, place or park the obstacle hand (test scenarios)."""
+
+    TYPE: ClassVar[str] = "SceneCommand"
+
+    head_offset: tuple[float, ...] | None = f_floats(
+        "head displacement from rest to move to (absent: unchanged)", unit="m", length=3, optional=True
+    )
+    head_speed: float = f_float("speed of the head towards head_offset", unit="m/s", minimum=0.001, default=0.06)
+    hand_center: tuple[float, ...] | None = f_floats(
+        "place the obstacle hand's centre here (absent: unchanged)", unit="m", length=3, optional=True
+    )
+    park_hand: bool = f_bool("park the hand out of reach", default=False)
+
+
+# ---- end safety
+
+
+# --------------------------------------------------------------------------- ---- planner
+# The planner's state on planner/status and its control queryable planner/control
+# (services/planner, docs/planner.md).
+
+PLANNER_STATES: tuple[str, ...] = ("idle", "running", "paused", "returning", "done", "aborted")
+"""Sequencer states: returning = going home slowly after an abort."""
+
+PLANNER_COMMANDS: tuple[str, ...] = ("start", "pause", "resume", "abort", "status")
+"""Commands on planner/control (status only asks for the current state)."""
+
+PLANNER_MODES: tuple[str, ...] = ("", "ptp", "lin")
+"""Motion modes: ptp (joint space, paper §2.4.1), lin (Cartesian line, §2.4.2); '' when none."""
+
+
+@message
+class PlannerStatus(Message):
+    """The planner's sequencer state, published at its status rate and on every change."""
+
+    TYPE: ClassVar[str] = "PlannerStatus"
+
+    stamp_ns: int = f_int("sim time of the latest joint state the planner saw (0 before any)", unit="ns")
+    state: str = f_str("sequencer state", choices=PLANNER_STATES)
+    strategy: str = f_str("planning strategy: hybrid, joint or cartesian (paper §3.4)", max_len=16)
+    cycle: int = f_int("feeding cycle under way, from 1 (0 before the first start)")
+    cycles: int = f_int("cycles asked for by the last start")
+    index: int = f_int("index of the waypoint under way in the task, from 0")
+    waypoint: str = f_str("waypoint under way (or last reached)", max_len=64)
+    phase: str = f_str("phase of that segment (paper Table 1)", choices=PHASES)
+    mode: str = f_str("motion mode of that segment", choices=PLANNER_MODES)
+    progress: float = f_float("fraction of the segment's duration elapsed (sim time)", minimum=0.0, maximum=1.0)
+    reached: int = f_int("waypoints reached in this cycle")
+    reached_position_error: float = f_float(
+        "actual tool position's distance to the last waypoint reached, when reached (0 before any)",
+        unit="m",
+        minimum=0.0,
+    )
+    reached_orientation_error: float = f_float(
+        "actual tool orientation's angle to the last waypoint reached, when reached (0 before any)",
+        unit="rad",
+        minimum=0.0,
+    )
+    reason: str = f_str("why it stopped or aborted ('' if none); 'safety: ...' after a trip", max_len=1024)
+
+
+@message
+class PlannerCommand(Message):
+    """A request on planner/control."""
+
+    TYPE: ClassVar[str] = "PlannerCommand"
+
+    command: str = f_str("what to do", choices=PLANNER_COMMANDS)
+    cycles: int = f_int("for start: feeding cycles to run (0: the planner's --cycles)", default=0)
+
+
+@message
+class PlannerReply(Message):
+    """The answer on planner/control: accepted or not, the resulting state, and why."""
+
+    TYPE: ClassVar[str] = "PlannerReply"
+
+    ok: bool = f_bool("the command was accepted")
+    state: str = f_str("sequencer state after the command", choices=PLANNER_STATES)
+    message: str = f_str("what happened, or why the command was refused", max_len=1024)
+
+
 # --------------------------------------------------------------------------- docs
 
 

@@ -37,8 +37,13 @@ NECK_JOINTS = ("neck_x", "neck_y", "neck_z")
 PERSON_GROUPS: dict[str, tuple[str, ...]] = {
     "head": ("head",),
     "torso": ("torso",),
-    "arms": ("arm_left", "arm_right"),
+    "arms": ("arm_left", "arm_right", "hand"),
 }
+HAND_BODY = "hand"
+HAND_PARKED: tuple[float, float, float] = (2.0, 2.0, -0.5)
+"""Where the obstacle hand waits when no scenario places it (m, out of the robot's reach)."""
+HAND_RADIUS = 0.045  # m, the hand/forearm obstacle's capsule radius
+HAND_HALF_LENGTH = 0.09  # m
 TABLE_BODIES = ("table", "plate")
 
 # Rotation of the tool frame in the flange frame (columns: tool x, y, z in
@@ -298,6 +303,19 @@ def _add_person(spec: mujoco.MjSpec, cfg: FeedingConfig) -> None:
     halo.contype = halo.conaffinity = 0
     halo.mass = 0.0
 
+    # An obstacle hand (issue #5 scenario b): a mocap capsule, parked out of reach
+    # until SimWorld.set_hand places it (its axis along world y). Counted as "arms".
+    hand = world.add_body(name=HAND_BODY, pos=list(HAND_PARKED), mocap=True)
+    _scene_geom(
+        hand,
+        name="hand",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[HAND_RADIUS, HAND_HALF_LENGTH, 0],
+        quat=[0.7071068, 0.7071068, 0, 0],
+        rgba=skin,
+        solref=[0.02, 1.0],  # soft tissue over bone: softer than MuJoCo's default contact
+    )
+
 
 @dataclass(frozen=True, slots=True)
 class SceneIndex:
@@ -310,6 +328,7 @@ class SceneIndex:
     tool_site: int
     flange_site: int
     head_body: int
+    hand_mocap: int  # mocap index of the obstacle hand
     robot_bodies: frozenset[int]
     body_group: dict[int, str]  # scene body id -> contact group (head, torso, arms, table, other)
 
@@ -363,6 +382,7 @@ def index_scene(model: mujoco.MjModel) -> SceneIndex:
         tool_site=model.site(TOOL_SITE).id,
         flange_site=model.site(FLANGE_SITE).id,
         head_body=model.body(HEAD_BODY).id,
+        hand_mocap=int(model.body_mocapid[model.body(HAND_BODY).id]),
         robot_bodies=frozenset(robot_bodies),
         body_group=group,
     )

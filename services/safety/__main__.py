@@ -1,27 +1,57 @@
-"""feeding-safety: the safety monitor (issue #5; not implemented yet)."""
+"""feeding-safety: the safety monitor (issue #5): contact estimators, latched holds, heartbeat."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import threading
 
 from common.cli import run_service, service_parser
-from common.errors import ServiceError
+from common.config import load_config
+from common.keys import Keys
+from common.session import open_session, options_from_args
+from services.safety.config import ESTIMATORS, REACTIONS, check_safety_config, load_safety_config
 
 logger = logging.getLogger(__name__)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return service_parser(
+    p = service_parser(
         "feeding-safety",
-        "Safety monitor: the paper's impedance monitor and contact estimators, fail-safe holds. "
-        "Not implemented yet: tracked as issue #5.",
+        "Safety monitor: subscribes robot/joint_states, robot/trajectory, sim/status and sim/head; publishes "
+        "safety/status (heartbeat) and hold trajectories; answers safety/reset.",
     )
+    p.add_argument(
+        "--estimators",
+        help=f"comma-separated estimators, trip if any trips ({', '.join(ESTIMATORS)}; default: config)",
+    )
+    p.add_argument("--reaction", choices=REACTIONS, help="reaction near the face (default: config)")
+    p.add_argument("--paper", action="store_true", help="the paper's monitor only (same as --estimators paper)")
+    return p
 
 
 def _body(args: argparse.Namespace, stop: threading.Event) -> None:
-    raise ServiceError("feeding-safety is not implemented yet (issue #5)")
+    from services.safety.node import SafetyNode
+
+    cfg = load_config(args.config)
+    scfg = load_safety_config(args.config)
+    if args.paper:
+        scfg = dataclasses.replace(scfg, estimators=("paper",))
+    if args.estimators:
+        scfg = dataclasses.replace(scfg, estimators=tuple(e.strip() for e in args.estimators.split(",") if e.strip()))
+    if args.reaction:
+        scfg = dataclasses.replace(scfg, reaction=args.reaction)
+    check_safety_config(scfg)
+    session = open_session(options_from_args(args))
+    try:
+        node = SafetyNode(cfg, scfg, session, Keys(args.namespace))
+        try:
+            node.run(stop)
+        finally:
+            node.close()
+    finally:
+        session.close()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import threading
 
@@ -37,6 +38,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--speed", type=parse_speed, default=1.0, help="real-time factor, or 'max' (default: 1)")
     p.add_argument("--viewer", action="store_true", help="open MuJoCo's passive viewer (needs a display)")
+    p.add_argument(
+        "--require-safety",
+        action="store_true",
+        help="refuse motion until feeding-safety's heartbeat is ok (default: the gate arms at the first heartbeat)",
+    )
+    p.add_argument(
+        "--imperfect",
+        action="store_true",
+        help="turn on [sim.imperfections]: sensor noise, joint friction, a 10 %% payload mismatch",
+    )
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds (default: run)")
     return p
 
@@ -45,10 +56,20 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     from services.sim.node import SimNode, SimOptions
 
     cfg = load_config(args.config)
+    if args.imperfect:
+        imp = dataclasses.replace(cfg.sim.imperfections, enabled=True)
+        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, imperfections=imp))
     keys = Keys(args.namespace)
     session = open_session(options_from_args(args))
     try:
-        node = SimNode(cfg, session, keys, SimOptions(speed=args.speed, viewer=args.viewer, duration=args.duration))
+        node = SimNode(
+            cfg,
+            session,
+            keys,
+            SimOptions(
+                speed=args.speed, viewer=args.viewer, duration=args.duration, require_safety=args.require_safety
+            ),
+        )
         try:
             node.run(stop)
         finally:

@@ -23,11 +23,15 @@ from common.messages import (
     JOINT_NAMES,
     Contacts,
     ErrorReport,
+    HeadPose,
     JointState,
     JointTrajectory,
+    SafetyStatus,
+    SceneCommand,
     SimStatus,
 )
-from services.sim.core import ExecState, Executor
+from services.sim import watchdog
+from services.sim.core import ExecState, Executor, is_hold
 from services.sim.physics import SimWorld
 from services.sim.trajectory import Limits
 
@@ -39,6 +43,7 @@ class SimOptions:
     speed: float  # requested real-time factor; 0 = as fast as possible
     viewer: bool = False
     duration: float = 0.0  # s of sim time to run; 0 = until stopped
+    require_safety: bool = False  # arm the safety gate from the start (else: at the first heartbeat)
 
 
 class SimNode:
@@ -64,17 +69,108 @@ class SimNode:
         self.seq = 0
         self.rtf = 0.0
         self._last_status: tuple[str, str] = ("", "")
+        # Safety gate (services.sim.watchdog): heartbeats arrive on a Zenoh thread,
+        # the loop thread owns the gate; wall time from time.monotonic.
+        required = opts.require_safety or cfg.sim.require_safety
+        self.gate = watchdog.GateState.WAITING if required else watchdog.GateState.DISARMED
+        self.heartbeats: queue.SimpleQueue[tuple[float, str, str]] = queue.SimpleQueue()
+        self.last_heartbeat: float | None = None
+        self.safety_reason = ""
 
         self.pub_js = session.declare_publisher(keys.joint_states, congestion_control=zenoh.CongestionControl.DROP)
         self.pub_contacts = session.declare_publisher(keys.contacts, congestion_control=zenoh.CongestionControl.DROP)
         self.pub_status = session.declare_publisher(keys.sim_status)
         self.pub_errors = session.declare_publisher(keys.errors("sim"), reliability=zenoh.Reliability.RELIABLE)
+        self.pub_head = session.declare_publisher(keys.head, congestion_control=zenoh.CongestionControl.DROP)
         self.sub_traj = session.declare_subscriber(keys.trajectory, self._on_trajectory)
+        self.sub_safety = session.declare_subscriber(keys.safety_status, self._on_safety_status)
+        self.sub_scene = session.declare_subscriber(keys.scene_command, self._on_scene)
+        self.alive_tokens: set[str] = set()  # touched only on the liveliness callback thread
+        self.sub_alive = session.liveliness().declare_subscriber(
+            keys.safety_alive_any, self._on_safety_alive, history=True
+        )
+        self.scene_inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self.head_offset = np.zeros(3)
+        self.head_target = np.zeros(3)
+        self.head_speed = 0.06
 
     # -- zenoh callbacks (other threads): enqueue only
 
     def _on_trajectory(self, sample: zenoh.Sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_scene(self, sample: zenoh.Sample) -> None:
+        self.scene_inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _handle_scene(self, dt: float) -> None:
+        """Apply scene commands; move the head towards its target at the commanded speed."""
+        while True:
+            try:
+                key, payload = self.scene_inbox.get_nowait()
+            except queue.Empty:
+                break
+            try:
+                cmd = SceneCommand.decode(payload)
+            except (DecodeError, ValidationError) as exc:
+                self._error(key, f"malformed scene command ignored: {exc}", len(payload))
+                continue
+            if cmd.head_offset is not None:
+                limit = self.cfg.scene.neck.range
+                self.head_target = np.clip(np.array(cmd.head_offset), -limit, limit)
+                self.head_speed = cmd.head_speed
+            if cmd.park_hand:
+                self.world.set_hand(None)
+            elif cmd.hand_center is not None:
+                self.world.set_hand(np.array(cmd.hand_center))
+            logger.info("scene command: %s", cmd)
+        delta = self.head_target - self.head_offset
+        dist = float(np.linalg.norm(delta))
+        if dist > 0:
+            step = min(dist, self.head_speed * dt)
+            self.head_offset = self.head_offset + delta * (step / dist)
+            self.world.set_head_offset(self.head_offset)
+
+    def _on_safety_alive(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.alive_tokens.add(key)
+        else:
+            self.alive_tokens.discard(key)
+            if not self.alive_tokens:  # the last safety instance is gone
+                self.heartbeats.put((time.monotonic(), "gone", "liveliness token lost"))
+
+    def _on_safety_status(self, sample: zenoh.Sample) -> None:
+        try:
+            st = SafetyStatus.decode(sample.payload.to_bytes())
+        except (DecodeError, ValidationError):
+            return  # not a heartbeat: the watchdog will notice the silence
+        self.heartbeats.put((time.monotonic(), st.state, st.reason))
+
+    def _handle_safety(self) -> None:
+        """Feed heartbeats and the wall-clock age to the gate; hold when it says so."""
+        while True:
+            try:
+                wall, state, reason = self.heartbeats.get_nowait()
+            except queue.Empty:
+                break
+            if state == "gone":
+                self._gate_event(watchdog.Gone())
+                continue
+            self.last_heartbeat, self.safety_reason = wall, reason
+            self._gate_event(watchdog.Heartbeat(state, reason))
+        age = None if self.last_heartbeat is None else time.monotonic() - self.last_heartbeat
+        self._gate_event(watchdog.Tick(age))
+
+    def _gate_event(self, event: watchdog.GateEvent) -> None:
+        before = self.gate
+        self.gate, commands = watchdog.step(self.gate, event, timeout_s=self.cfg.sim.safety_timeout_s)
+        if self.gate is not before:
+            logger.info("safety gate %s -> %s", before.value, self.gate.value)
+        for cmd in commands:
+            logger.warning("%s", cmd.reason)
+            self.executor.hold(self.world.time, self.world.q(), reason=cmd.reason)
+            self.executor.trajectory_id, self.executor.phase, self.executor.waypoint = "watchdog", "hold", ""
+            self._publish_status()
 
     # -- loop thread
 
@@ -92,6 +188,16 @@ class SimNode:
                 reason = f"malformed trajectory rejected: {exc}"
                 ex.reject(t, w.q(), reason)
                 self._error(key, reason, len(payload))
+                self._publish_status()
+                continue
+            if not is_hold(traj, w.q(), self.limits.start_tolerance) and not watchdog.accepts(
+                self.gate, source=traj.source
+            ):
+                reason = f"refused by the safety gate ({self.gate.value}): " + watchdog.refusal(
+                    self.gate, self.safety_reason
+                )
+                ex.reject(t, w.q(), reason, traj.id)
+                self._error(key, f"trajectory {traj.id!r} from {traj.source!r} rejected: {reason}", len(payload))
                 self._publish_status()
                 continue
             outcome = ex.command(traj, t, w.q(), w.qd())
@@ -119,14 +225,17 @@ class SimNode:
     def _publish_state(self) -> None:
         w = self.world
         stamp = w.stamp_ns
+        q, qd, tau = w.measured()
         js = JointState(
             stamp_ns=stamp,
             seq=self.seq,
             name=JOINT_NAMES,
-            position=tuple(w.q()),
-            velocity=tuple(w.qd()),
-            effort=tuple(w.effort()),
+            position=tuple(q),
+            velocity=tuple(qd),
+            effort=tuple(tau),
         )
+        center = w.head_center()
+        head = HeadPose(stamp_ns=stamp, center=tuple(center), offset=tuple(center - w.head_rest))
         c = w.contacts()
         contacts = Contacts(
             stamp_ns=stamp,
@@ -144,6 +253,7 @@ class SimNode:
         )
         self.pub_js.put(js.encode())
         self.pub_contacts.put(contacts.encode())
+        self.pub_head.put(head.encode())
         self.seq += 1
 
     def _publish_status(self) -> None:
@@ -179,6 +289,8 @@ class SimNode:
         self._publish_state()
         self._publish_status()
         while not stop.is_set():
+            self._handle_safety()
+            self._handle_scene(dt)
             self._handle_inbox()
             q, qd, qdd = ex.reference(w.time + dt)  # the state after this step is at t + dt
             w.step(q, qd, qdd)
@@ -218,3 +330,6 @@ class SimNode:
 
     def close(self) -> None:
         self.sub_traj.undeclare()
+        self.sub_safety.undeclare()
+        self.sub_scene.undeclare()
+        self.sub_alive.undeclare()

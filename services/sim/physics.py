@@ -56,12 +56,46 @@ class SimWorld:
         self.lower = np.array([m.jnt_range[m.dof_jntid[d], 0] for d in i.arm_dof]) + cfg.sim.position_margin
         self.upper = np.array([m.jnt_range[m.dof_jntid[d], 1] for d in i.arm_dof]) - cfg.sim.position_margin
         self.feedforward = cfg.sim.feedforward
+        self.imperfect = cfg.sim.imperfections
+        self.rng = np.random.default_rng(self.imperfect.seed)
+        if self.imperfect.enabled:
+            self._apply_imperfections()
+        self.head_rest = np.array(cfg.scene.head_center, dtype=np.float64)
         self.steps = 0
         self.timestep_ns = round(m.opt.timestep * 1e9)
         self._qacc = np.zeros(m.nv)
         self._mqacc = np.zeros(m.nv)
         self._force = np.zeros(6)
         self.reset(np.array(cfg.sim.initial_positions, dtype=np.float64))
+
+    def _apply_imperfections(self) -> None:
+        """Joint friction and a payload heavier than the model's (the servo's feed-forward knows it)."""
+        m, i, imp = self.model, self.idx, self.imperfect
+        m.dof_frictionloss[i.arm_dof] = imp.friction
+        m.dof_damping[i.arm_dof] = imp.damping
+        spoon = m.body("spoon").id
+        m.body_mass[spoon] *= imp.payload_factor
+        m.body_inertia[spoon] *= imp.payload_factor
+
+    def measured(self) -> tuple[Array, Array, Array]:
+        """What the joint sensors report: q rad, q̇ rad/s, effort N·m (with noise when imperfect)."""
+        q, qd, tau = self.q(), self.qd(), self.effort()
+        imp = self.imperfect
+        if imp.enabled:
+            q = q + self.rng.normal(0.0, imp.encoder_noise, 6) if imp.encoder_noise > 0 else q
+            qd = qd + self.rng.normal(0.0, imp.velocity_noise, 6) if imp.velocity_noise > 0 else qd
+            tau = tau + self.rng.normal(0.0, imp.effort_noise, 6) if imp.effort_noise > 0 else tau
+        return q, qd, tau
+
+    def head_center(self) -> Array:
+        """World position of the head sphere's centre, m (3,)."""
+        return self.data.xpos[self.idx.head_body].copy()
+
+    def set_hand(self, pos: Array | None) -> None:
+        """Place the obstacle hand's centre at ``pos`` (m, world), or park it out of reach (None)."""
+        from common.scene import HAND_PARKED
+
+        self.data.mocap_pos[self.idx.hand_mocap] = HAND_PARKED if pos is None else pos
 
     def reset(self, q: Array) -> None:
         mujoco.mj_resetData(self.model, self.data)

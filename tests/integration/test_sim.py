@@ -122,6 +122,7 @@ def _assert_rejected_and_still(
     send(bus, payload)
     report = wait_alive(sim, lambda: errors.count() > n_err and errors.last(), 10, "error report")
     assert isinstance(report, ErrorReport) and report.key == KEYS.trajectory and match in report.reason
+
     def rejected_for_this() -> bool:
         last = streams["status"].last()
         return isinstance(last, SimStatus) and last.state == "rejected" and match in last.reason

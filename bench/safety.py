@@ -1,0 +1,48 @@
+"""Safety monitors against ground truth: the paper's and the default, side by side, imperfections on.
+
+Run:  .venv/bin/python bench/safety.py [--each] [--perfect]
+
+For every scenario of tests/scenarios (the head leaning into the spoon, a hand across
+the plate-to-mouth line, a waypoint edited into the table, the paper's §3.3 large
+initial error, a nominal feeding cycle) and each monitor configuration: whether the
+collision was detected, the latency from the first true contact (> 0.5 N of
+sim/contacts ground truth) to the hold, the peak true contact force, the true force
+when the hold was published, the stopping distance of the spoon after the hold, and
+false trips (a trip without contact). ``--each`` adds the tracking and momentum
+estimators alone. In process: the sim's world, executor and servo with the Monitor in
+the loop, no transport latency (Zenoh loopback adds ~0.4 ms median, field notes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tests.scenarios.definitions import SCENARIOS  # noqa: E402
+from tests.scenarios.table import markdown, run_all  # noqa: E402
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--each", action="store_true", help="also each estimator alone")
+    p.add_argument("--perfect", action="store_true", help="imperfections off (a flattering sim)")
+    args = p.parse_args()
+    monitors = ["paper", "default"] + (["tracking", "momentum"] if args.each else [])
+    t0 = time.perf_counter()
+    rows = run_all(monitors, list(SCENARIOS), imperfect=not args.perfect)
+    print(markdown(rows))
+    nominal = [r for _, r in rows if r.nominal]
+    print(
+        f"\nimperfections {'off' if args.perfect else 'on'}; false trips per nominal cycle: "
+        + ", ".join(f"{r.estimators} {int(r.false_trip)}" for r in nominal)
+        + f"; {time.perf_counter() - t0:.0f} s"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,109 @@
+"""The ``[safety]`` configuration: estimators, thresholds, fail-safe timings (see config/feeding.toml)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from common.config import load_section
+from common.errors import ConfigError
+
+ESTIMATORS: tuple[str, ...] = ("paper", "tracking", "momentum")
+REACTIONS: tuple[str, ...] = ("hold", "retract")
+
+
+@dataclass(frozen=True, slots=True)
+class PhaseGains:
+    """Dimensionless stiffness scale per task phase (paper §2.5.2, Table 1)."""
+
+    none: float  # phase not given
+    transport: float  # paper Table 1: Home/Transport 0.3
+    approach: float  # paper Table 1: 0.8
+    contact: float  # paper Table 1: 0.5 (also inside the safety sphere, paper §2.7)
+    retract: float  # paper Table 1: 0.6
+    hold: float  # the arm is held
+
+    def for_phase(self, phase: str) -> float:
+        return float(getattr(self, phase))
+
+
+@dataclass(frozen=True, slots=True)
+class PaperEstimatorConfig:
+    stiffness: tuple[float, float, float]  # N/m, diagonal of K (paper §2.5.1: 100, 100, 100)
+    gains: PhaseGains
+    rate_hz: float  # Hz, sampling rate on sim time (paper §2.5.3: 10 Hz); 0 = every joint_states
+    window: int  # samples of the rolling mean (paper §2.5.3: 8)
+    threshold_n: float  # N (paper §2.5.3: 25 N)
+
+
+@dataclass(frozen=True, slots=True)
+class TrackingEstimatorConfig:
+    stiffness: float  # N/m, isotropic, the arm's effective Cartesian stiffness at the spoon
+    reference_slack_s: (
+        float  # s: the nearest of x_ref(t - slack), x_ref(t), x_ref(t + slack) is the target (one-step timing)
+    )
+    gains: PhaseGains
+    rate_hz: float  # Hz on sim time; 0 = every joint_states
+    window: int  # samples of the rolling mean
+    threshold_n: float  # N
+
+
+@dataclass(frozen=True, slots=True)
+class MomentumEstimatorConfig:
+    observer_gain: float  # 1/s, K_O of the residual (time constant 1/K_O)
+    gains: PhaseGains
+    window: int  # samples of the rolling mean of the tool force
+    threshold_n: float  # N
+    startup_s: float  # s of sim time after (re)start the residual is not compared (transient)
+    max_gap_s: float  # s of sim time between joint_states beyond which the observer restarts
+    damping: float  # dimensionless damping of the Jacobian pseudo-inverse (tool force mapping)
+
+
+@dataclass(frozen=True, slots=True)
+class RetractConfig:
+    distance: float  # m, how far to back off along the approach direction
+    speed: float  # m/s, how fast
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    estimators: tuple[str, ...]  # active estimators; trip if any trips
+    reaction: str  # hold | retract (retract only inside the safety sphere)
+    stale_after_s: float  # s of wall time: joint_states older than this -> hold + fault
+    hang_gap_s: float  # s of wall time: a heartbeat timer gap this long means we were stopped -> fault
+    heartbeat_hz: float  # Hz of wall time of safety/status
+    startup_s: float  # s of wall time reported as fault after start, so the sim sees fault -> ok
+    still_velocity: float  # rad/s: reset needs every joint slower than this
+    reset_fraction: float  # reset needs every filtered estimate below this fraction of its threshold
+    safety_radius: float  # m, safety sphere around the head centre (paper §2.7: 0.22)
+    paper: PaperEstimatorConfig
+    tracking: TrackingEstimatorConfig
+    momentum: MomentumEstimatorConfig
+    retract: RetractConfig
+
+
+def check_safety_config(cfg: SafetyConfig) -> SafetyConfig:
+    if not cfg.estimators:
+        raise ConfigError("safety.estimators must name at least one of " + ", ".join(ESTIMATORS))
+    for e in cfg.estimators:
+        if e not in ESTIMATORS:
+            raise ConfigError(f"safety.estimators: unknown {e!r}; known: {', '.join(ESTIMATORS)}")
+    if cfg.reaction not in REACTIONS:
+        raise ConfigError(f"safety.reaction must be one of {', '.join(REACTIONS)}, not {cfg.reaction!r}")
+    if cfg.heartbeat_hz < 20.0:
+        raise ConfigError(f"safety.heartbeat_hz {cfg.heartbeat_hz} must be >= 20 (the sim's watchdog needs it)")
+    if cfg.stale_after_s <= 0 or cfg.hang_gap_s <= 0:
+        raise ConfigError("safety.stale_after_s and safety.hang_gap_s must be positive")
+    for name in ("paper", "tracking", "momentum"):
+        sub = getattr(cfg, name)
+        if sub.window < 1 or sub.threshold_n <= 0:
+            raise ConfigError(f"safety.{name}: window must be >= 1 and threshold_n > 0")
+    if cfg.momentum.observer_gain <= 0:
+        raise ConfigError("safety.momentum.observer_gain must be positive")
+    if cfg.retract.distance < 0 or cfg.retract.speed <= 0:
+        raise ConfigError("safety.retract: distance >= 0 and speed > 0")
+    return cfg
+
+
+def load_safety_config(path: Path | str) -> SafetyConfig:
+    return check_safety_config(load_section(path, "safety", SafetyConfig))

@@ -1,0 +1,342 @@
+"""The safety monitor: estimators in, a latched verdict and hold commands out (pure: time passed in).
+
+The state machine is :func:`transition`: one function from (state, event) to (next
+state, commands). Hold wins: ``tripped`` and ``fault`` are latched and only an
+explicit, granted reset leaves them. ``starting`` (no joint_states yet) is
+reported as ``fault`` on the bus but clears by itself on the first fresh joint
+state, because nothing has moved and nothing can be held yet.
+
+:class:`Monitor` turns measurements into events: it runs the estimators on each
+joint state, checks input freshness on each heartbeat tick (wall time), and
+builds the hold (and retract) trajectories the node publishes.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from common.messages import JOINT_NAMES, JointState, JointTrajectory, SafetyStatus, TrajectoryPoint
+from common.model import RobotModel
+from services.safety.config import SafetyConfig
+from services.safety.estimators import (
+    Estimate,
+    Kinematics,
+    MomentumObserver,
+    PaperEstimator,
+    Sample,
+    TrackingEstimator,
+)
+from services.safety.reference import ReferenceTracker
+from services.sim.trajectory import Limits
+
+Array = npt.NDArray[np.float64]
+
+
+class MonitorState(enum.Enum):
+    STARTING = "starting"  # no joint_states yet (published as fault)
+    OK = "ok"
+    TRIPPED = "tripped"
+    FAULT = "fault"
+
+    @property
+    def wire(self) -> str:
+        """The SafetyStatus.state this state is published as."""
+        return "fault" if self is MonitorState.STARTING else self.value
+
+
+# ---- events (facts the Monitor established)
+
+
+@dataclass(frozen=True, slots=True)
+class Fresh:
+    """A fresh joint state arrived and every estimator is below its threshold."""
+
+
+@dataclass(frozen=True, slots=True)
+class Trip:
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class InputFault:
+    """Inputs stale, or the monitor itself was stalled."""
+
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class ResetRequest:
+    still: bool  # every joint slower than still_velocity
+    clear: bool  # every estimate below reset_fraction of its threshold
+    fresh: bool  # joint_states are fresh
+    detail: str  # why not, for the reply
+
+
+Event = Fresh | Trip | InputFault | ResetRequest
+
+
+# ---- commands
+
+
+@dataclass(frozen=True, slots=True)
+class Hold:
+    reason: str
+    retract: bool = False  # follow the hold with a slow retract (reaction = retract, inside the sphere)
+
+
+@dataclass(frozen=True, slots=True)
+class ResetReply:
+    ok: bool
+    reason: str
+
+
+Command = Hold | ResetReply
+
+
+def transition(state: MonitorState, event: Event, *, retract: bool = False) -> tuple[MonitorState, list[Command]]:
+    """The monitor's state machine: next state and the commands to send."""
+    S = MonitorState  # noqa: N806 - a short alias keeps the table readable
+    if isinstance(event, Fresh):
+        return (S.OK, []) if state is S.STARTING else (state, [])
+    if isinstance(event, Trip):
+        if state in (S.OK, S.STARTING):
+            return S.TRIPPED, [Hold(event.reason, retract=retract)]
+        return state, []  # already latched and holding
+    if isinstance(event, InputFault):
+        if state is S.STARTING:
+            return state, []  # nothing measured, nothing to hold
+        if state is S.FAULT:
+            return state, []
+        return S.FAULT, [Hold(event.reason)]
+    # ResetRequest
+    if state is S.OK:
+        return state, [ResetReply(True, "not tripped: nothing to reset")]
+    if state is S.STARTING:
+        return state, [ResetReply(False, "no joint_states yet: start the sim, then reset")]
+    if event.still and event.clear and event.fresh:
+        return S.OK, [ResetReply(True, f"reset from {state.value}")]
+    return state, [ResetReply(False, f"reset refused, still {state.value}: {event.detail}")]
+
+
+@dataclass(frozen=True, slots=True)
+class Outgoing:
+    """What the node publishes after an input: trajectories (hold first) and a reply, if any."""
+
+    trajectories: tuple[JointTrajectory, ...] = ()
+    reply: ResetReply | None = None
+    changed: bool = False  # the state changed: publish a status at once
+
+
+class Monitor:
+    """Estimators, reference, freshness checks and the latched state of the safety service."""
+
+    def __init__(self, cfg: SafetyConfig, robot: RobotModel, *, head_center: Array, limits: Limits) -> None:
+        self.cfg = cfg
+        self.kin = Kinematics(robot)
+        self.limits = limits
+        self.estimators: list[PaperEstimator | TrackingEstimator | MomentumObserver] = []
+        for name in cfg.estimators:
+            if name == "paper":
+                self.estimators.append(PaperEstimator(cfg.paper))
+            elif name == "tracking":
+                self.estimators.append(TrackingEstimator(cfg.tracking))
+            else:
+                self.estimators.append(MomentumObserver(cfg.momentum, self.kin))
+        self.reference = ReferenceTracker(limits, np.zeros(6), rest_velocity=cfg.still_velocity)
+        self.head_center = np.asarray(head_center, dtype=np.float64)
+        self.state = MonitorState.STARTING
+        self.reason = "no joint_states yet"
+        self.last_js: JointState | None = None
+        self.last_js_wall: float | None = None
+        self.last_tick_wall: float | None = None
+        self.first_wall: float | None = None
+        self.estimates: dict[str, Estimate] = {}
+        self.deciding: Estimate | None = None
+        self.phase = "none"
+        self.x_actual = np.zeros(3)
+        self.holds = 0
+
+    # -- inputs
+
+    def on_trajectory(self, traj: JointTrajectory) -> None:
+        self.reference.on_trajectory(traj)
+
+    def on_sim_status(self, t: float, state: str, trajectory_id: str) -> None:
+        self.reference.on_sim_status(t, state, trajectory_id, "")
+
+    def on_head(self, center: Array) -> None:
+        self.head_center = np.asarray(center, dtype=np.float64)
+
+    def on_joint_state(self, js: JointState, wall: float) -> Outgoing:
+        """Run every estimator on one joint state received at wall time ``wall`` s."""
+        t = js.stamp_ns * 1e-9
+        q, v, tau = (np.array(x, dtype=np.float64) for x in (js.position, js.velocity, js.effort))
+        self.last_js, self.last_js_wall = js, wall
+        self.reference.on_joint_state(t, q, v)
+        x = self.kin.tool_position(q)
+        self.x_actual = x
+        inside = float(np.linalg.norm(x - self.head_center)) < self.cfg.safety_radius
+        self.phase = "contact" if inside else self.reference.phase
+        sample = Sample(
+            t=t,
+            q=q,
+            v=v,
+            effort=tau,
+            x_actual=x,
+            x_reference=self._nearest_reference(t, x),
+            x_goal=self.kin.tool_position(self.reference.goal()),
+            phase=self.phase,
+        )
+        tripped: list[Estimate] = []
+        for est in self.estimators:
+            e = est.update(sample)
+            self.estimates[e.name] = e
+            if e.over:
+                tripped.append(e)
+        if tripped:
+            worst = max(tripped, key=lambda e: e.filtered_n / e.threshold_n)
+            names = "+".join(e.name for e in tripped)
+            reason = (
+                f"{names}: {worst.filtered_n:.1f} N > {worst.threshold_n:.1f} N "
+                f"(phase {self.phase}, gain {worst.gain:g}, t {t:.3f} s)"
+            )
+            event: Event = Trip(reason)
+            if self.state in (MonitorState.OK, MonitorState.STARTING):
+                self.deciding = worst
+        else:
+            if self.first_wall is None:
+                self.first_wall = wall
+            if self.state is MonitorState.STARTING and wall - self.first_wall < self.cfg.startup_s:
+                return Outgoing()  # start-up: report fault a little longer, so the sim's gate sees fault -> ok
+            event = Fresh()
+        return self._apply(event, wall, retract=inside and self.cfg.reaction == "retract")
+
+    def _nearest_reference(self, t: float, x: Array) -> Array:
+        """The commanded tool position nearest ``x`` within one step of timing slack, m (3,)."""
+        slack = self.cfg.tracking.reference_slack_s
+        times = (t - slack, t, t + slack) if slack > 0 else (t,)
+        refs = [self.kin.tool_position(self.reference.reference(tt)) for tt in times]
+        return min(refs, key=lambda r: float(np.linalg.norm(r - x)))
+
+    def tick(self, wall: float) -> Outgoing:
+        """Heartbeat tick at wall time ``wall`` s: check that inputs are fresh and that we ran."""
+        gap = None if self.last_tick_wall is None else wall - self.last_tick_wall
+        if self.first_wall is None:
+            self.first_wall = wall
+        self.last_tick_wall = wall
+        if gap is not None and gap > self.cfg.hang_gap_s:
+            return self._apply(InputFault(f"safety monitor stalled for {gap * 1000:.0f} ms (hung?)"), wall)
+        if self.last_js_wall is not None:
+            age = wall - self.last_js_wall
+            if age > self.cfg.stale_after_s:
+                ms = self.cfg.stale_after_s * 1000
+                return self._apply(InputFault(f"joint_states stale: {age * 1000:.0f} ms old (> {ms:.0f} ms)"), wall)
+        return Outgoing()
+
+    def reset(self, wall: float) -> Outgoing:
+        """A reset request on safety/reset at wall time ``wall`` s."""
+        problems = []
+        still = fresh = False
+        if self.last_js is not None and self.last_js_wall is not None:
+            speed = float(np.max(np.abs(self.last_js.velocity)))
+            still = speed < self.cfg.still_velocity
+            if not still:
+                problems.append(f"arm moving ({speed:.3f} rad/s >= {self.cfg.still_velocity} rad/s)")
+            fresh = wall - self.last_js_wall <= self.cfg.stale_after_s
+            if not fresh:
+                problems.append("joint_states stale")
+        high = [
+            f"{e.name} {e.filtered_n:.1f} N >= {self.cfg.reset_fraction * e.threshold_n:.1f} N"
+            for e in self.estimates.values()
+            if e.filtered_n >= self.cfg.reset_fraction * e.threshold_n
+        ]
+        problems += high
+        return self._apply(ResetRequest(still, not high, fresh, "; ".join(problems) or "-"), wall)
+
+    # -- state machine application
+
+    def _apply(self, event: Event, wall: float, *, retract: bool = False) -> Outgoing:
+        before = self.state
+        self.state, commands = transition(self.state, event, retract=retract)
+        trajectories: list[JointTrajectory] = []
+        reply = None
+        for cmd in commands:
+            if isinstance(cmd, Hold):
+                self.reason = cmd.reason
+                trajectories += self._hold_trajectories(cmd)
+            else:
+                reply = cmd
+        if self.state is MonitorState.OK and before is not MonitorState.OK:
+            self.reason, self.deciding = "", None
+        if self.state is MonitorState.FAULT and isinstance(event, InputFault) and before is not MonitorState.FAULT:
+            self.deciding = None
+        return Outgoing(tuple(trajectories), reply, self.state is not before)
+
+    def _hold_trajectories(self, cmd: Hold) -> list[JointTrajectory]:
+        if self.last_js is None:
+            return []
+        q = np.array(self.last_js.position, dtype=np.float64)
+        t = self.last_js.stamp_ns * 1e-9
+        self.holds += 1
+        hold = JointTrajectory(
+            id=f"safety-hold-{self.holds}",
+            source="safety",
+            phase="hold",
+            waypoint="",
+            stamp_ns=self.last_js.stamp_ns,
+            joint_names=JOINT_NAMES,
+            points=(TrajectoryPoint(positions=tuple(q), velocities=(0.0,) * 6, time_from_start=0.0),),
+        )
+        self.reference.hold_now(t, q)
+        out = [hold]
+        if cmd.retract and self.cfg.retract.distance > 0:
+            out.append(self._retract(q))
+        return out
+
+    def _retract(self, q: Array) -> JointTrajectory:
+        """Back off ``retract.distance`` m away from the head centre (the approach direction, reversed)."""
+        x = self.kin.tool_position(q)
+        away = x - self.head_center
+        n = float(np.linalg.norm(away))
+        direction = away / n if n > 1e-6 else np.array([-1.0, 0.0, 0.0])
+        _, _, _, jac = self.kin.dynamics(q, np.zeros(6))
+        dx = direction * self.cfg.retract.distance
+        # The full 6-D step with zero rotation keeps the spoon level while it backs off.
+        dq = np.linalg.solve(jac.T @ jac + 1e-6 * np.eye(6), jac.T @ np.concatenate([dx, np.zeros(3)]))
+        duration = max(self.cfg.retract.distance / self.cfg.retract.speed, 0.1)
+        return JointTrajectory(
+            id=f"safety-retract-{self.holds}",
+            source="safety",
+            phase="retract",
+            waypoint="retract",
+            stamp_ns=self.last_js.stamp_ns if self.last_js else 0,
+            joint_names=JOINT_NAMES,
+            points=(TrajectoryPoint(positions=tuple(q + dq), velocities=(0.0,) * 6, time_from_start=duration),),
+        )
+
+    # -- output
+
+    def status(self, seq: int) -> SafetyStatus:
+        """The heartbeat: the verdict, and the deciding (tripped) or the largest (ok) estimate."""
+        e = self.deciding
+        if e is None and self.estimates:
+            e = max(self.estimates.values(), key=lambda x: x.filtered_n / x.threshold_n)
+        names = "+".join(self.cfg.estimators)
+        if self.state is MonitorState.TRIPPED and self.deciding is not None:
+            names = self.reason.split(":", 1)[0]
+        return SafetyStatus(
+            stamp_ns=self.last_js.stamp_ns if self.last_js else 0,
+            seq=seq,
+            state=self.state.wire,
+            estimator=names,
+            force_n=e.force_n if e else 0.0,
+            filtered_n=e.filtered_n if e else 0.0,
+            threshold_n=e.threshold_n if e else 0.0,
+            phase=self.phase,
+            gain=e.gain if e else 0.0,
+            reason="" if self.state is MonitorState.OK else self.reason,
+        )

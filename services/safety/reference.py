@@ -1,0 +1,118 @@
+"""What the arm is commanded to do, mirrored from robot/trajectory and sim/status (pure).
+
+The sim's executor plans a trajectory from the arm's state at the step it accepts it
+and publishes ``sim/status`` at once with that step's stamp. The monitor keeps the
+trajectories it has seen by id and, when the status says one is executing, plans it
+the same way (the same interpolator, services.sim.trajectory) from the joint state at
+that stamp. Holding, rejected: the reference is the position the arm had then.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict, deque
+
+import numpy as np
+import numpy.typing as npt
+
+from common.errors import TrajectoryRejected
+from common.messages import JointTrajectory
+from services.sim.trajectory import Limits, Plan, hold_plan, plan_trajectory
+
+Array = npt.NDArray[np.float64]
+
+_KEEP_TRAJECTORIES = 16
+_KEEP_STATES = 64
+
+
+class ReferenceTracker:
+    """The commanded joint reference q_ref(t) and the active segment's goal."""
+
+    def __init__(self, limits: Limits, q_initial: Array, *, rest_velocity: float = 0.01) -> None:
+        self.limits = limits
+        self.rest_velocity = rest_velocity  # rad/s: measured speeds below this count as at rest
+        self.plan: Plan = hold_plan(q_initial)
+        self.t_start = 0.0
+        self.phase = "none"
+        self.active_id = ""
+        self.pending: OrderedDict[str, JointTrajectory] = OrderedDict()
+        self.states: deque[tuple[float, Array, Array]] = deque(maxlen=_KEEP_STATES)
+        self.initialised = False
+        self.hold_from: float | None = None  # a hold at this sim time waits for its joint state
+        self.awaiting: tuple[float, str] | None = None  # executing before the first joint state / trajectory
+
+    def on_joint_state(self, t: float, q: Array, v: Array) -> None:
+        if not self.initialised:
+            self.plan, self.t_start, self.initialised = hold_plan(q), t, True
+        self.states.append((t, q, v))
+        if self.hold_from is not None and t >= self.hold_from - 1e-9:
+            self.plan, self.t_start, self.hold_from = hold_plan(q), self.hold_from, None
+        if self.awaiting is not None:
+            t_start, tid = self.awaiting
+            self.awaiting = None
+            self.on_sim_status(t_start, "executing", tid, "")
+
+    def on_trajectory(self, traj: JointTrajectory) -> None:
+        self.pending[traj.id] = traj
+        if self.awaiting is not None and self.awaiting[1] == traj.id and self.states:
+            t_start, tid = self.awaiting
+            self.awaiting = None
+            self.on_sim_status(t_start, "executing", tid, "")
+        while len(self.pending) > _KEEP_TRAJECTORIES:
+            self.pending.popitem(last=False)
+
+    def _state_at(self, t: float) -> tuple[Array, Array] | None:
+        best = None
+        for ts, q, v in self.states:
+            if ts <= t + 1e-9:
+                best = (q, v)
+        if best is None and self.states:
+            _, q, v = self.states[0]
+            best = (q, v)
+        return best
+
+    def on_sim_status(self, t: float, state: str, trajectory_id: str, phase: str) -> None:
+        """Follow the sim's executor: ``state`` idle|executing|holding|rejected at sim time ``t`` s."""
+        if state == "executing":
+            if trajectory_id == self.active_id:
+                return
+            traj = self.pending.get(trajectory_id)
+            at = self._state_at(t)
+            if traj is None or at is None:
+                self.awaiting = (t, trajectory_id)
+                return
+            # A resting arm's measured velocity is sensor noise: planned from it, a cubic over
+            # seconds would drift millimetres from the sim's plan (which uses the true state).
+            v0 = at[1] if float(np.max(np.abs(at[1]))) > self.rest_velocity else np.zeros_like(at[1])
+            try:
+                plan = plan_trajectory(traj, at[0], v0, self.limits)
+            except TrajectoryRejected:
+                return
+            self.plan, self.t_start, self.phase, self.active_id = plan, t, traj.phase, trajectory_id
+            self.hold_from = None
+        elif state in ("holding", "rejected"):
+            if self.active_id == trajectory_id and self.phase in ("hold", "none") and not self.plan.segments:
+                return
+            # The sim holds where the arm is at t: the first joint state at or after t (it may
+            # not have arrived yet, e.g. after this process was stopped and its inbox dropped).
+            after = next(((ts, q) for ts, q, _ in self.states if ts >= t - 1e-9), None)
+            if after is not None:
+                self.plan, self.t_start = hold_plan(after[1]), t
+            else:
+                self.hold_from = t
+            self.phase = "hold" if state == "holding" else "none"
+            self.active_id = trajectory_id
+        elif state == "idle":
+            self.phase = "none"
+
+    def hold_now(self, t: float, q: Array) -> None:
+        """The monitor commanded a hold at ``q``: follow it at once (before the sim's status arrives)."""
+        self.plan, self.t_start, self.phase, self.active_id = hold_plan(q), t, "hold", ""
+        self.hold_from = None
+
+    def reference(self, t: float) -> Array:
+        """Commanded joint positions at sim time t, rad (6,)."""
+        return self.plan.reference(max(t - self.t_start, 0.0))[0]
+
+    def goal(self) -> Array:
+        """The active segment's target waypoint (the trajectory's last point), rad (6,)."""
+        return self.plan.final

@@ -1,0 +1,359 @@
+"""The safety service as a process with the sim: heartbeat, fail-safe holds on SIGKILL/SIGSTOP, latched trips.
+
+Wall-clock figures are measured from the signal to the arrival of the sim's status
+saying it holds (the sim publishes its status at once on every state change).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from common.keys import Keys
+from common.messages import (
+    JOINT_NAMES,
+    Contacts,
+    JointState,
+    JointTrajectory,
+    Message,
+    SafetyResetReply,
+    SafetyStatus,
+    SceneCommand,
+    SimStatus,
+    TrajectoryPoint,
+)
+from tests.integration.conftest import wait_alive
+from tests.scenarios.definitions import AT_MOUTH, NEAR_PERSON
+from tests.scenarios.runner import CONTACT_ONSET_N
+from tests.support import Collector, ServiceProcess, wait_for
+
+pytestmark = pytest.mark.integration
+KEYS = Keys()
+HOLD_BUDGET_S = 0.25  # issue #5: a hold within 250 ms of wall time
+
+
+class Timed(Collector):
+    """A collector that also keeps each message's wall arrival time (time.monotonic)."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.times: list[float] = []
+        self._tlock = threading.Lock()
+        super().__init__(session, key)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        with self._tlock:
+            self.times.append(time.monotonic())
+        super()._on_sample(sample)
+
+    def since(self, t0: float) -> list[tuple[float, Message]]:
+        with self._tlock, self._lock:
+            return [(t, m) for t, m in zip(self.times, self.messages, strict=False) if t >= t0]
+
+
+@pytest.fixture(scope="module")
+def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
+    """The sim at real time (the watchdog is on wall time); its gate arms at the first heartbeat."""
+    proc = ServiceProcess("services.sim", ["--listen", hub, "--speed", "1"], logdir, name="sim")
+    try:
+        yield proc
+    finally:
+        proc.stop()
+
+
+@pytest.fixture(scope="module")
+def streams(sim: ServiceProcess, bus: zenoh.Session) -> dict[str, Timed]:
+    cols = {
+        "js": Timed(bus, KEYS.joint_states),
+        "status": Timed(bus, KEYS.sim_status),
+        "safety": Timed(bus, KEYS.safety_status),
+    }
+    wait_alive(sim, lambda: cols["js"].count() > 5, 30, "sim joint_states")
+    return cols
+
+
+def start_safety(hub: str, logdir: Path, *extra: str, name: str = "safety") -> ServiceProcess:
+    return ServiceProcess("services.safety", ["--connect", hub, *extra], logdir, name=name)
+
+
+def latest_q(streams: dict[str, Timed]) -> np.ndarray:
+    msg = streams["js"].last()
+    assert isinstance(msg, JointState)
+    return np.array(msg.position)
+
+
+def safety_ok(streams: dict[str, Timed], t0: float) -> bool:
+    return any(isinstance(m, SafetyStatus) and m.state == "ok" for _, m in streams["safety"].since(t0))
+
+
+def move(bus: zenoh.Session, ident: str, q: np.ndarray, duration: float, phase: str = "transport") -> None:
+    traj = JointTrajectory(
+        id=ident,
+        source="test",
+        phase=phase,
+        joint_names=JOINT_NAMES,
+        points=(TrajectoryPoint(positions=tuple(q), velocities=(0.0,) * 6, time_from_start=duration),),
+    )
+    bus.put(KEYS.trajectory, traj.encode())
+
+
+def sim_status(streams: dict[str, Timed], t0: float, pred) -> tuple[float, SimStatus] | None:  # type: ignore[no-untyped-def]
+    for t, m in streams["status"].since(t0):
+        if isinstance(m, SimStatus) and pred(m):
+            return t, m
+    return None
+
+
+def reset(bus: zenoh.Session) -> SafetyResetReply:
+    replies = list(bus.get(KEYS.safety_reset, timeout=5.0))
+    assert replies and replies[0].ok is not None, "no reply from safety/reset"
+    return SafetyResetReply.decode(replies[0].ok.payload.to_bytes())
+
+
+def assert_refused_and_still(sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Timed], ident: str) -> None:
+    """A trajectory from the test is rejected by the sim's gate and the arm does not move."""
+    q_before = latest_q(streams)
+    t0 = time.monotonic()
+    move(bus, ident, q_before + 0.2, 1.0)
+    hit = wait_alive(
+        sim, lambda: sim_status(streams, t0, lambda s: s.trajectory_id == ident), 10, f"sim status for {ident}"
+    )
+    assert hit[1].state == "rejected" and "safety gate" in hit[1].reason
+    start = streams["js"].last()
+    assert isinstance(start, JointState)
+    wait_alive(
+        sim,
+        lambda: (m := streams["js"].last()) is not None and m.stamp_ns >= start.stamp_ns + 300_000_000,  # type: ignore[attr-defined]
+        10,
+        "0.3 s of sim time",
+    )
+    assert np.abs(latest_q(streams) - q_before).max() < 2e-3
+
+
+def wait_gate_open(sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Timed], safety: ServiceProcess) -> None:
+    """Wait for safety ok, then until the sim accepts a no-motion probe (its gate has seen the ok too)."""
+    t0 = time.monotonic()
+    wait_alive(safety, lambda: safety_ok(streams, t0), 30, "safety ok")
+    for attempt in range(50):
+        ident = f"probe-{attempt}-{time.monotonic_ns()}"
+        t1 = time.monotonic()
+        traj = JointTrajectory(
+            id=ident,
+            source="test",
+            phase="none",
+            joint_names=JOINT_NAMES,
+            points=(TrajectoryPoint(positions=tuple(latest_q(streams)), time_from_start=0.05),),
+        )
+        bus.put(KEYS.trajectory, traj.encode())
+        _, st = wait_alive(
+            sim, lambda t1=t1, ident=ident: sim_status(streams, t1, lambda s: s.trajectory_id == ident), 10, "probe"
+        )
+        if st.state != "rejected":
+            return
+        assert "safety gate" in st.reason, st.reason
+    raise AssertionError("the sim's safety gate did not open")
+
+
+def test_heartbeat_at_least_20_hz_and_ok(
+    sim: ServiceProcess, hub: str, logdir: Path, bus: zenoh.Session, streams: dict[str, Timed]
+) -> None:
+    """safety/status arrives at >= 20 Hz of wall time and reads ok with the sim running."""
+    safety = start_safety(hub, logdir)
+    try:
+        t0 = time.monotonic()
+        wait_alive(safety, lambda: safety_ok(streams, t0), 30, "safety ok")
+        t1 = time.monotonic()
+        wait_alive(safety, lambda: time.monotonic() - t1 >= 1.0 and streams["safety"].since(t1), 5, "1 s of heartbeats")
+        beats = [t for t, _ in streams["safety"].since(t1)]
+        span = beats[-1] - beats[0]
+        assert (len(beats) - 1) / span >= 20.0
+        assert np.max(np.diff(beats)) < 0.2  # under the sim's watchdog timeout, even on 2 shared cores
+    finally:
+        safety.stop()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP], ids=["sigkill", "sigstop"])
+def test_safety_lost_mid_motion_holds_within_250_ms(
+    sig: signal.Signals,
+    sim: ServiceProcess,
+    hub: str,
+    logdir: Path,
+    bus: zenoh.Session,
+    streams: dict[str, Timed],
+    record_property,  # type: ignore[no-untyped-def]
+) -> None:
+    """Killing or hanging the safety service mid-motion makes the sim hold within 250 ms; motion needs a reset."""
+    name = f"safety_{sig.name.lower()}"
+    safety = start_safety(hub, logdir, name=name)
+    try:
+        wait_gate_open(sim, bus, streams, safety)
+        t0 = time.monotonic()
+        ident = f"long-{sig.name}"
+        move(bus, ident, latest_q(streams) + np.array([0.3, 0.2, -0.2, 0.2, 0.3, 0.3]), 6.0)
+        _, started = wait_alive(
+            sim, lambda: sim_status(streams, t0, lambda s: s.trajectory_id == ident), 10, f"sim status for {ident}"
+        )
+        assert started.state == "executing", started.reason
+        t_signal = time.monotonic()
+        safety.signal(sig)
+        t_hold, status = wait_for(
+            lambda: sim_status(streams, t_signal, lambda s: s.state == "holding"), 5, "sim holding"
+        )
+        assert ("liveliness" if sig is signal.SIGKILL else "heartbeat lost") in status.reason
+        record_property("hold_after_signal_ms", round(1000 * (t_hold - t_signal), 1))
+        assert t_hold - t_signal < HOLD_BUDGET_S, f"held {1000 * (t_hold - t_signal):.0f} ms after the signal"
+        assert_refused_and_still(sim, bus, streams, f"while-lost-{sig.name}")
+        if sig is signal.SIGKILL:
+            safety.stop()
+            safety = start_safety(hub, logdir, name=name + "_restarted")
+        else:
+            t_cont = time.monotonic()
+            safety.signal(signal.SIGCONT)
+            hung = wait_for(
+                lambda: next((m for _, m in streams["safety"].since(t_cont) if isinstance(m, SafetyStatus)), None),
+                5,
+                "a heartbeat after SIGCONT",
+            )
+            assert hung.state == "fault" and "stalled" in hung.reason
+            assert_refused_and_still(sim, bus, streams, "after-sigcont")
+            reply = wait_for(lambda: (r := reset(bus)).ok and r, 5, "reset granted")
+            assert reply.state == "ok"
+        wait_gate_open(sim, bus, streams, safety)
+        ident = f"after-{sig.name}"
+        t_move = time.monotonic()
+        move(bus, ident, latest_q(streams) + 0.1, 0.5)
+        hit = wait_alive(
+            sim, lambda: sim_status(streams, t_move, lambda s: s.trajectory_id == ident), 10, "accepted again"
+        )
+        assert hit[1].state in ("executing", "idle"), hit[1].reason
+    finally:
+        safety.stop()
+
+
+def test_paper_monitor_trips_on_large_initial_error_and_nothing_moves_while_tripped(
+    sim: ServiceProcess, hub: str, logdir: Path, bus: zenoh.Session, streams: dict[str, Timed]
+) -> None:
+    """Paper §3.3: a large reconfiguration trips the paper monitor; the sim refuses motion until reset."""
+    safety = start_safety(hub, logdir, "--paper", name="safety_paper")
+    try:
+        wait_gate_open(sim, bus, streams, safety)
+        t0 = time.monotonic()
+        move(bus, "large-initial-error", np.array(NEAR_PERSON), 6.0, phase="approach")
+        tripped = wait_alive(
+            safety,
+            lambda: next(
+                (m for _, m in streams["safety"].since(t0) if isinstance(m, SafetyStatus) and m.state == "tripped"),
+                None,
+            ),
+            10,
+            "paper trip",
+        )
+        assert tripped.estimator == "paper" and tripped.filtered_n > 25.0 and tripped.gain == 0.8
+        wait_alive(
+            sim,
+            lambda: sim_status(streams, t0, lambda s: s.state == "holding" and s.trajectory_id.startswith("safety")),
+            5,
+            "sim holding the safety hold",
+        )
+        assert_refused_and_still(sim, bus, streams, "planner-while-tripped")
+        reply = wait_for(lambda: (r := reset(bus)).ok and r, 10, "reset granted once the arm is still")
+        assert reply.state == "ok"
+        wait_gate_open(sim, bus, streams, safety)
+        t_move = time.monotonic()
+        move(bus, "after-reset", latest_q(streams) + 0.1, 0.5)
+        hit = wait_alive(
+            sim, lambda: sim_status(streams, t_move, lambda s: s.trajectory_id == "after-reset"), 10, "accepted"
+        )
+        assert hit[1].state in ("executing", "idle"), hit[1].reason
+    finally:
+        safety.stop()
+
+
+def test_default_monitor_stops_a_head_leaning_into_the_spoon(
+    sim: ServiceProcess, hub: str, logdir: Path, bus: zenoh.Session, streams: dict[str, Timed]
+) -> None:
+    """Scenario (a) over the bus: the head leans into the waiting spoon; the hold comes <= 30 ms (sim) after contact."""
+    contacts = Timed(bus, KEYS.contacts)
+    trajs = Timed(bus, KEYS.trajectory)
+    safety = start_safety(hub, logdir, name="safety_lean")
+    try:
+        wait_gate_open(sim, bus, streams, safety)
+        t0 = time.monotonic()
+        traj = JointTrajectory(
+            id="to-mouth",
+            source="test",
+            phase="approach",
+            joint_names=JOINT_NAMES,
+            points=(
+                TrajectoryPoint(positions=NEAR_PERSON, time_from_start=4.0),
+                TrajectoryPoint(positions=AT_MOUTH, velocities=(0.0,) * 6, time_from_start=5.5),
+            ),
+        )
+        bus.put(KEYS.trajectory, traj.encode())
+        _, arrived = wait_alive(
+            sim,
+            lambda: (
+                sim_status(streams, t0, lambda s: s.trajectory_id == "to-mouth" and s.state in ("idle", "rejected"))
+                or sim_status(streams, t0, lambda s: s.state == "holding")
+            ),
+            30,
+            "spoon at the mouth",
+        )
+        last = streams["safety"].last()
+        assert arrived.state == "idle", f"{arrived.reason}; safety: {last}"
+        t_lean = time.monotonic()
+        bus.put(KEYS.scene_command, SceneCommand(head_offset=(-0.04, 0.0, 0.0), head_speed=0.06).encode())
+        tripped = wait_alive(
+            safety,
+            lambda: next(
+                (m for _, m in streams["safety"].since(t_lean) if isinstance(m, SafetyStatus) and m.state == "tripped"),
+                None,
+            ),
+            10,
+            "trip on the lean",
+        )
+        hold = next(
+            m
+            for _, m in trajs.since(t_lean)
+            if isinstance(m, JointTrajectory) and m.source == "safety" and m.phase == "hold"
+        )
+        first = next(m for _, m in contacts.since(t_lean) if isinstance(m, Contacts) and m.person_n > CONTACT_ONSET_N)
+        latency_ms = (hold.stamp_ns - first.stamp_ns) * 1e-6
+        assert 0 <= latency_ms <= 30.0, f"{latency_ms:.0f} ms ({tripped.reason})"
+        bus.put(KEYS.scene_command, SceneCommand(head_offset=(0.0, 0.0, 0.0), head_speed=0.1).encode())
+        reply = wait_for(lambda: (r := reset(bus)).ok and r, 15, "reset granted once the head is back")
+        assert reply.state == "ok"
+    finally:
+        safety.stop()
+        contacts.close()
+        trajs.close()
+
+
+def test_require_safety_refuses_motion_before_any_heartbeat(logdir: Path) -> None:
+    """With --require-safety the sim holds and refuses motion until a safety heartbeat says ok."""
+    from tests.support import free_port, open_test_session
+
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    sim = ServiceProcess("services.sim", ["--listen", hub, "--require-safety"], logdir, name="sim_required")
+    bus = open_test_session(hub)
+    try:
+        cols = {"js": Timed(bus, KEYS.joint_states), "status": Timed(bus, KEYS.sim_status)}
+        wait_alive(sim, lambda: cols["js"].count() > 5, 30, "sim joint_states")
+        t0 = time.monotonic()
+        move(bus, "too-early", latest_q(cols) + 0.1, 0.5)
+        _, st = wait_alive(
+            sim,
+            lambda: sim_status(cols, t0, lambda s: s.trajectory_id == "too-early"),
+            10,
+            "status",
+        )
+        assert st.state == "rejected" and "no safety/status heartbeat yet" in st.reason
+    finally:
+        bus.close()
+        sim.stop()

@@ -1,0 +1,107 @@
+"""The scenarios, as small data: where the arm starts, what it is commanded, what the scene does.
+
+Joint waypoints come from ``[demo].waypoints`` / ``[ik.seeds]`` of config/feeding.toml
+(the paper's §2.6 sequence), so the scenarios follow the configured scene.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+# Named joint configurations used below (rad, UR order): the config's demo waypoints.
+HOME = (-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
+ABOVE_PLATE = (-2.034, -0.978, 2.114, -1.136, -3.605, 1.571)
+NEAR_PERSON = (-3.876, -2.064, 2.533, -0.470, -5.447, 1.571)
+AT_MOUTH = (-3.7073, -1.8555, 2.4236, -0.568, -5.2781, 1.5708)
+SAFE_HEIGHT = (-2.034, -1.25, 1.9, -0.65, -3.605, 1.571)
+
+
+@dataclass(frozen=True, slots=True)
+class Move:
+    """One commanded segment: go to ``positions`` in ``duration`` s, in ``phase``."""
+
+    name: str
+    phase: str
+    duration: float  # s
+    positions: tuple[float, ...] = ()  # rad; empty: computed by the runner (``down_m``)
+    down_m: float = 0.0  # m: instead of positions, move the tool straight down this far (scenario c)
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    name: str
+    doc: str
+    start: tuple[float, ...]  # rad, the arm's initial configuration
+    moves: tuple[Move, ...]
+    contact_group: str  # person | table: which ground-truth force counts as "the collision"
+    expect_contact: bool  # False: a no-contact trial (a trip there is a false trip)
+    duration: float  # s of sim time to run
+    head_lean: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, head displacement at the end of the lean
+    head_lean_start: float = 0.0  # s of sim time the lean starts
+    head_speed: float = 0.06  # m/s of the lean (field notes: 0.06 m/s)
+    hand_at_fraction: float = -1.0  # place the hand on the commanded tool path at this fraction of move 0 (<0: none)
+    nominal: bool = False  # a nominal cycle: every trip is a false trip
+    tags: tuple[str, ...] = field(default=())
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            name="lean_in",
+            doc="(a) the spoon waits at the mouth and the head leans into it at 0.06 m/s",
+            start=AT_MOUTH,
+            moves=(Move("at_mouth", "contact", 0.5, AT_MOUTH),),
+            contact_group="person",
+            expect_contact=True,
+            duration=2.5,
+            head_lean=(-0.04, 0.0, 0.0),
+            head_lean_start=0.3,
+        ),
+        Scenario(
+            name="hand_across",
+            doc="(b) a hand across the plate-to-mouth line while the spoon travels it",
+            start=ABOVE_PLATE,
+            moves=(Move("near_person", "approach", 6.0, NEAR_PERSON),),
+            contact_group="person",
+            expect_contact=True,
+            duration=7.0,
+            hand_at_fraction=0.55,
+        ),
+        Scenario(
+            name="table_hit",
+            doc="(c) a waypoint edited 10 cm too low: the spoon is driven into the plate and table",
+            start=ABOVE_PLATE,
+            moves=(Move("edited_low", "transport", 2.0, down_m=0.10),),
+            contact_group="table",
+            expect_contact=True,
+            duration=3.0,
+        ),
+        Scenario(
+            name="large_initial_error",
+            doc="(d) paper §3.3: a large reconfiguration from home straight to the person (no contact)",
+            start=HOME,
+            moves=(Move("near_person", "approach", 6.0, NEAR_PERSON),),
+            contact_group="person",
+            expect_contact=False,
+            duration=7.0,
+        ),
+        Scenario(
+            name="nominal",
+            doc="a nominal feeding cycle (the demo's waypoints): every trip is a false trip",
+            start=HOME,
+            moves=(
+                Move("above_plate", "transport", 6.0, ABOVE_PLATE),
+                Move("near_person", "approach", 6.0, NEAR_PERSON),
+                Move("at_mouth", "contact", 3.0, AT_MOUTH),
+                Move("retract", "retract", 3.0, NEAR_PERSON),
+                Move("safe_height", "transport", 5.0, SAFE_HEIGHT),
+                Move("home", "transport", 5.0, HOME),
+            ),
+            contact_group="person",
+            expect_contact=False,
+            duration=28.5,
+            nominal=True,
+        ),
+    )
+}

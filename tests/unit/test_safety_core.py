@@ -1,0 +1,217 @@
+"""The safety monitor's state machine, its Monitor (fake wall clock) and the sim's safety gate."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from common.config import load_config
+from common.messages import JOINT_NAMES, JointState, JointTrajectory, SafetyStatus, TrajectoryPoint
+from common.model import build_robot_model
+from services.safety.config import load_safety_config
+from services.safety.core import (
+    Fresh,
+    Hold,
+    InputFault,
+    Monitor,
+    MonitorState,
+    ResetReply,
+    ResetRequest,
+    Trip,
+    transition,
+)
+from services.sim import watchdog
+from services.sim.trajectory import Limits
+
+S = MonitorState
+CFG = load_config()
+SCFG = load_safety_config(CFG.source)
+Q0 = np.array(CFG.sim.initial_positions)
+
+
+def test_trip_from_ok_holds_and_latches() -> None:
+    """A trip in ok sends one hold and latches; a second trip sends nothing more."""
+    state, cmds = transition(S.OK, Trip("tracking: 9 N > 6 N"))
+    assert state is S.TRIPPED and cmds == [Hold("tracking: 9 N > 6 N")]
+    state, cmds = transition(state, Trip("again"))
+    assert state is S.TRIPPED and cmds == []
+    state, cmds = transition(state, Fresh())
+    assert state is S.TRIPPED and cmds == []
+
+
+def test_input_fault_holds_unless_starting() -> None:
+    """Stale inputs in ok or tripped lead to fault with a hold; while starting nothing is held."""
+    assert transition(S.OK, InputFault("stale")) == (S.FAULT, [Hold("stale")])
+    assert transition(S.TRIPPED, InputFault("stale")) == (S.FAULT, [Hold("stale")])
+    assert transition(S.STARTING, InputFault("stale")) == (S.STARTING, [])
+    assert transition(S.STARTING, Fresh()) == (S.OK, [])
+
+
+@pytest.mark.parametrize(
+    ("still", "clear", "fresh", "ok"),
+    [(True, True, True, True), (False, True, True, False), (True, False, True, False), (True, True, False, False)],
+)
+def test_reset_needs_still_clear_and_fresh(still: bool, clear: bool, fresh: bool, ok: bool) -> None:
+    """A reset is granted only when the arm is still, the cause is gone and inputs are fresh."""
+    state, cmds = transition(S.TRIPPED, ResetRequest(still, clear, fresh, "arm moving"))
+    assert (state is S.OK) == ok
+    assert isinstance(cmds[0], ResetReply) and cmds[0].ok == ok
+    if not ok:
+        assert cmds[0].reason == "reset refused, still tripped: arm moving"
+
+
+def test_reset_while_starting_is_refused_with_a_hint() -> None:
+    """Before any joint state there is nothing to reset, and the reply says what to do."""
+    _, cmds = transition(S.STARTING, ResetRequest(True, True, True, ""))
+    assert cmds == [ResetReply(False, "no joint_states yet: start the sim, then reset")]
+
+
+def _monitor(**over: object) -> Monitor:
+    scfg = dataclasses.replace(SCFG, startup_s=0.0, **over)  # type: ignore[arg-type]
+    robot = build_robot_model(CFG)
+    limits = Limits(
+        lower=robot.lower, upper=robot.upper, velocity=np.full(6, 1e3), start_tolerance=0.05, samples_per_segment=1
+    )
+    return Monitor(scfg, robot, head_center=np.array(CFG.scene.head_center), limits=limits)
+
+
+def _js(t: float, q: np.ndarray, v: np.ndarray | None = None, seq: int = 0) -> JointState:
+    return JointState(
+        stamp_ns=round(t * 1e9),
+        seq=seq,
+        name=JOINT_NAMES,
+        position=tuple(q),
+        velocity=tuple(np.zeros(6) if v is None else v),
+        effort=tuple(np.zeros(6)),
+    )
+
+
+def test_stale_joint_states_fault_and_hold_at_the_last_position() -> None:
+    """Joint states older than stale_after_s (wall) give fault and a hold at the last measured position."""
+    m = _monitor(estimators=("tracking",))
+    m.tick(0.0)
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    assert m.state is S.OK
+    assert m.tick(0.05).trajectories == ()
+    out = m.tick(0.05 + SCFG.stale_after_s + 0.02)
+    assert m.state is S.FAULT and out.changed
+    (hold,) = out.trajectories
+    assert hold.phase == "hold" and hold.source == "safety" and hold.is_hold
+    assert np.allclose(hold.points[0].positions, Q0)
+    status = m.status(seq=7)
+    assert isinstance(status, SafetyStatus) and status.state == "fault" and "stale" in status.reason
+
+
+def test_a_stalled_monitor_faults_itself() -> None:
+    """A heartbeat timer gap longer than hang_gap_s (SIGSTOP) is a latched fault."""
+    m = _monitor(estimators=("tracking",))
+    m.tick(0.0)
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    m.on_joint_state(_js(0.004, Q0), wall=1.0)  # joint_states resumed first
+    m.tick(1.0)
+    assert m.state is S.FAULT and "stalled" in m.reason
+
+
+def test_tracking_trip_on_blocked_spoon_and_reset_when_gone() -> None:
+    """A tool 1 mm off its commanded position reads ~10 N and trips; reset is granted once it is back."""
+    m = _monitor(estimators=("tracking",))
+    m.tick(0.0)
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    kin = m.kin
+    _, _, _, jac = kin.dynamics(Q0, np.zeros(6))
+    dq = np.linalg.lstsq(jac[:3], np.array([0.001, 0.0, 0.0]), rcond=None)[0]
+    outs = [m.on_joint_state(_js(0.004 * k, Q0 + dq, seq=k), wall=0.004 * k) for k in range(1, 5)]
+    assert m.state is S.TRIPPED
+    assert sum(len(o.trajectories) for o in outs) == 1
+    status = m.status(seq=1)
+    assert status.state == "tripped" and status.estimator == "tracking"
+    assert 9.0 < status.force_n < 11.0 and status.threshold_n == SCFG.tracking.threshold_n
+    refused = m.reset(wall=0.02)
+    assert refused.reply is not None and not refused.reply.ok  # the filter still holds the trip's readings
+    assert "tracking" in refused.reply.reason
+    for k in range(5, 10):
+        m.on_joint_state(_js(0.004 * k, Q0 + dq, seq=k), wall=0.004 * k)
+    granted = m.reset(wall=0.04)
+    assert granted.reply is not None and granted.reply.ok and m.state is S.OK
+
+
+def test_paper_estimator_measures_distance_to_the_waypoint() -> None:
+    """Paper §2.5: F = K·gain·(goal − x), 10 Hz, 8-sample mean, so a far waypoint reads tens of newtons."""
+    m = _monitor(estimators=("paper",))
+    m.tick(0.0)
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    goal = Q0 + np.array([-2.3, -0.5, 0.96, 1.1, -3.9, 1.57])
+    traj = JointTrajectory(
+        id="far",
+        source="test",
+        phase="approach",
+        joint_names=JOINT_NAMES,
+        points=(TrajectoryPoint(positions=tuple(goal), velocities=(0.0,) * 6, time_from_start=6.0),),
+    )
+    m.on_trajectory(traj)
+    m.on_sim_status(0.0, "executing", "far")
+    m.on_joint_state(_js(0.1, Q0), wall=0.1)
+    e = m.estimates["paper"]
+    dist = np.linalg.norm(m.kin.tool_position(goal) - m.kin.tool_position(Q0))
+    assert e.gain == SCFG.paper.gains.approach == 0.8
+    assert e.force_n == pytest.approx(100 * 0.8 * dist, rel=1e-6)
+    assert e.force_n > SCFG.paper.threshold_n  # the goal is over 0.3 m away
+    # rate-limited to 10 Hz: a sample 4 ms later is not a new reading
+    m.on_joint_state(_js(0.104, Q0), wall=0.104)
+    assert not m.estimates["paper"].fresh
+
+
+def test_contact_gain_inside_the_safety_sphere() -> None:
+    """Inside r = 0.22 m of the head centre the phase is contact whatever the trajectory says (paper §2.7)."""
+    m = _monitor(estimators=("paper",))
+    m.tick(0.0)
+    x = m.kin.tool_position(Q0)
+    m.on_head(x + np.array([0.2, 0.0, 0.0]))
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    assert m.phase == "contact" and m.estimates["paper"].gain == 0.5
+    m.on_head(x + np.array([0.3, 0.0, 0.0]))
+    m.on_joint_state(_js(0.2, Q0), wall=0.2)
+    assert m.phase != "contact"
+
+
+def test_gate_table() -> None:
+    """The sim's gate: armed by a heartbeat, holds once when lost, needs fault -> ok to recover."""
+    G = watchdog.GateState  # noqa: N806
+    step = watchdog.step
+    assert step(G.DISARMED, watchdog.Tick(None), timeout_s=0.2) == (G.DISARMED, [])
+    assert step(G.DISARMED, watchdog.Heartbeat("ok"), timeout_s=0.2) == (G.OK, [])
+    state, cmds = step(G.OK, watchdog.Tick(0.21), timeout_s=0.2)
+    assert state is G.LOST and len(cmds) == 1 and "heartbeat lost" in cmds[0].reason
+    assert step(G.LOST, watchdog.Tick(5.0), timeout_s=0.2) == (G.LOST, [])
+    assert step(G.LOST, watchdog.Heartbeat("ok"), timeout_s=0.2) == (G.LOST, [])
+    assert step(G.LOST, watchdog.Heartbeat("fault"), timeout_s=0.2) == (G.RECOVERING, [])
+    assert step(G.RECOVERING, watchdog.Heartbeat("ok"), timeout_s=0.2) == (G.OK, [])
+    assert step(G.OK, watchdog.Heartbeat("tripped"), timeout_s=0.2) == (G.BLOCKED, [])
+    assert watchdog.accepts(G.BLOCKED, source="safety") and not watchdog.accepts(G.BLOCKED, source="planner")
+    assert not watchdog.accepts(G.WAITING, source="planner") and watchdog.accepts(G.DISARMED, source="planner")
+    assert "reset" in watchdog.refusal(G.RECOVERING, "")
+    state, cmds = step(G.OK, watchdog.Gone(), timeout_s=0.2)
+    assert state is G.LOST and "liveliness" in cmds[0].reason
+    assert step(G.DISARMED, watchdog.Gone(), timeout_s=0.2) == (G.DISARMED, [])
+
+
+def test_retract_near_the_face_backs_off_slowly() -> None:
+    """reaction = retract inside the safety sphere: a hold, then a slow move a few cm away from the head."""
+    m = _monitor(estimators=("tracking",), reaction="retract")
+    m.tick(0.0)
+    x = m.kin.tool_position(Q0)
+    head = x + np.array([0.18, 0.0, 0.0])
+    m.on_head(head)
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    _, _, _, jac = m.kin.dynamics(Q0, np.zeros(6))
+    dq = np.linalg.lstsq(jac[:3], np.array([0.002, 0.0, 0.0]), rcond=None)[0]
+    out = m.on_joint_state(_js(0.004, Q0 + dq), wall=0.004)
+    hold, retract = out.trajectories
+    assert hold.phase == "hold" and retract.phase == "retract" and retract.source == "safety"
+    goal = m.kin.tool_position(np.array(retract.points[0].positions))
+    start = m.kin.tool_position(Q0 + dq)
+    away = (start - head) / np.linalg.norm(start - head)
+    assert np.dot(goal - start, away) == pytest.approx(SCFG.retract.distance, abs=2e-3)
+    assert retract.points[0].time_from_start == pytest.approx(SCFG.retract.distance / SCFG.retract.speed)

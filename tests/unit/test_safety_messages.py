@@ -1,0 +1,81 @@
+"""Messages of the safety section (round trips, validation) and the sim's safety-related world hooks."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from common.config import load_config
+from common.errors import ValidationError
+from common.keys import Keys
+from common.messages import HeadPose, Message, SafetyResetReply, SceneCommand, decode_any
+from services.sim.physics import SimWorld
+
+CFG = load_config()
+
+SAMPLES: list[Message] = [
+    SafetyResetReply(ok=False, state="tripped", reason="reset refused, still tripped: arm moving"),
+    HeadPose(stamp_ns=4_000_000, center=(0.72, 0.0, 0.31), offset=(0.0, 0.0, 0.0)),
+    SceneCommand(head_offset=(-0.04, 0.0, 0.0), head_speed=0.06),
+    SceneCommand(hand_center=(0.5, 0.1, 0.2)),
+    SceneCommand(park_hand=True),
+]
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).TYPE)
+def test_round_trip(msg: Message) -> None:
+    """encode -> decode_any gives an equal message."""
+    assert decode_any(msg.encode()) == msg
+
+
+def test_validation_names_the_field() -> None:
+    """A bad state or a short centre is refused with the field named."""
+    with pytest.raises(ValidationError, match="state"):
+        SafetyResetReply(ok=True, state="fine", reason="")
+    with pytest.raises(ValidationError, match="center"):
+        HeadPose(stamp_ns=0, center=(0.0, 0.0), offset=(0.0, 0.0, 0.0))
+
+
+def test_keys() -> None:
+    """The head pose and scene command keys live under the namespace."""
+    assert Keys("bed3").head == "bed3/sim/head"
+    assert Keys().scene_command == "sim/scene"
+
+
+def test_imperfections_change_the_sim_not_the_config_model() -> None:
+    """Imperfect: joint friction, a 10 % heavier spoon, noisy measurements; perfect: none of these."""
+    perfect = SimWorld(CFG)
+    imp = dataclasses.replace(CFG.sim.imperfections, enabled=True)
+    world = SimWorld(dataclasses.replace(CFG, sim=dataclasses.replace(CFG.sim, imperfections=imp)))
+    spoon = world.model.body("spoon").id
+    assert world.model.body_mass[spoon] == pytest.approx(perfect.model.body_mass[spoon] * imp.payload_factor)
+    assert np.all(world.model.dof_frictionloss[world.idx.arm_dof] == imp.friction)
+    assert np.all(perfect.model.dof_frictionloss[perfect.idx.arm_dof] == 0.0)
+    q, _, tau = world.measured()
+    assert not np.array_equal(q, world.q()) and not np.array_equal(tau, world.effort())
+    q0, _, _ = perfect.measured()
+    assert np.array_equal(q0, perfect.q())
+
+
+def test_hand_is_placed_and_parked() -> None:
+    """The obstacle hand goes where it is put and back out of reach."""
+    import mujoco
+
+    world = SimWorld(CFG)
+    world.set_hand(np.array([0.5, 0.1, 0.2]))
+    mujoco.mj_forward(world.model, world.data)
+    assert np.allclose(world.data.xpos[world.model.body("hand").id], [0.5, 0.1, 0.2])
+    world.set_hand(None)
+    mujoco.mj_forward(world.model, world.data)
+    assert np.linalg.norm(world.data.xpos[world.model.body("hand").id]) > 2.0
+    assert np.allclose(world.head_center(), CFG.scene.head_center)
+
+
+def test_safety_alive_keys() -> None:
+    """Each safety instance has its own liveliness key; the sim watches them all."""
+    assert Keys().safety_alive("123-ab") == "safety/alive/123-ab"
+    assert Keys("bed3").safety_alive_any == "bed3/safety/alive/*"
+    with pytest.raises(Exception, match="instance"):
+        Keys().safety_alive("a/b")
