@@ -35,6 +35,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go (default: runs/)")
     d.add_argument("--namespace", default="", help="key prefix for every service")
     d.add_argument(
+        "--strategy",
+        choices=("hybrid", "joint", "cartesian"),
+        default="hybrid",
+        help="the planner's strategy (paper §3.4; default: hybrid)",
+    )
+    d.add_argument(
         "--log-level",
         default="INFO",
         choices=("DEBUG", "INFO", "WARNING", "ERROR"),

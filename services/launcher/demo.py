@@ -1,9 +1,12 @@
-"""``feeding demo``: every service as a child process on localhost, one scripted job, one recording.
+"""``feeding demo``: every service as a child process on localhost, one feeding cycle, one recording.
 
-Until the planner exists (issue #4) the job is the scripted demonstration in
-``[demo]`` of the config: joint-space waypoints the sim moves through, a
-trajectory per segment. All traffic is recorded to ``runs/<UTC time>/run.mcap``.
-Ctrl-C stops every child cleanly; a child that dies ends the demo with its error.
+The sim, the recorder, the IK service and the planner (``--auto --cycles 1``)
+run as children; the planner drives the paper's eight-waypoint cycle (PTP
+transport, LIN feeding) and the demo follows it on ``planner/status``, printing
+a line per waypoint reached (its error on the actual pose, from
+``robot/joint_states`` by FK) and a one-screen summary at the end. All traffic
+is recorded to ``runs/<UTC time>/run.mcap``. Ctrl-C stops every child cleanly;
+a child that dies ends the demo with its error.
 """
 
 from __future__ import annotations
@@ -21,12 +24,15 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from common.config import load_section
-from common.errors import ConfigError, FeedingError, ServiceError
+from common.config import load_config, load_section
+from common.errors import FeedingError, ServiceError
 from common.keys import Keys
-from common.messages import JOINT_NAMES, JointState, JointTrajectory, SimStatus, TrajectoryPoint, decode_any
+from common.messages import Contacts, JointState, PlannerStatus, decode_any
+from common.model import RobotModel, build_robot_model
 from common.session import SessionOptions, open_session
 from services.launcher.children import Child
+from services.planner.path import tilt
+from services.planner.task import PlannerConfig, load_planner_config
 
 logger = logging.getLogger(__name__)
 
@@ -41,7 +47,7 @@ class DemoWaypoint:
 
 @dataclass(frozen=True, slots=True)
 class DemoConfig:
-    waypoints: tuple[DemoWaypoint, ...]  # the scripted demonstration, in order
+    waypoints: tuple[DemoWaypoint, ...]  # joint-space waypoints of the former scripted job (bench/tracking.py)
     startup_timeout: float  # s of wall time for every service to come up
     segment_timeout_factor: float  # a segment may take this many times its duration (wall, at --speed 1)
 
@@ -52,15 +58,67 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+class CycleWatch:
+    """What the demo learns from the bus about the cycle: waypoints reached, peaks, tilt, contacts (thread-safe)."""
+
+    def __init__(self, robot: RobotModel, planner: PlannerConfig) -> None:
+        self.robot = robot
+        self.planner = planner
+        self._data = robot.new_data()
+        self._lock = threading.Lock()
+        self.js: JointState | None = None
+        self.status: PlannerStatus | None = None
+        self.first_running_ns: int | None = None
+        self.peak_velocity = 0.0  # rad/s, any joint, whole cycle
+        self.max_lin_tilt = 0.0  # rad, spoon tilt during the feeding segment (the task's LIN waypoints)
+        self.max_contact = 0.0  # N, robot-scene contact force
+        self.contact_samples = 0  # sim/contacts messages with a contact
+        self.statuses = 0
+        self.reached: list[tuple[int, float, float]] = []  # waypoint index, position m, orientation rad
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode_any(sample.payload.to_bytes())
+        except FeedingError:
+            return
+        with self._lock:
+            if isinstance(msg, JointState):
+                self.js = msg
+                if self.status is not None and self.status.state == "running":
+                    self.peak_velocity = max(self.peak_velocity, max(abs(v) for v in msg.velocity))
+                    if self.planner.waypoints[self.status.index].mode == "lin":  # the feeding segment
+                        pose = self.robot.frame_pose(self._data, np.array(msg.position))
+                        self.max_lin_tilt = max(self.max_lin_tilt, tilt(pose.rotation))
+            elif isinstance(msg, PlannerStatus):
+                self.status = msg
+                self.statuses += 1
+                if msg.cycle >= 1 and msg.reached > len(self.reached):
+                    # Every reach is published at once, with that waypoint's error on the actual pose.
+                    self.reached.append((msg.reached - 1, msg.reached_position_error, msg.reached_orientation_error))
+                if msg.state == "running" and self.first_running_ns is None:
+                    self.first_running_ns = msg.stamp_ns
+            elif isinstance(msg, Contacts):
+                self.max_contact = max(self.max_contact, msg.max_n)
+                self.contact_samples += msg.count > 0
+
+    def snapshot(self) -> tuple[PlannerStatus | None, JointState | None]:
+        with self._lock:
+            return self.status, self.js
+
+    def reached_since(self, n: int) -> list[tuple[int, float, float]]:
+        """Waypoints reached after the first ``n``: (index, position error m, orientation error rad)."""
+        with self._lock:
+            return list(self.reached[n:])
+
+
 class Demo:
-    """Runs the services, the scripted job and the recording; always cleans up."""
+    """Runs the services and one planner cycle, follows it, records it; always cleans up."""
 
     def __init__(self, args: argparse.Namespace, stop: threading.Event) -> None:
         self.args = args
         self.stop = stop
         self.cfg = load_section(args.config, "demo", DemoConfig)
-        if not self.cfg.waypoints:
-            raise ConfigError("[demo] needs at least one waypoint")
+        self.planner_cfg = load_planner_config(args.config, strategy=args.strategy)
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
         self.run_dir = Path(args.runs) / stamp
         self.log_dir = self.run_dir / "logs"
@@ -70,9 +128,9 @@ class Demo:
         self.keys = Keys(args.namespace)
         self.children: list[Child] = []
         self.recorder: Child | None = None
-        self._lock = threading.Lock()
-        self._js: JointState | None = None
-        self._status: SimStatus | None = None
+        self.watch = CycleWatch(build_robot_model(load_config(args.config)), self.planner_cfg)
+        self.results: list[tuple[str, float, float]] = []  # waypoint, position error m, orientation error rad
+        self.done_ns = 0  # sim time the planner reported done
 
     # -- output
 
@@ -99,6 +157,10 @@ class Demo:
         self.children.append(self.recorder)
         self.children.append(Child("ik", "services.ik", [*common, "--connect", self.hub], self.log_dir))
 
+    def start_planner(self) -> None:
+        args = [*self._common(), "--connect", self.hub, "--auto", "--cycles", "1", "--strategy", self.args.strategy]
+        self.children.append(Child("planner", "services.planner", args, self.log_dir))
+
     def check_children(self) -> None:
         for child in self.children:
             child.check()
@@ -123,53 +185,88 @@ class Demo:
         if self.recorder is not None:
             self.recorder.stop(timeout=10.0)
 
-    # -- bus
-
-    def _on_js(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = decode_any(sample.payload.to_bytes())
-        except FeedingError:
-            return
-        with self._lock:
-            if isinstance(msg, JointState):
-                self._js = msg
-            elif isinstance(msg, SimStatus):
-                self._status = msg
-
-    def joint_state(self) -> JointState | None:
-        with self._lock:
-            return self._js
-
-    def status(self) -> SimStatus | None:
-        with self._lock:
-            return self._status
-
     # -- the job
 
     def run(self) -> int:
         self.say(f"feeding demo: run directory {self.run_dir}")
         self.start_services()
         session = open_session(SessionOptions(connect=(self.hub,), listen=("tcp/127.0.0.1:0",)))
+        keys = self.keys
         subs = [
-            session.declare_subscriber(self.keys.joint_states, self._on_js),
-            session.declare_subscriber(self.keys.sim_status, self._on_js),
+            session.declare_subscriber(k, self.watch.on_sample)
+            for k in (keys.joint_states, keys.planner_status, keys.contacts)
         ]
         try:
-            self.wait(lambda: self.joint_state() is not None, self.cfg.startup_timeout, "the sim's joint states")
-            self.wait(self.mcap.exists, self.cfg.startup_timeout, "the recorder to open its file")
-            self.wait(lambda: self._ik_ready(session), self.cfg.startup_timeout, "the IK service")
+            timeout = self.cfg.startup_timeout
+            self.wait(lambda: self.watch.snapshot()[1] is not None, timeout, "the sim's joint states")
+            self.wait(self.mcap.exists, timeout, "the recorder to open its file")
+            self.wait(lambda: self._ik_ready(session), timeout, "the IK service")
+            self.start_planner()
+            self.wait(lambda: self.watch.snapshot()[0] is not None, timeout, "the planner's status")
             self.say(f"services up: {', '.join(c.name for c in self.children)} (Zenoh peers on {self.hub})")
-            self.run_script(session)
-            self.say("demo finished: the arm is back home")
+            self.follow_cycle()
         finally:
             for s in subs:
                 s.undeclare()
             session.close()
             self.stop_services()
+        self.summary()
+        return 0
+
+    def _ik_ready(self, session: zenoh.Session) -> bool:
+        """The IK queryable answers (any reply, even an error, means it is serving)."""
+        replies = session.get(self.keys.ik_fk, payload=b"ping", timeout=0.5)
+        return any(True for _ in replies)
+
+    def follow_cycle(self) -> None:
+        """Print a line per waypoint reached, until the planner is done; raise if it aborts or goes silent."""
+        n = len(self.planner_cfg.waypoints)
+        printed = 0
+        last_count, last_wall = -1, time.monotonic()
+        while True:
+            self.check_children()
+            if self.stop.is_set():
+                raise KeyboardInterrupt
+            st, js = self.watch.snapshot()
+            if self.watch.statuses != last_count:
+                last_count, last_wall = self.watch.statuses, time.monotonic()
+            elif time.monotonic() - last_wall > self.cfg.startup_timeout:
+                raise ServiceError(f"no planner/status for {self.cfg.startup_timeout:.0f} s; see {self.log_dir}")
+            if st is not None and st.cycle >= 1:
+                for index, perr, rerr in self.watch.reached_since(printed):
+                    w = self.planner_cfg.waypoints[index]
+                    self.results.append((w.name, perr, rerr))
+                    printed += 1
+                    self.say(
+                        f"[{printed}/{n}] {w.phase:<9} -> {w.name:<12} ({self.planner_cfg.mode_of(index)}) reached, "
+                        f"error {perr * 1e3:.2f} mm {np.degrees(rerr):.2f}°"
+                    )
+                if st.state == "done":
+                    self.done_ns = st.stamp_ns
+                    self.say("demo finished: the arm is back home")
+                    return
+                if st.state == "aborted":
+                    raise ServiceError(f"the planner aborted the cycle: {st.reason}; see {self.log_dir}/planner.log")
+            self.stop.wait(0.02)
+
+    def summary(self) -> None:
+        w = self.watch
+        start = w.first_running_ns or 0
+        worst_p = max((r[1] for r in self.results), default=float("nan"))
+        worst_r = max((r[2] for r in self.results), default=float("nan"))
+        self.say("summary")
+        self.say(
+            f"  waypoints reached {len(self.results)}/{len(self.planner_cfg.waypoints)}: "
+            + ", ".join(f"{name} {p * 1e3:.2f} mm" for name, p, _ in self.results)
+        )
+        self.say(f"  worst waypoint error     {worst_p * 1e3:.2f} mm, {np.degrees(worst_r):.2f}° (actual pose, by FK)")
+        self.say(f"  cycle time               {(self.done_ns - start) / 1e9:.2f} s of sim time (paper: 82.51 s)")
+        self.say(f"  peak joint velocity      {w.peak_velocity:.3f} rad/s")
+        self.say(f"  feeding spoon tilt (max) {np.degrees(w.max_lin_tilt):.3f}° from level (paper: < 2°)")
+        self.say(f"  contacts                 {w.contact_samples} samples with contact, max {w.max_contact:.2f} N")
         self.say(f"recording: {self.mcap}")
         self.say(f"  {self._describe_recording()}")
         self.say(f"logs: {self.log_dir}")
-        return 0
 
     def _describe_recording(self) -> str:
         from services.recorder.files import recording_info
@@ -182,63 +279,6 @@ class Demo:
             f"{info.message_count} messages on {len(info.raw_topics)} keys (each with its JSON copy), "
             f"{info.duration_ns / 1e9:.1f} s, {self.mcap.stat().st_size / 1e6:.2f} MB"
         )
-
-    def _ik_ready(self, session: zenoh.Session) -> bool:
-        """The IK queryable answers (any reply, even an error, means it is serving)."""
-        replies = session.get(self.keys.ik_fk, payload=b"ping", timeout=0.5)
-        return any(True for _ in replies)
-
-    def run_script(self, session: zenoh.Session) -> None:
-        pub = session.declare_publisher(
-            self.keys.trajectory,
-            reliability=zenoh.Reliability.RELIABLE,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-            priority=zenoh.Priority.REAL_TIME,
-        )
-        n = len(self.cfg.waypoints)
-        speed = self.args.speed or 50.0  # 'max': allow for a fast machine, but still time out
-        for i, wp in enumerate(self.cfg.waypoints, 1):
-            tid = f"demo-{i}-{wp.name}"
-            traj = JointTrajectory(
-                id=tid,
-                source="demo",
-                phase=wp.phase,
-                waypoint=wp.name,
-                joint_names=JOINT_NAMES,
-                points=(TrajectoryPoint(positions=wp.positions, time_from_start=wp.duration),),
-            )
-            pub.put(traj.encode())
-            print(f"[{i}/{n}] {wp.phase:<9} -> {wp.name:<12} ({wp.duration:4.1f} s) ", end="", flush=True)
-            shown = -1
-
-            def done(tid: str = tid) -> bool:
-                st = self.status()
-                if st is None or st.trajectory_id != tid:
-                    return False
-                if st.state in ("rejected", "holding"):
-                    raise ServiceError(f"the sim stopped segment {tid}: {st.state}: {st.reason}")
-                return st.state == "idle"
-
-            deadline = time.monotonic() + wp.duration / speed * self.cfg.segment_timeout_factor + 5
-            while True:
-                self.check_children()
-                if self.stop.is_set():
-                    raise KeyboardInterrupt
-                if done():
-                    break
-                st = self.status()
-                if st is not None and st.trajectory_id == tid and st.state == "executing":
-                    quarter = int(st.progress * 4)
-                    if quarter > shown:
-                        print(f"{quarter * 25}% ", end="", flush=True)
-                        shown = quarter
-                if time.monotonic() > deadline:
-                    raise ServiceError(f"segment {tid} did not finish in time; see {self.log_dir}/sim.log")
-                self.stop.wait(0.05)
-            js = self.joint_state()
-            err = float(np.abs(np.array(js.position) - np.array(wp.positions)).max()) if js else float("nan")
-            self.say(f"done, joint error {err * 1e3:.2f} mrad")
-        pub.undeclare()
 
 
 def run_demo(args: argparse.Namespace, stop: threading.Event) -> int:

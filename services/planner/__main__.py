@@ -1,31 +1,89 @@
-"""feeding-planner: the hybrid-planner sequencer (issue #4; not implemented yet)."""
+"""feeding-planner: the hybrid-planner sequencer (paper §2.4, §2.6): PTP for transport, LIN for feeding."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import threading
+import time
 
 from common.cli import run_service, service_parser
+from common.config import load_config
 from common.errors import ServiceError
+from common.keys import Keys
+from common.model import build_robot_model
+from common.session import open_session, options_from_args
+from services.planner.collision import SceneChecker
+from services.planner.node import PlannerNode
+from services.planner.sequencer import Start
+from services.planner.task import STRATEGIES, load_planner_config
 
 logger = logging.getLogger(__name__)
 
 
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    return service_parser(
+    p = service_parser(
         "feeding-planner",
-        "Hybrid planner sequencer: the paper's 8-waypoint feeding cycle (PTP transport, LIN feeding). "
-        "Not implemented yet: tracked as issue #4.",
+        "Hybrid planner sequencer: the paper's 8-waypoint feeding cycle (PTP transport, LIN feeding), "
+        "controlled on planner/control (start, pause, resume, abort), state on planner/status.",
     )
+    p.add_argument("--strategy", choices=STRATEGIES, help="planning strategy (default: [planner] strategy)")
+    p.add_argument("--cycles", type=_positive_int, default=1, help="feeding cycles per start (default: 1)")
+    p.add_argument("--auto", action="store_true", help="start at once, when the sim and the IK service are up")
+    p.add_argument(
+        "--fixed-duration",
+        type=float,
+        metavar="S",
+        help="seconds per segment (the paper's 8-10 s, §3.1) instead of the shortest within the limits",
+    )
+    p.add_argument("--no-collision-check", action="store_true", help="do not check planned paths against the scene")
+    return p
 
 
-def _body(args: argparse.Namespace, stop: threading.Event) -> None:
-    raise ServiceError("feeding-planner is not implemented yet (issue #4); `feeding demo` runs a scripted trajectory")
+def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
+    feeding = load_config(args.config)
+    cfg = load_planner_config(args.config, strategy=args.strategy)
+    if args.fixed_duration is not None:
+        cfg = dataclasses.replace(cfg, fixed_duration=args.fixed_duration)
+        cfg.check()
+    robot = build_robot_model(feeding)
+    checker = None if args.no_collision_check else SceneChecker(feeding)
+    session = open_session(options_from_args(args))
+    try:
+        node = PlannerNode(session, Keys(args.namespace), cfg, robot, checker=checker, cycles=args.cycles)
+        try:
+            if args.auto:
+                deadline = time.monotonic() + cfg.startup_timeout
+                while not node.ready():
+                    if stop.wait(0.1):
+                        return
+                    if time.monotonic() > deadline:
+                        raise ServiceError(
+                            f"--auto: no joint_states or no IK service after {cfg.startup_timeout:g} s; "
+                            "start feeding-sim and feeding-ik (same --connect/--namespace)"
+                        )
+                ok, message = node.apply(Start(cycles=args.cycles))
+                if not ok:
+                    raise ServiceError(f"--auto: start refused: {message}")
+            period = 1.0 / cfg.status_rate_hz
+            while not stop.wait(period):
+                node.publish_status()
+        finally:
+            node.close()
+    finally:
+        session.close()
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_service("planner", build_parser().parse_args(argv), _body)
+    return run_service("planner", build_parser().parse_args(argv), _serve)
 
 
 if __name__ == "__main__":

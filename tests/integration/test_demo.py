@@ -1,4 +1,4 @@
-"""`feeding demo` as a user runs it: the job, the recording, Ctrl-C, a dying child, nothing left behind."""
+"""`feeding demo` as a user runs it: the feeding cycle, the recording, Ctrl-C, a dying child, nothing left behind."""
 
 from __future__ import annotations
 
@@ -80,20 +80,21 @@ def run_dir(demo: DemoRun) -> Path:
 
 
 def test_demo_runs_the_job_and_records_it(tmp_path: Path) -> None:
-    """The whole scripted job runs, every segment reached, the MCAP is finished, no child is left."""
+    """The planner's whole cycle runs, every waypoint within 5 mm / 1°, the MCAP is finished, no child is left."""
     demo = DemoRun(tmp_path, "--speed", "max")
     endpoint = demo.endpoint()
     rc = demo.finish()
     out = demo.text()
     assert rc == 0, out
     assert "demo finished: the arm is back home" in out
-    segments = re.findall(r"^\[(\d)/(\d)\] .* done, joint error ([0-9.]+) mrad$", out, flags=re.M)
-    assert len(segments) == int(segments[0][1]) >= 5
-    assert all(float(err) < 1.0 for _, _, err in segments)
+    segments = re.findall(r"^\[(\d)/(\d)\] .* reached, error ([0-9.]+) mm ([0-9.]+)°$", out, flags=re.M)
+    assert len(segments) == int(segments[0][1]) == 8
+    assert all(float(mm) < 5.0 and float(deg) < 1.0 for _, _, mm, deg in segments)
+    assert re.search(r"^  contacts +0 samples with contact", out, flags=re.M), out
     mcap = run_dir(demo) / "run.mcap"
     assert is_finished(mcap)
     topics = set(recording_info(mcap).raw_topics)
-    assert {"robot/joint_states", "robot/trajectory", "sim/contacts", "sim/status"} <= topics
+    assert {"robot/joint_states", "robot/trajectory", "sim/contacts", "sim/status", "planner/status"} <= topics
     assert processes_with(endpoint) == []
 
 

@@ -1,0 +1,446 @@
+"""The planner's Zenoh node: runs the sequencer, plans and sends segments, waits on joint_states.
+
+Threading: Zenoh callbacks store the latest joint state and sim status, and
+feed control commands and safety verdicts to the sequencer under one lock; one
+worker thread plans a segment (IK over Zenoh), sends it and waits for it to
+finish. Every command that stops the segment in flight (pause, abort, a safety
+trip) bumps an epoch under the lock, so the worker never sends or reports
+anything for a cancelled segment. Time is sim time from the joint states'
+stamps; wall time only detects a silent sim.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+import zenoh
+
+from common.errors import DecodeError, ValidationError
+from common.keys import Keys
+from common.messages import (
+    JOINT_NAMES,
+    ErrorReport,
+    JointState,
+    JointTrajectory,
+    PlannerCommand,
+    PlannerReply,
+    PlannerStatus,
+    SafetyStatus,
+    SimStatus,
+    TrajectoryPoint,
+)
+from common.model import RobotModel
+from services.planner.collision import SceneChecker
+from services.planner.ik_client import ZenohIk
+from services.planner.path import PlanningError, tilt, waypoint_errors
+from services.planner.segments import IkClient, plan_segment, to_trajectory, waypoint_pose
+from services.planner.sequencer import (
+    Abort,
+    Cancel,
+    Command,
+    Event,
+    Execute,
+    Hold,
+    Pause,
+    Resume,
+    ReturnHome,
+    Safety,
+    SegmentDone,
+    SegmentFailed,
+    Sequencer,
+    Start,
+    State,
+    transition,
+)
+from services.planner.task import PhaseLimit, PlannerConfig
+
+logger = logging.getLogger(__name__)
+
+SERVICE = "planner"
+Array = npt.NDArray[np.float64]
+
+
+@dataclass(slots=True)
+class Reached:
+    """What one finished segment achieved, on the actual joint state."""
+
+    waypoint: str
+    mode: str
+    duration: float  # s of sim time planned
+    position_error: float  # m, tool to the waypoint's position
+    orientation_error: float  # rad, tool to the waypoint's orientation
+    max_tilt: float  # rad, largest spoon tilt seen on joint_states during the segment
+
+
+@dataclass(slots=True)
+class _Active:
+    trajectory_id: str
+    index: int
+    mode: str
+    phase: str
+    sent_wall: float  # s, monotonic clock when sent (only to notice a sim that never takes it)
+    duration: float
+    started_ns: int | None = None  # sim time the sim accepted it (its first sim/status naming it)
+    tilts: list[float] = field(default_factory=list)
+
+
+class PlannerNode:
+    """Serves planner/control and runs feeding cycles until :meth:`close`."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        cfg: PlannerConfig,
+        robot: RobotModel,
+        *,
+        checker: SceneChecker | None,
+        cycles: int,
+        ik: IkClient | None = None,
+    ) -> None:
+        self.session = session
+        self.keys = keys
+        self.cfg = cfg
+        self.robot = robot
+        self.checker = checker
+        self.default_cycles = cycles
+        self.ik: IkClient = ik or ZenohIk(
+            session, keys, timeout=cfg.ik_timeout, margin=cfg.ik_reply_margin, lower=robot.lower, upper=robot.upper
+        )
+        self._data = robot.new_data()
+        self._lock = threading.Lock()
+        self.seq = Sequencer(n_waypoints=len(cfg.waypoints), require_safety=cfg.require_safety)
+        self._epoch = 0
+        self._holds = 0
+        self._js: JointState | None = None
+        self._js_wall = 0.0
+        self._sim: SimStatus | None = None
+        self._active: _Active | None = None
+        self._progress = 0.0
+        self.reached: list[Reached] = []
+        self._reached_error = (0.0, 0.0)  # m, rad: the last waypoint reached, on the actual pose
+        self._jobs: queue.Queue[tuple[int, Command] | None] = queue.Queue()
+
+        self.pub_traj = session.declare_publisher(
+            keys.trajectory,
+            reliability=zenoh.Reliability.RELIABLE,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+        )
+        self.pub_status = session.declare_publisher(keys.planner_status)
+        self.pub_errors = session.declare_publisher(keys.errors(SERVICE), reliability=zenoh.Reliability.RELIABLE)
+        self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
+        self._worker.start()
+        self._subs = [
+            session.declare_subscriber(keys.joint_states, self._on_joint_state),
+            session.declare_subscriber(keys.sim_status, self._on_sim_status),
+            session.declare_subscriber(keys.safety_status, self._on_safety),
+        ]
+        self._control = session.declare_queryable(keys.planner_control, self._on_control)
+        logger.info(
+            "planner ready: %d waypoints, strategy %s, control on %s",
+            len(cfg.waypoints),
+            cfg.strategy,
+            keys.planner_control,
+        )
+
+    # -- inputs (Zenoh threads)
+
+    def _on_joint_state(self, sample: zenoh.Sample) -> None:
+        try:
+            js = JointState.decode(sample.payload.to_bytes())
+        except (DecodeError, ValidationError) as exc:
+            self._report(str(sample.key_expr), f"bad joint state ignored: {exc}")
+            return
+        with self._lock:
+            self._js, self._js_wall = js, time.monotonic()
+            if self._active is not None and self._active.mode == "lin":
+                pose = self.robot.frame_pose(self._data, np.array(js.position))
+                self._active.tilts.append(tilt(pose.rotation))
+
+    def _on_sim_status(self, sample: zenoh.Sample) -> None:
+        try:
+            st = SimStatus.decode(sample.payload.to_bytes())
+        except (DecodeError, ValidationError):
+            return
+        with self._lock:
+            self._sim = st
+            active = self._active
+            if active is not None and active.started_ns is None and st.trajectory_id == active.trajectory_id:
+                active.started_ns = st.stamp_ns
+
+    def _on_safety(self, sample: zenoh.Sample) -> None:
+        try:
+            st = SafetyStatus.decode(sample.payload.to_bytes())
+        except (DecodeError, ValidationError) as exc:
+            self._report(str(sample.key_expr), f"bad safety status ignored: {exc}")
+            return
+        ok = st.state == "ok"
+        if ok == self.seq.safety:
+            return  # no change (the heartbeat repeats itself)
+        self.apply(Safety(ok=ok, reason="" if ok else f"{st.state}: {st.reason or st.estimator}"))
+
+    def _on_control(self, query: zenoh.Query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            cmd = PlannerCommand.decode(payload)
+        except (DecodeError, ValidationError) as exc:
+            report = self._report(self.keys.planner_control, f"malformed command: {exc}", len(payload))
+            query.reply_err(report.encode())
+            return
+        events: dict[str, Event] = {
+            "start": Start(cycles=cmd.cycles or self.default_cycles),
+            "pause": Pause(),
+            "resume": Resume(),
+            "abort": Abort(),
+        }
+        event = events.get(cmd.command)
+        if event is None:  # status
+            ok, message = True, self.seq.reason
+        else:
+            ok, message = self.apply(event)
+        query.reply(
+            self.keys.planner_control, PlannerReply(ok=ok, state=self.seq.state.value, message=message).encode()
+        )
+
+    # -- the sequencer
+
+    def apply(self, event: Event, epoch: int | None = None) -> tuple[bool, str]:
+        """Feed ``event`` to the sequencer and carry out its commands; ``epoch``: ignore if stale."""
+        with self._lock:
+            if epoch is not None and epoch != self._epoch:
+                return False, "stale"
+            before = self.seq
+            tr = transition(self.seq, event)
+            self.seq = tr.seq
+            for cmd in tr.commands:
+                if isinstance(cmd, Cancel):
+                    self._epoch += 1
+                    self._active = None
+                elif isinstance(cmd, Hold):
+                    self._hold(cmd.reason)
+                else:
+                    self._jobs.put((self._epoch, cmd))
+            if tr.seq.state is not before.state:
+                log = logger.warning if tr.seq.state is State.ABORTED else logger.info
+                log("%s -> %s %s", before.state.value, tr.seq.state.value, tr.seq.reason or tr.message)
+            if not tr.accepted:
+                logger.info("refused %s: %s", type(event).__name__, tr.message)
+        self.publish_status()
+        return tr.accepted, tr.message
+
+    def _hold(self, reason: str) -> None:
+        """Hold where the arm is (caller holds the lock)."""
+        js = self._js
+        if js is None:
+            return
+        self._holds += 1
+        traj = JointTrajectory(
+            id=f"planner-hold-{self._holds}",
+            source=SERVICE,
+            phase="hold",
+            waypoint="",
+            stamp_ns=js.stamp_ns,
+            joint_names=JOINT_NAMES,
+            points=(TrajectoryPoint(positions=js.position, velocities=(0.0,) * 6, time_from_start=0.0),),
+        )
+        self.pub_traj.put(traj.encode())
+        logger.info("hold sent (%s)", reason)
+
+    # -- the worker
+
+    def _work(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            epoch, cmd = job
+            if isinstance(cmd, Execute):
+                self._run_segment(epoch, cmd.index, returning=False)
+            elif isinstance(cmd, ReturnHome):
+                self._run_segment(epoch, len(self.cfg.waypoints) - 1, returning=True)
+
+    def _limit(self, phase: str, returning: bool) -> PhaseLimit:
+        if not returning:
+            return self.cfg.limits.of(phase)
+        t, k = self.cfg.limits.transport, self.cfg.abort_speed_scale
+        return PhaseLimit(t.joint_velocity * k, t.joint_acceleration * k, t.tool_speed * k)
+
+    def _fail(self, epoch: int, key: str, reason: str) -> None:
+        if epoch != self._epoch:
+            return
+        self._report(key, reason)
+        self.apply(SegmentFailed(reason), epoch)
+
+    def _run_segment(self, epoch: int, index: int, *, returning: bool) -> None:
+        w = self.cfg.waypoints[index]
+        mode = "ptp" if returning else self.cfg.mode_of(index)
+        with self._lock:
+            js, js_wall = self._js, self._js_wall
+        if js is None or time.monotonic() - js_wall > self.cfg.stale_joint_states:
+            self._fail(epoch, self.keys.joint_states, f"{w.name}: no recent robot/joint_states: is the sim running?")
+            return
+        self._progress = 0.0
+        self.publish_status(index=index, mode=mode)
+        try:
+            seg = plan_segment(
+                self.cfg,
+                self.robot,
+                self.ik,
+                index=index,
+                mode=mode,
+                q_now=np.array(js.position),
+                limit=self._limit(w.phase, returning),
+                checker=self.checker,
+            )
+        except PlanningError as exc:
+            self._fail(epoch, self.keys.ik_query, f"{w.name} ({mode}): {exc}")
+            return
+        cycle = self.seq.cycle
+        tid = f"planner-c{cycle}-{index}-{w.name}" + ("-return" if returning else "")
+        with self._lock:
+            if epoch != self._epoch:
+                return  # cancelled while planning: send nothing
+            latest = self._js or js
+            traj = to_trajectory(seg, trajectory_id=tid, stamp_ns=latest.stamp_ns, phase=w.phase)
+            self.pub_traj.put(traj.encode())
+            self._active = _Active(tid, index, mode, w.phase, time.monotonic(), seg.path.timing.duration)
+        logger.info(
+            "sent %s: %s %s, %d points, %.2f s (limited by %s, peak %.3f rad/s, tool %.3f m/s)",
+            tid,
+            mode,
+            w.phase,
+            len(traj.points),
+            seg.path.timing.duration,
+            seg.path.timing.limited_by,
+            seg.path.timing.peak_joint_velocity,
+            seg.path.timing.peak_tool_speed,
+        )
+        self._wait(epoch, seg.goal, index, mode, seg.path.timing.duration)
+
+    def _wait(self, epoch: int, goal: Array, index: int, mode: str, duration: float) -> None:
+        """Wait on joint_states (sim time) until the goal is reached, a deadline passes or the segment is cancelled."""
+        cfg = self.cfg
+        seen_ours = False
+        while True:
+            with self._lock:
+                if epoch != self._epoch or self._active is None:
+                    return
+                active, js, js_wall, st = self._active, self._js, self._js_wall, self._sim
+            assert js is not None
+            if time.monotonic() - js_wall > cfg.stale_joint_states:
+                self._fail(epoch, self.keys.joint_states, f"no robot/joint_states for {cfg.stale_joint_states:g} s")
+                return
+            if st is not None and st.trajectory_id == active.trajectory_id:
+                seen_ours = True
+                if st.state == "rejected":
+                    self._fail(epoch, self.keys.trajectory, f"the sim rejected {active.trajectory_id}: {st.reason}")
+                    return
+            elif seen_ours and st is not None and st.state in ("executing", "holding"):
+                reason = f"preempted by {st.trajectory_id or 'another sender'} ({st.reason or st.state})"
+                self._fail(epoch, self.keys.trajectory, reason)
+                return
+            if active.started_ns is None:
+                if time.monotonic() - active.sent_wall > cfg.stale_joint_states:
+                    reason = f"the sim did not take {active.trajectory_id} within {cfg.stale_joint_states:g} s"
+                    self._fail(epoch, self.keys.trajectory, reason)
+                    return
+                time.sleep(0.005)
+                continue
+            # Sim time since the sim accepted the trajectory: the sim may run in bursts (catching up with
+            # --speed), so the time the planner sent it says little.
+            elapsed = (js.stamp_ns - active.started_ns) * 1e-9
+            self._progress = min(max(elapsed / duration, 0.0), 1.0)
+            error = float(np.max(np.abs(np.array(js.position) - goal)))
+            if elapsed >= duration and error <= cfg.goal_tolerance:
+                self._finish(epoch, active, js, index, mode)
+                return
+            if elapsed > duration + cfg.goal_time_tolerance:
+                reason = (
+                    f"{cfg.waypoints[index].name}: goal not reached {cfg.goal_time_tolerance:g} s after the "
+                    f"segment's end (joint error {error:.4f} rad > {cfg.goal_tolerance:g})"
+                )
+                self._fail(epoch, self.keys.joint_states, reason)
+                return
+            time.sleep(0.005)  # poll of shared state; the deadline above is in sim time
+
+    def _finish(self, epoch: int, active: _Active, js: JointState, index: int, mode: str) -> None:
+        w = self.cfg.waypoints[index]
+        pose = self.robot.frame_pose(self._data, np.array(js.position))
+        perr, rerr = waypoint_errors(pose, waypoint_pose(w))
+        max_tilt = max(active.tilts, default=tilt(pose.rotation))
+        with self._lock:
+            if epoch != self._epoch:
+                return
+            self._active = None
+            self.reached.append(Reached(w.name, mode, active.duration, perr, rerr, max_tilt))
+            self._reached_error = (perr, rerr)
+        logger.info(
+            "reached %s: position error %.2f mm, orientation error %.3f deg, max tilt %.2f deg",
+            w.name,
+            perr * 1e3,
+            np.degrees(rerr),
+            np.degrees(max_tilt),
+        )
+        self.apply(SegmentDone(), epoch)
+
+    # -- outputs
+
+    def publish_status(self, *, index: int | None = None, mode: str | None = None) -> None:
+        seq = self.seq
+        i = seq.index if index is None else index
+        w = self.cfg.waypoints[min(i, len(self.cfg.waypoints) - 1)]
+        js = self._js
+        running = seq.state in (State.RUNNING, State.RETURNING)
+        status = PlannerStatus(
+            stamp_ns=js.stamp_ns if js is not None else 0,
+            state=seq.state.value,
+            strategy=self.cfg.strategy,
+            cycle=seq.cycle,
+            cycles=seq.cycles,
+            index=i,
+            waypoint=w.name if seq.cycle else "",
+            phase=w.phase if running else "none",
+            mode=(mode or ("ptp" if seq.state is State.RETURNING else self.cfg.mode_of(i))) if running else "",
+            progress=self._progress if running else (1.0 if seq.state is State.DONE else 0.0),
+            reached=seq.reached,
+            reached_position_error=self._reached_error[0],
+            reached_orientation_error=self._reached_error[1],
+            reason=seq.reason,
+        )
+        self.pub_status.put(status.encode())
+
+    def _report(self, key: str, reason: str, size: int = 0) -> ErrorReport:
+        logger.warning("%s: %s", key, reason)
+        js = self._js
+        report = ErrorReport(
+            stamp_ns=js.stamp_ns if js is not None else 0,
+            service=SERVICE,
+            key=key[:512],
+            reason=reason[:2048],
+            received_bytes=size,
+        )
+        self.pub_errors.put(report.encode())
+        return report
+
+    # -- lifecycle
+
+    def ready(self) -> bool:
+        """Joint states are arriving and the IK service answers."""
+        if self._js is None:
+            return False
+        replies = self.session.get(self.keys.ik_fk, payload=b"ping", timeout=0.5)
+        return any(True for _ in replies)
+
+    def close(self) -> None:
+        self._control.undeclare()
+        for sub in self._subs:
+            sub.undeclare()
+        with self._lock:
+            self._epoch += 1
+            self._active = None
+        self._jobs.put(None)
+        self._worker.join(timeout=self.cfg.ik_timeout + self.cfg.ik_reply_margin + 1.0)

@@ -1,0 +1,138 @@
+"""Time parameterisation of a joint path: one quintic time-scaling, led by the tightest constraint.
+
+Pure: numpy only. A path is joint configurations q(s_i) (n, 6) at path
+fractions s_i in [0, 1] and the tool positions p(s_i) (n, 3) there. It is timed
+by the quintic s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, τ = t / T, which starts and ends with
+zero velocity and acceleration (like MoveIt Pilz's synchronised profiles: every
+joint follows the same s, so the motion stays on the path). The duration T is
+the smallest one that keeps, at every sample,
+
+* every joint velocity |q'(s)·ṡ| within the phase's joint velocity limit,
+* every joint acceleration |q''(s)·ṡ² + q'(s)·s̈| within its acceleration limit,
+* the tool speed |p'(s)·ṡ| within the sample's speed limit (lower in the slow
+  zone near the mouth),
+
+stretched by a margin, and at least ``min_duration``; a fixed duration (the
+paper's 8–10 s per segment) replaces it when longer. Derivatives along the path
+are finite differences of the samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+
+
+def quintic(tau: Array) -> tuple[Array, Array, Array]:
+    """s, ds/dτ and d²s/dτ² of the quintic time-scaling at τ in [0, 1]."""
+    t = np.clip(tau, 0.0, 1.0)
+    s = 10 * t**3 - 15 * t**4 + 6 * t**5
+    ds = 30 * t**2 * (1 - t) ** 2
+    dds = 60 * t * (1 - t) * (1 - 2 * t)
+    return s, ds, dds
+
+
+def quintic_inverse(s: Array) -> Array:
+    """τ in [0, 1] with quintic(τ) = s (s in [0, 1]; the scaling is monotonic), by bisection."""
+    target = np.clip(np.asarray(s, dtype=np.float64), 0.0, 1.0)
+    lo = np.zeros_like(target)
+    hi = np.ones_like(target)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        below = quintic(mid)[0] < target
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    tau = 0.5 * (lo + hi)
+    return np.where(target <= 0.0, 0.0, np.where(target >= 1.0, 1.0, tau))  # exact ends: exactly at rest
+
+
+@dataclass(frozen=True, slots=True)
+class Timing:
+    """How a segment was timed."""
+
+    duration: float  # s
+    limited_by: str  # which constraint set the duration: joint_velocity, joint_acceleration, tool_speed, ...
+    peak_joint_velocity: float  # rad/s, largest over joints and samples
+    peak_tool_speed: float  # m/s
+
+
+@dataclass(frozen=True, slots=True)
+class TimedPath:
+    """A timed joint path: the points to send."""
+
+    times: Array  # s (n,), from 0 to duration
+    positions: Array  # rad (n, 6)
+    velocities: Array  # rad/s (n, 6)
+    accelerations: Array  # rad/s² (n, 6)
+    timing: Timing
+
+
+def _derivatives(values: Array, s: Array) -> tuple[Array, Array]:
+    if len(s) < 3:
+        d = (values[-1] - values[0])[None, :] / (s[-1] - s[0]) * np.ones((len(s), 1))
+        return d, np.zeros_like(values)
+    d1 = np.gradient(values, s, axis=0, edge_order=2)
+    d2 = np.gradient(d1, s, axis=0, edge_order=2)
+    return d1, d2
+
+
+def time_path(
+    s: Array,
+    q: Array,
+    p: Array,
+    *,
+    joint_velocity: float,
+    joint_acceleration: float,
+    tool_speed: Array,
+    min_duration: float,
+    margin: float,
+    fixed_duration: float = 0.0,
+    q_second: Array | None = None,
+) -> TimedPath:
+    """Time the path q(s) (n, 6) with tool positions p(s) (n, 3) at fractions s (n,), 0 first, 1 last.
+
+    ``tool_speed`` (n,) m/s is the speed limit at each sample. ``q_second``
+    (n, 6) gives d²q/ds² when known exactly (0 for a joint-space line);
+    otherwise it is estimated from the samples.
+    """
+    s = np.asarray(s, dtype=np.float64)
+    dq, ddq = _derivatives(q, s)
+    if q_second is not None:
+        ddq = q_second
+    dp, _ = _derivatives(p, s)
+    tau = quintic_inverse(s)
+    _, ds, dds = quintic(tau)
+    qd_unit = np.abs(dq) * ds[:, None]  # joint velocity × T
+    qdd_unit = np.abs(ddq * (ds**2)[:, None] + dq * dds[:, None])  # joint acceleration × T²
+    v_unit = np.linalg.norm(dp, axis=1) * ds  # tool speed × T
+    candidates = {
+        "joint_velocity": float(qd_unit.max() / joint_velocity),
+        "joint_acceleration": float(np.sqrt(qdd_unit.max() / joint_acceleration)),
+        "tool_speed": float(np.max(v_unit / np.asarray(tool_speed, dtype=np.float64))),
+    }
+    limited_by = max(candidates, key=lambda k: candidates[k])
+    duration = candidates[limited_by] * (1.0 + margin)
+    if duration < min_duration:
+        duration, limited_by = min_duration, "min_duration"
+    if fixed_duration > duration:
+        duration, limited_by = fixed_duration, "fixed_duration"
+    times = tau * duration
+    velocities = dq * (ds / duration)[:, None]
+    accelerations = ddq * (ds**2 / duration**2)[:, None] + dq * (dds / duration**2)[:, None]
+    timing = Timing(
+        duration=duration,
+        limited_by=limited_by,
+        peak_joint_velocity=float(qd_unit.max() / duration),
+        peak_tool_speed=float(v_unit.max() / duration),
+    )
+    return TimedPath(times, q.copy(), velocities, accelerations, timing)
+
+
+def tool_speed_limits(p: Array, *, phase_speed: float, mouth: Array, slow_radius: float, slow_speed: float) -> Array:
+    """Speed limit (n,) m/s at tool positions p (n, 3): the phase's, or ``slow_speed`` near the mouth."""
+    near = np.linalg.norm(p - mouth[None, :], axis=1) < slow_radius
+    return np.where(near, min(phase_speed, slow_speed), phase_speed)

@@ -1,0 +1,136 @@
+"""The [planner] task: loaded and checked; every waypoint reachable, level where it feeds; the cycle in the sim."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common.config import DEFAULT_CONFIG, FeedingConfig, load_config
+from common.errors import ConfigError
+from common.model import RobotModel, build_robot_model
+from services.ik.seeds import load_ik_config
+from services.ik.solver import IkSolver
+from services.planner.local_ik import LocalIk
+from services.planner.offline import simulate_cycle
+from services.planner.path import tilt, waypoint_errors
+from services.planner.segments import waypoint_pose
+from services.planner.task import PlannerConfig, load_planner_config
+
+PAPER_WAYPOINTS = ["home", "safe_height", "at_plate", "pre_person", "near_person", "at_mouth", "retract", "return_home"]
+
+
+@pytest.fixture(scope="module")
+def feeding() -> FeedingConfig:
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def robot(feeding: FeedingConfig) -> RobotModel:
+    return build_robot_model(feeding)
+
+
+@pytest.fixture(scope="module")
+def planner() -> PlannerConfig:
+    return load_planner_config(DEFAULT_CONFIG)
+
+
+@pytest.fixture(scope="module")
+def ik(robot: RobotModel) -> LocalIk:
+    cfg = load_ik_config(DEFAULT_CONFIG)
+    return LocalIk(IkSolver(robot, cfg.solver, clock=time.monotonic), cfg)
+
+
+def test_task_is_the_papers_eight_waypoints(planner: PlannerConfig) -> None:
+    """Eight waypoints in the paper's order (§2.6); PTP only for transport, LIN for the feeding segment."""
+    assert [w.name for w in planner.waypoints] == PAPER_WAYPOINTS
+    assert {w.phase for w in planner.waypoints} == {"transport", "approach", "contact", "retract"}
+    for w in planner.waypoints:
+        assert (w.mode == "ptp") == (w.phase == "transport"), w.name
+    assert planner.max_step == 0.01  # paper §2.4.2
+    assert planner.ik_timeout == 2.0  # paper §2.3
+    assert planner.slow_speed < planner.limits.approach.tool_speed
+
+
+def test_strategies_choose_the_modes(planner: PlannerConfig) -> None:
+    """hybrid uses each waypoint's mode, joint is all PTP, cartesian all LIN (paper §3.4)."""
+    n = len(planner.waypoints)
+    assert [planner.mode_of(i, "joint") for i in range(n)] == ["ptp"] * n
+    assert [planner.mode_of(i, "cartesian") for i in range(n)] == ["lin"] * n
+    assert [planner.mode_of(i) for i in range(n)] == [w.mode for w in planner.waypoints]
+
+
+def test_config_errors_name_the_key(tmp_path: Path) -> None:
+    """A bad value fails at load with the key and what is expected."""
+    text = DEFAULT_CONFIG.read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('strategy = "hybrid"', 'strategy = "fast"', 1))
+    with pytest.raises(ConfigError, match=r"planner.strategy must be one of \['hybrid', 'joint', 'cartesian'\]"):
+        load_planner_config(bad)
+    bad.write_text(text.replace('phase = "contact", mode = "lin"', 'phase = "contact", mode = "spline"', 1))
+    with pytest.raises(ConfigError, match=r"planner.waypoints\[5\] \(at_mouth\).mode must be one of"):
+        load_planner_config(bad)
+    bad.write_text(text.replace("max_step = 0.01 ", "max_step = 0.0 ", 1))
+    with pytest.raises(ConfigError, match="planner.max_step must be positive"):
+        load_planner_config(bad)
+    cfg = load_planner_config(DEFAULT_CONFIG)
+    with pytest.raises(ConfigError, match="names must be unique"):
+        dataclasses.replace(cfg, waypoints=(cfg.waypoints[0], cfg.waypoints[0])).check()
+
+
+def test_every_waypoint_is_reachable_and_feeding_ones_are_level(
+    planner: PlannerConfig, robot: RobotModel, ik: LocalIk
+) -> None:
+    """IK from each waypoint's seed solves it (FK within 0.1 mm / 1 mrad); the feeding poses keep the spoon level."""
+    data = robot.new_data()
+    for w in planner.waypoints:
+        q = ik.solve_pose(waypoint_pose(w), seed_name=w.seed)
+        perr, rerr = waypoint_errors(robot.frame_pose(data, q), waypoint_pose(w))
+        assert perr < 1e-4 and rerr < 1e-3, w.name
+        if w.mode == "lin":
+            assert tilt(waypoint_pose(w).rotation) < 1e-6, w.name
+    home = np.array(load_config().sim.initial_positions)
+    assert np.allclose(ik.solve_pose(waypoint_pose(planner.waypoints[0]), seed_name="home"), home, atol=1e-3)
+
+
+def test_nominal_hybrid_cycle_in_the_sim(
+    feeding: FeedingConfig, planner: PlannerConfig, robot: RobotModel, ik: LocalIk
+) -> None:
+    """The hybrid cycle, executed by the sim's code: every waypoint within 5 mm / 1°, level LIN, no contact at all."""
+    result = simulate_cycle(feeding, planner, robot, ik.config, strategy="hybrid")
+    assert result.refused == ""
+    assert [m.waypoint for m in result.segments] == PAPER_WAYPOINTS
+    for w, m in zip(planner.waypoints, result.segments, strict=True):
+        assert m.position_error < 0.005 and np.degrees(m.orientation_error) < 1.0, w.name
+        assert m.max_contact == 0.0, w.name
+        assert m.peak_velocity <= planner.limits.of(w.phase).joint_velocity * 1.02, w.name
+        if w.mode == "lin":
+            assert np.degrees(m.max_tilt) < 2.0, w.name
+            assert m.deviation < 0.002, w.name
+    assert sum(m.duration for m in result.segments) < 82.51  # faster than the paper's run (§3.2.1)
+
+
+def test_cartesian_from_home_is_refused(
+    feeding: FeedingConfig, planner: PlannerConfig, robot: RobotModel, ik: LocalIk
+) -> None:
+    """Pure Cartesian from the folded home ends on a flipped-wrist branch whose path into the plate is refused."""
+    result = simulate_cycle(feeding, planner, robot, ik.config, strategy="cartesian")
+    assert [m.waypoint for m in result.segments] == ["home", "safe_height"]
+    assert re.match(r"at_plate \(lin\): lin to at_plate: configuration \d+ of \d+ puts wrist_\d_link", result.refused)
+    assert "into table" in result.refused and "refused before any motion" in result.refused
+
+
+def test_joint_strategy_reaches_everything_off_the_line(
+    feeding: FeedingConfig, planner: PlannerConfig, robot: RobotModel, ik: LocalIk
+) -> None:
+    """Pure joint space reaches every waypoint, its feeding paths curve (paper §3.4), the hybrid's do not."""
+    joint = simulate_cycle(feeding, planner, robot, ik.config, strategy="joint")
+    hybrid = simulate_cycle(feeding, planner, robot, ik.config, strategy="hybrid")
+    assert joint.refused == "" and all(m.position_error < 0.005 for m in joint.segments)
+    feeding_segments = [i for i, w in enumerate(planner.waypoints) if w.mode == "lin"]
+    worst = {name: max(r.segments[i].deviation for i in feeding_segments) for name, r in (("j", joint), ("h", hybrid))}
+    assert worst["j"] > worst["h"] + 0.005
