@@ -27,7 +27,7 @@ import zenoh
 from common.config import load_config, load_section
 from common.errors import FeedingError, ServiceError
 from common.keys import Keys
-from common.messages import Contacts, JointState, PlannerStatus, decode_any
+from common.messages import Contacts, JointState, PlannerStatus, SafetyStatus, decode_any
 from common.model import RobotModel, build_robot_model
 from common.session import SessionOptions, open_session
 from services.launcher.children import Child
@@ -74,6 +74,8 @@ class CycleWatch:
         self.max_contact = 0.0  # N, robot-scene contact force
         self.contact_samples = 0  # sim/contacts messages with a contact
         self.statuses = 0
+        self.safety: SafetyStatus | None = None  # latest verdict of the safety service
+        self.safety_trips = 0  # transitions into tripped
         self.reached: list[tuple[int, float, float]] = []  # waypoint index, position m, orientation rad
 
     def on_sample(self, sample: zenoh.Sample) -> None:
@@ -97,9 +99,17 @@ class CycleWatch:
                     self.reached.append((msg.reached - 1, msg.reached_position_error, msg.reached_orientation_error))
                 if msg.state == "running" and self.first_running_ns is None:
                     self.first_running_ns = msg.stamp_ns
+            elif isinstance(msg, SafetyStatus):
+                if msg.state == "tripped" and (self.safety is None or self.safety.state != "tripped"):
+                    self.safety_trips += 1
+                self.safety = msg
             elif isinstance(msg, Contacts):
                 self.max_contact = max(self.max_contact, msg.max_n)
                 self.contact_samples += msg.count > 0
+
+    def safety_state(self) -> str:
+        with self._lock:
+            return self.safety.state if self.safety is not None else ""
 
     def snapshot(self) -> tuple[PlannerStatus | None, JointState | None]:
         with self._lock:
@@ -157,6 +167,9 @@ class Demo:
         self.children.append(self.recorder)
         self.children.append(Child("ik", "services.ik", [*common, "--connect", self.hub], self.log_dir))
 
+    def start_safety(self) -> None:
+        self.children.append(Child("safety", "services.safety", [*self._common(), "--connect", self.hub], self.log_dir))
+
     def start_planner(self) -> None:
         args = [*self._common(), "--connect", self.hub, "--auto", "--cycles", "1", "--strategy", self.args.strategy]
         self.children.append(Child("planner", "services.planner", args, self.log_dir))
@@ -194,13 +207,18 @@ class Demo:
         keys = self.keys
         subs = [
             session.declare_subscriber(k, self.watch.on_sample)
-            for k in (keys.joint_states, keys.planner_status, keys.contacts)
+            for k in (keys.joint_states, keys.planner_status, keys.contacts, keys.safety_status)
         ]
         try:
             timeout = self.cfg.startup_timeout
             self.wait(lambda: self.watch.snapshot()[1] is not None, timeout, "the sim's joint states")
             self.wait(self.mcap.exists, timeout, "the recorder to open its file")
             self.wait(lambda: self._ik_ready(session), timeout, "the IK service")
+            if self.args.no_safety:
+                self.say("WARNING: --no-safety: no safety monitor runs; nothing will stop the arm on a contact")
+            else:
+                self.start_safety()
+                self.wait(lambda: self.watch.safety_state() == "ok", timeout, "the safety monitor's ok")
             self.start_planner()
             self.wait(lambda: self.watch.snapshot()[0] is not None, timeout, "the planner's status")
             self.say(f"services up: {', '.join(c.name for c in self.children)} (Zenoh peers on {self.hub})")
@@ -211,7 +229,21 @@ class Demo:
             session.close()
             self.stop_services()
         self.summary()
+        self.report()
         return 0
+
+    def report(self) -> None:
+        """The dashboard and metrics table next to the recording (feeding report)."""
+        from services.report import metrics_markdown, write_report
+
+        try:
+            out, rep = write_report(self.mcap, config=self.args.config)
+        except (FeedingError, OSError, ValueError) as exc:
+            self.say(f"report: could not be written: {exc}")
+            return
+        self.say("")
+        self.say(metrics_markdown(rep, self.mcap).rstrip())
+        self.say(f"report: {out / 'dashboard.png'}, {out / 'metrics.md'}")
 
     def _ik_ready(self, session: zenoh.Session) -> bool:
         """The IK queryable answers (any reply, even an error, means it is serving)."""
@@ -264,6 +296,7 @@ class Demo:
         self.say(f"  peak joint velocity      {w.peak_velocity:.3f} rad/s")
         self.say(f"  feeding spoon tilt (max) {np.degrees(w.max_lin_tilt):.3f}° from level (paper: < 2°)")
         self.say(f"  contacts                 {w.contact_samples} samples with contact, max {w.max_contact:.2f} N")
+        self.say(f"  safety trips             {w.safety_trips} (paper: 0 in nominal runs)")
         self.say(f"recording: {self.mcap}")
         self.say(f"  {self._describe_recording()}")
         self.say(f"logs: {self.log_dir}")

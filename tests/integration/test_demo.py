@@ -81,7 +81,7 @@ def run_dir(demo: DemoRun) -> Path:
 
 def test_demo_runs_the_job_and_records_it(tmp_path: Path) -> None:
     """The planner's whole cycle runs, every waypoint within 5 mm / 1°, the MCAP is finished, no child is left."""
-    demo = DemoRun(tmp_path, "--speed", "max")
+    demo = DemoRun(tmp_path, "--speed", "1")  # real time: the safety monitor checks every joint state
     endpoint = demo.endpoint()
     rc = demo.finish()
     out = demo.text()
@@ -91,10 +91,20 @@ def test_demo_runs_the_job_and_records_it(tmp_path: Path) -> None:
     assert len(segments) == int(segments[0][1]) == 8
     assert all(float(mm) < 5.0 and float(deg) < 1.0 for _, _, mm, deg in segments)
     assert re.search(r"^  contacts +0 samples with contact", out, flags=re.M), out
+    assert re.search(r"^  safety trips +0 ", out, flags=re.M), out
+    assert "| Safety violations (trips) | 0 | 0 | = 0 | pass |" in out  # the report's table, printed at the end
+    assert (run_dir(demo) / "dashboard.png").exists() and (run_dir(demo) / "metrics.json").exists()
     mcap = run_dir(demo) / "run.mcap"
     assert is_finished(mcap)
     topics = set(recording_info(mcap).raw_topics)
-    assert {"robot/joint_states", "robot/trajectory", "sim/contacts", "sim/status", "planner/status"} <= topics
+    assert {
+        "robot/joint_states",
+        "robot/trajectory",
+        "sim/contacts",
+        "sim/status",
+        "planner/status",
+        "safety/status",
+    } <= topics
     assert processes_with(endpoint) == []
 
 
