@@ -35,6 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go (default: runs/)")
     d.add_argument("--namespace", default="", help="key prefix for every service")
     d.add_argument(
+        "--router",
+        action="store_true",
+        help="run a Zenoh router (feeding router) and every service as its client, instead of peers",
+    )
+    d.add_argument(
         "--no-safety",
         action="store_true",
         help="run without the safety monitor (for fast runs at --speed > 1 on a small machine; says so)",

@@ -52,6 +52,12 @@ class DemoConfig:
     segment_timeout_factor: float  # a segment may take this many times its duration (wall, at --speed 1)
 
 
+def _accepts(port: int) -> bool:
+    """Something listens on loopback ``port``."""
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -153,14 +159,19 @@ class Demo:
         out = ["--config", str(self.args.config), "--log-level", self.args.log_level]
         if self.args.namespace:
             out += ["--namespace", self.args.namespace]
+        if self.args.router:
+            out += ["--mode", "client"]  # every service talks through the router only
         return out
 
     def start_services(self) -> None:
         common = self._common()
         speed = "max" if self.args.speed == 0 else str(self.args.speed)
-        self.children.append(
-            Child("sim", "services.sim", [*common, "--listen", self.hub, "--speed", speed], self.log_dir)
-        )
+        if self.args.router:
+            self.children.append(Child("router", "services.launcher", ["router", "--listen", self.hub], self.log_dir))
+            sim_link = ["--connect", self.hub]
+        else:
+            sim_link = ["--listen", self.hub]
+        self.children.append(Child("sim", "services.sim", [*common, *sim_link, "--speed", speed], self.log_dir))
         self.recorder = Child(
             "recorder", "services.recorder", [*common, "--connect", self.hub, "--output", str(self.mcap)], self.log_dir
         )
@@ -203,7 +214,12 @@ class Demo:
     def run(self) -> int:
         self.say(f"feeding demo: run directory {self.run_dir}")
         self.start_services()
-        session = open_session(SessionOptions(connect=(self.hub,), listen=("tcp/127.0.0.1:0",)))
+        if self.args.router:
+            port = int(self.hub.rsplit(":", 1)[1])
+            self.wait(lambda: _accepts(port), self.cfg.startup_timeout, "the router to listen")
+            session = open_session(SessionOptions(mode="client", connect=(self.hub,)))
+        else:
+            session = open_session(SessionOptions(connect=(self.hub,), listen=("tcp/127.0.0.1:0",)))
         keys = self.keys
         subs = [
             session.declare_subscriber(k, self.watch.on_sample)
@@ -221,7 +237,8 @@ class Demo:
                 self.wait(lambda: self.watch.safety_state() == "ok", timeout, "the safety monitor's ok")
             self.start_planner()
             self.wait(lambda: self.watch.snapshot()[0] is not None, timeout, "the planner's status")
-            self.say(f"services up: {', '.join(c.name for c in self.children)} (Zenoh peers on {self.hub})")
+            how = "clients of the router on" if self.args.router else "Zenoh peers on"
+            self.say(f"services up: {', '.join(c.name for c in self.children)} ({how} {self.hub})")
             self.follow_cycle()
         finally:
             for s in subs:

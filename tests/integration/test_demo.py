@@ -45,7 +45,9 @@ class DemoRun:
         return "\n".join(self.lines)
 
     def endpoint(self) -> str:
-        m = wait_for(lambda: re.search(r"Zenoh peers on (tcp/\S+)\)", self.text()), 60, "services up")
+        m = wait_for(
+            lambda: re.search(r"(?:Zenoh peers|clients of the router) on (tcp/\S+)\)", self.text()), 60, "services up"
+        )
         return m.group(1)
 
     def finish(self, timeout: float = 120) -> int:
@@ -132,4 +134,19 @@ def test_a_dying_child_stops_the_demo_with_its_error(tmp_path: Path) -> None:
     rc = demo.finish(timeout=30)
     assert rc == 1, demo.text()
     assert "sim exited with code -9" in demo.text()
+    assert processes_with(endpoint) == []
+
+
+def test_demo_through_a_router(tmp_path: Path) -> None:
+    """--router: a Python Zenoh router and every service as its client; the cycle runs the same."""
+    demo = DemoRun(tmp_path, "--router", "--no-safety", "--speed", "max")
+    endpoint = demo.endpoint()
+    rc = demo.finish()
+    out = demo.text()
+    assert rc == 0, out
+    assert "clients of the router on" in out and "--no-safety" in out
+    assert "demo finished: the arm is back home" in out
+    assert len(re.findall(r"^\[\d/8\] .* reached", out, flags=re.M)) == 8
+    assert "zenoh router listening" in (run_dir(demo) / "logs" / "router.log").read_text()
+    assert "zenoh client session open" in (run_dir(demo) / "logs" / "sim.log").read_text()
     assert processes_with(endpoint) == []
