@@ -15,10 +15,13 @@ import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Protocol
+
+import zenoh
 
 from common.config import DEFAULT_CONFIG
 from common.errors import FeedingError
-from common.session import DEFAULT_HUB, add_session_args
+from common.session import DEFAULT_HUB, add_session_args, open_session, options_from_args
 
 logger = logging.getLogger(__name__)
 
@@ -62,6 +65,27 @@ def install_stop_handlers(stop: threading.Event) -> None:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+
+
+class Node(Protocol):
+    """A service's thin node: runs until ``stop`` is set, then releases what it declared."""
+
+    def run(self, stop: threading.Event) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def serve(args: argparse.Namespace, stop: threading.Event, make_node: Callable[[zenoh.Session], Node]) -> None:
+    """Open the session from the CLI options, build the node on it, run it, and close both, always."""
+    session = open_session(options_from_args(args))
+    try:
+        node = make_node(session)
+        try:
+            node.run(stop)
+        finally:
+            node.close()
+    finally:
+        session.close()
 
 
 def run_service(

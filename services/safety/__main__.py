@@ -7,10 +7,9 @@ import dataclasses
 import logging
 import threading
 
-from common.cli import run_service, service_parser
+from common.cli import run_service, serve, service_parser
 from common.config import load_config
 from common.keys import Keys
-from common.session import open_session, options_from_args
 from services.safety.config import ESTIMATORS, REACTIONS, check_safety_config, load_safety_config
 
 logger = logging.getLogger(__name__)
@@ -43,15 +42,7 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     if args.reaction:
         scfg = dataclasses.replace(scfg, reaction=args.reaction)
     check_safety_config(scfg)
-    session = open_session(options_from_args(args))
-    try:
-        node = SafetyNode(cfg, scfg, session, Keys(args.namespace))
-        try:
-            node.run(stop)
-        finally:
-            node.close()
-    finally:
-        session.close()
+    serve(args, stop, lambda session: SafetyNode(cfg, scfg, session, Keys(args.namespace)))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,10 +7,10 @@ import dataclasses
 import logging
 import threading
 
-from common.cli import run_service, service_parser
+from common.cli import run_service, serve, service_parser
 from common.config import load_config
 from common.keys import Keys
-from common.session import DEFAULT_HUB, open_session, options_from_args
+from common.session import DEFAULT_HUB
 
 logger = logging.getLogger(__name__)
 
@@ -59,23 +59,8 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     if args.imperfect:
         imp = dataclasses.replace(cfg.sim.imperfections, enabled=True)
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, imperfections=imp))
-    keys = Keys(args.namespace)
-    session = open_session(options_from_args(args))
-    try:
-        node = SimNode(
-            cfg,
-            session,
-            keys,
-            SimOptions(
-                speed=args.speed, viewer=args.viewer, duration=args.duration, require_safety=args.require_safety
-            ),
-        )
-        try:
-            node.run(stop)
-        finally:
-            node.close()
-    finally:
-        session.close()
+    opts = SimOptions(speed=args.speed, viewer=args.viewer, duration=args.duration, require_safety=args.require_safety)
+    serve(args, stop, lambda session: SimNode(cfg, session, Keys(args.namespace), opts))
 
 
 def main(argv: list[str] | None = None) -> int:

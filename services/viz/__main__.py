@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import threading
 
-from common.cli import run_service, service_parser
+from common.cli import run_service, serve, service_parser
 from common.config import load_config
 from common.keys import Keys
-from common.session import open_session, options_from_args
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,17 +26,13 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     from services.viz.node import VizNode
 
     cfg = load_config(args.config)
-    session = open_session(options_from_args(args))
-    try:
-        node = VizNode(
+    serve(
+        args,
+        stop,
+        lambda session: VizNode(
             cfg, session, Keys(args.namespace), host=args.ws_host, port=args.ws_port, tf_rate_hz=args.tf_rate
-        )
-        try:
-            node.run(stop)
-        finally:
-            node.close()
-    finally:
-        session.close()
+        ),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
