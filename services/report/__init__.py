@@ -50,6 +50,7 @@ def write_report(mcap: Path, out_dir: Path | None = None, *, config: Path | None
         sim_status=rec.get("sim_status"),
         safety_status=rec.get("safety_status"),
         robot=build_robot_model(cfg),
+        planner_status=rec.get("planner_status"),
     )
     rep.notes = rec.notes + rep.notes
     draw(

@@ -121,6 +121,41 @@ def tilt_deg(robot: RobotModel, q: Array) -> Array:
     return out
 
 
+def lin_stretches(planner_status: list[Message]) -> list[tuple[str, float, float]]:
+    """(waypoint, t0, t1) in sim s of each LIN segment the planner ran (state running, mode lin)."""
+    out: list[tuple[str, float, float]] = []
+    cur: list = []
+    for s in planner_status:
+        if getattr(s, "TYPE", "") != "PlannerStatus":
+            continue
+        t = s.stamp_ns * 1e-9  # type: ignore[attr-defined]
+        running = s.state == "running" and s.mode == "lin"  # type: ignore[attr-defined]
+        if running and cur and cur[0] == s.index:  # type: ignore[attr-defined]
+            cur[3] = t
+        else:
+            if cur:
+                out.append((cur[1], cur[2], t))
+            cur = [s.index, s.waypoint, t, t] if running else []  # type: ignore[attr-defined]
+    if cur:
+        out.append((cur[1], cur[2], cur[3]))
+    return out
+
+
+def line_deviation_m(positions: Array) -> float:
+    """Largest distance of tool positions (n, 3) from the straight line through the first and last, m."""
+    if len(positions) < 3:
+        return 0.0
+    a, b = positions[0], positions[-1]
+    d = b - a
+    n = float(np.linalg.norm(d))
+    if n < 1e-9:
+        return float(np.linalg.norm(positions - a, axis=1).max())
+    u = d / n
+    rel = positions - a
+    along = np.clip(rel @ u, 0.0, n)
+    return float(np.linalg.norm(rel - np.outer(along, u), axis=1).max())
+
+
 def compute(
     *,
     joint_states: list[Message],
@@ -128,6 +163,7 @@ def compute(
     sim_status: list[Message],
     safety_status: list[Message],
     robot: RobotModel,
+    planner_status: list[Message] | None = None,
 ) -> Report:
     """Every metric the data allows; missing data gives a None value with a note."""
     rep = Report()
@@ -218,6 +254,39 @@ def compute(
                 "< 2°",
                 5.0,
                 "no feeding-phase segment in sim/status" if len(t) else missing_js,
+            )
+        )
+
+    # Straight-line deviation of the LIN segments, on the actual tool positions.
+    lins = lin_stretches(planner_status or [])
+    if len(t) and lins:
+        data = robot.new_data()
+        worst = 0.0
+        for _name, t0, t1 in lins:
+            sel = (t >= t0) & (t <= t1)
+            if sel.sum() >= 3:
+                pos = np.array([robot.frame_pose(data, qi).translation.copy() for qi in q[sel]])
+                worst = max(worst, line_deviation_m(pos))
+        rep.metrics.append(
+            Metric(
+                "lin_line_deviation_mm",
+                "Tool deviation from the straight line, LIN segments",
+                "mm",
+                worst * 1e3,
+                "",
+                None,
+            )
+        )
+    else:
+        rep.metrics.append(
+            Metric(
+                "lin_line_deviation_mm",
+                "Tool deviation from the straight line, LIN segments",
+                "mm",
+                None,
+                "",
+                None,
+                "no planner/status with LIN segments in the recording" if len(t) else missing_js,
             )
         )
 

@@ -155,3 +155,35 @@ def test_missing_channels_and_files_are_notes(tmp_path: Path) -> None:
     assert any("no sim/contacts" in n for n in rep.notes)
     _, rep2 = write_report(tmp_path / "nope.mcap", tmp_path / "nope")
     assert any("does not exist" in n for n in rep2.notes)
+
+
+def test_line_deviation_and_lin_stretches() -> None:
+    """A 2 mm bump off a straight 10 cm line reads 2 mm; LIN stretches come from planner/status runs."""
+    from common.messages import PlannerStatus
+    from services.report.metrics import lin_stretches, line_deviation_m
+
+    x = np.linspace(0.0, 0.1, 11)
+    pos = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)
+    pos[5, 1] = 0.002
+    assert line_deviation_m(pos) == pytest.approx(0.002)
+
+    def st(t: float, index: int, mode: str, state: str = "running") -> PlannerStatus:
+        return PlannerStatus(
+            stamp_ns=int(t * NS),
+            state=state,
+            strategy="hybrid",
+            cycle=1,
+            cycles=1,
+            index=index,
+            waypoint=f"w{index}",
+            phase="approach",
+            mode=mode,
+            progress=0.0,
+            reached=index,
+            reached_position_error=0.0,
+            reached_orientation_error=0.0,
+            reason="",
+        )
+
+    statuses = [st(0, 0, "ptp"), st(1, 1, "lin"), st(2, 1, "lin"), st(3, 2, "lin"), st(4, 2, "lin", "done")]
+    assert lin_stretches(statuses) == [("w1", 1.0, 3.0), ("w2", 3.0, 4.0)]
