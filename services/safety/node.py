@@ -49,6 +49,9 @@ class SafetyNode:
         )
         self.monitor = Monitor(scfg, robot, head_center=np.array(cfg.scene.head_center), limits=limits)
         self.lock = threading.Lock()
+        self._js_lock = threading.Lock()  # guards _js_latest only (callbacks must not wait on the monitor)
+        self._js_latest: tuple[str, bytes] | None = None
+        self._js_ready = threading.Event()
         self.seq = 0
         self.clock = time.monotonic
         self.pub_traj = session.declare_publisher(
@@ -99,11 +102,27 @@ class SafetyNode:
     # -- callbacks
 
     def _on_joint_state(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
+        """Keep only the newest joint state: when the monitor falls behind (a fast sim on a small machine),
+        it judges the latest state rather than a backlog of old ones, which would read as stale."""
+        with self._js_lock:
+            self._js_latest = (str(sample.key_expr), sample.payload.to_bytes())
+        self._js_ready.set()
+
+    def _js_worker(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            if not self._js_ready.wait(0.05):
+                continue
+            with self._js_lock:
+                item, self._js_latest = self._js_latest, None
+                self._js_ready.clear()
+            if item is not None:
+                self._process_joint_state(*item)
+
+    def _process_joint_state(self, key: str, payload: bytes) -> None:
         try:
             js = JointState.decode(payload)
         except (DecodeError, ValidationError) as exc:
-            self._error(str(sample.key_expr), f"malformed joint state ignored: {exc}", len(payload))
+            self._error(key, f"malformed joint state ignored: {exc}", len(payload))
             return
         with self.lock:
             self._send(self.monitor.on_joint_state(js, self.clock()))
@@ -153,6 +172,8 @@ class SafetyNode:
             self.scfg.reaction,
             self.scfg.heartbeat_hz,
         )
+        worker = threading.Thread(target=self._js_worker, args=(stop,), name="safety-joint-states", daemon=True)
+        worker.start()
         next_t = self.clock()
         while not stop.is_set():
             with self.lock:
@@ -164,6 +185,7 @@ class SafetyNode:
                 next_t = self.clock()  # fell behind (or was stopped): do not burst
             else:
                 stop.wait(delay)
+        worker.join(1.0)
 
     def close(self) -> None:
         for s in self.subs:
