@@ -453,6 +453,9 @@ class SimStatus(Message):
     reason: str = f_str("why the last trajectory was rejected or the arm holds ('' if none)", max_len=1024)
 
 
+ERROR_KEY_MAX, ERROR_REASON_MAX = 512, 2048  # characters
+
+
 @message
 class ErrorReport(Message):
     """An input a service rejected: what came, on which key, and why."""
@@ -461,9 +464,20 @@ class ErrorReport(Message):
 
     stamp_ns: int = f_int("sim time when rejected (0 if the service has none)", unit="ns")
     service: str = f_str("service that rejected it", max_len=64)
-    key: str = f_str("key expression the input came on", max_len=512)
-    reason: str = f_str("what was wrong, and what to do", max_len=2048)
+    key: str = f_str("key expression the input came on", max_len=ERROR_KEY_MAX)
+    reason: str = f_str("what was wrong, and what to do", max_len=ERROR_REASON_MAX)
     received_bytes: int = f_int("payload size", unit="B")
+
+    @classmethod
+    def about(cls, *, service: str, key: str, reason: str, received_bytes: int, stamp_ns: int = 0) -> ErrorReport:
+        """A report whose key and reason are cut to the field limits, so reporting bad input never fails."""
+        return cls(
+            stamp_ns=stamp_ns,
+            service=service,
+            key=key[:ERROR_KEY_MAX],
+            reason=reason[:ERROR_REASON_MAX],
+            received_bytes=received_bytes,
+        )
 
 
 # --------------------------------------------------------------------------- ---- ik

@@ -122,11 +122,11 @@ class IkNode:
     def _report(self, key: str, reason: str, size: int) -> ErrorReport:
         logger.warning("rejected input on %s: %s", key, reason)
         latest = self._latest
-        report = ErrorReport(
+        report = ErrorReport.about(
             stamp_ns=latest.stamp_ns if latest is not None else 0,
             service=SERVICE,
-            key=key[:512],
-            reason=reason[:2048],
+            key=key,
+            reason=reason,
             received_bytes=size,
         )
         self._errors.put(report.encode())

@@ -416,12 +416,8 @@ class PlannerNode:
     def _report(self, key: str, reason: str, size: int = 0) -> ErrorReport:
         logger.warning("%s: %s", key, reason)
         js = self._js
-        report = ErrorReport(
-            stamp_ns=js.stamp_ns if js is not None else 0,
-            service=SERVICE,
-            key=key[:512],
-            reason=reason[:2048],
-            received_bytes=size,
+        report = ErrorReport.about(
+            stamp_ns=js.stamp_ns if js is not None else 0, service=SERVICE, key=key, reason=reason, received_bytes=size
         )
         self.pub_errors.put(report.encode())
         return report

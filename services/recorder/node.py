@@ -97,13 +97,7 @@ class RecorderNode:
         deadline = time.monotonic() + REPORT_WAIT_S
         while not self._errors.matching_status and time.monotonic() < deadline:
             time.sleep(0.01)
-        report = ErrorReport(
-            stamp_ns=0,
-            service="recorder",
-            key=key[:512],
-            reason=reason[:2048],
-            received_bytes=received_bytes,
-        )
+        report = ErrorReport.about(service="recorder", key=key, reason=reason, received_bytes=received_bytes)
         self._errors.put(report.encode())
         logger.error("recording failed on %s: %s", key, reason)
 

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from common.messages import JOINT_NAMES, Contacts, Message, SafetyStatus  # noqa: E402
-from services.report.metrics import Segment, jerk_10hz, joint_arrays  # noqa: E402
+from services.report.metrics import Segment, jerk_10hz, joint_arrays, trip_times  # noqa: E402
 
 WIDTH_PX, HEIGHT_PX, DPI = 1600, 2000, 100
 PHASE_COLOURS = {"transport": "#dde8f7", "approach": "#fdebd0", "contact": "#f9d5d3", "retract": "#e3f4e1"}
@@ -38,6 +38,18 @@ def _shade(ax: plt.Axes, segments: list[Segment], label: bool) -> None:
             )
 
 
+def _plot_joints(
+    ax: plt.Axes, t: np.ndarray, values: np.ndarray, ylabel: str, *, lw: float = 1.2, legend: bool = False
+) -> None:
+    """One line per joint (values (n, 6) over t), nothing when there is no data."""
+    if len(t):
+        for j, name in enumerate(JOINT_NAMES):
+            ax.plot(t, values[:, j], label=name, lw=lw)
+        if legend:
+            ax.legend(loc="upper right", fontsize=8, ncol=3)
+    ax.set_ylabel(ylabel)
+
+
 def draw(
     path: Path,
     *,
@@ -58,19 +70,8 @@ def draw(
         _shade(ax, segments, label=i == 0)
         ax.grid(True, alpha=0.3)
 
-    ax = axes[0]
-    for j, name in enumerate(JOINT_NAMES):
-        if len(t):
-            ax.plot(t, q[:, j], label=name, lw=1.2)
-    ax.set_ylabel("joint position [rad]")
-    if len(t):
-        ax.legend(loc="upper right", fontsize=8, ncol=3)
-
-    ax = axes[1]
-    for j, name in enumerate(JOINT_NAMES):
-        if len(t):
-            ax.plot(t, v[:, j], label=name, lw=1.2)
-    ax.set_ylabel("joint velocity [rad/s]")
+    _plot_joints(axes[0], t, q, "joint position [rad]", legend=True)
+    _plot_joints(axes[1], t, v, "joint velocity [rad/s]")
 
     ax = axes[2]
     if ss:
@@ -78,12 +79,7 @@ def draw(
         for name in sorted({m.estimator for m in ss}):
             sel = [i for i, m in enumerate(ss) if m.estimator == name]
             ax.plot(ts[sel], [ss[i].filtered_n for i in sel], lw=1.2, label=f"estimated ({name or 'safety'})")
-        trips = [
-            m.stamp_ns * 1e-9
-            for a, m in zip([None, *ss[:-1]], ss, strict=False)
-            if m.state == "tripped" and (a is None or a.state != "tripped")
-        ]
-        for tt in trips:
+        for tt in trip_times(ss):
             for a in axes:
                 a.axvline(tt, color="red", lw=1.5, ls="-")
         ax.legend(loc="upper right", fontsize=8)
@@ -92,11 +88,7 @@ def draw(
     ax.axhline(THRESHOLD_N, color="red", ls="--", lw=1)
     ax.set_ylabel("estimated force [N]")
 
-    ax = axes[3]
-    for j, name in enumerate(JOINT_NAMES):
-        if len(tj):
-            ax.plot(tj, jerk[:, j], label=name, lw=1.0)
-    ax.set_ylabel("jerk, 10 Hz [rad/s³]")
+    _plot_joints(axes[3], tj, jerk, "jerk, 10 Hz [rad/s³]", lw=1.0)
 
     ax = axes[4]
     if cs:

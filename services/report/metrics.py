@@ -100,6 +100,15 @@ def joint_arrays(states: list[Message]) -> tuple[Array, Array, Array]:
     return t, np.array([m.position for m in js]), np.array([m.velocity for m in js])
 
 
+def trip_times(statuses: list[SafetyStatus]) -> list[float]:
+    """Sim times (s) at which the safety status turned tripped (rising edges; a first status counts)."""
+    return [
+        b.stamp_ns * 1e-9
+        for a, b in zip([None, *statuses[:-1]], statuses, strict=True)
+        if b.state == "tripped" and (a is None or a.state != "tripped")
+    ]
+
+
 def jerk_10hz(t: Array, v: Array) -> tuple[Array, Array]:
     """Joint jerk from velocities resampled at 10 Hz (the paper's logging rate): times, (n, 6) rad/s³."""
     if len(t) < 2 or t[-1] - t[0] < 0.4:
@@ -214,8 +223,7 @@ def compute(
         for name in sorted({m.estimator for m in ss}):
             f = np.array([m.filtered_n for m in ss if m.estimator == name])
             rep.metrics.append(Metric(f"peak_force_{name}", f"Peak estimated force, {name}", "N", float(f.max())))
-        trips = sum(1 for a, b in zip(ss, ss[1:], strict=False) if a.state != "tripped" and b.state == "tripped")
-        trips += 1 if ss[0].state == "tripped" else 0
+        trips = len(trip_times(ss))
         rep.metrics.append(Metric("safety_violations", "Safety violations (trips)", "", trips, "0", 0))
     else:
         note = "no safety/status in the recording (no safety service ran)"

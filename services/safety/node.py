@@ -96,7 +96,7 @@ class SafetyNode:
     def _error(self, key: str, reason: str, size: int) -> None:
         logger.warning("%s: %s", key, reason)
         stamp = self.monitor.last_js.stamp_ns if self.monitor.last_js else 0
-        report = ErrorReport(stamp_ns=stamp, service="safety", key=key, reason=reason, received_bytes=size)
+        report = ErrorReport.about(stamp_ns=stamp, service="safety", key=key, reason=reason, received_bytes=size)
         self.pub_errors.put(report.encode())
 
     # -- callbacks

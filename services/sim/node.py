@@ -219,7 +219,9 @@ class SimNode:
 
     def _error(self, key: str, reason: str, size: int) -> None:
         logger.warning("%s: %s", key, reason)
-        report = ErrorReport(stamp_ns=self.world.stamp_ns, service="sim", key=key, reason=reason, received_bytes=size)
+        report = ErrorReport.about(
+            stamp_ns=self.world.stamp_ns, service="sim", key=key, reason=reason, received_bytes=size
+        )
         self.pub_errors.put(report.encode())
 
     def _publish_state(self) -> None:

@@ -240,3 +240,10 @@ def test_one_error_type_for_any_bad_payload(payload: bytes) -> None:
 
     with pytest.raises(MessageError):
         JointState.decode(payload)
+
+
+def test_error_report_about_cuts_to_the_field_limits() -> None:
+    """A report about a huge key or reason is cut, never refused: reporting bad input cannot fail."""
+    r = ErrorReport.about(service="sim", key="k" * 600, reason="r" * 5000, received_bytes=1)
+    assert len(r.key) == 512 and len(r.reason) == 2048 and r.stamp_ns == 0
+    assert ErrorReport.decode(r.encode()) == r
