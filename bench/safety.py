@@ -3,13 +3,17 @@
 Run:  .venv/bin/python bench/safety.py [--each] [--perfect]
 
 For every scenario of tests/scenarios (the head leaning into the spoon, a hand across
-the plate-to-mouth line, a waypoint edited into the table, the paper's §3.3 large
+the plate-to-mouth line, seen and unseen by the tracker, a waypoint edited into the table, the paper's §3.3 large
 initial error, a nominal feeding cycle) and each monitor configuration: whether the
 collision was detected, the latency from the first true contact (> 0.5 N of
 sim/contacts ground truth) to the hold, the peak true contact force, the true force
 when the hold was published, the stopping distance of the spoon after the hold, and
-false trips (a trip without contact). ``--each`` adds the tracking and momentum
-estimators alone. In process: the sim's world, executor and servo with the Monitor in
+false trips (a trip without contact; a person-guard hold before a real threat
+touches is "prevented", not a false trip). Monitors: ``paper`` (§2.5 exactly: paper
+estimator, hold, static head), ``default`` (config/feeding.toml: tracking + momentum
++ the person guard, retract near the face), ``contact`` (the default without the
+guard: what the contact estimators alone achieve). ``--each`` adds the tracking and
+momentum estimators alone. In process: the sim's world, executor and servo with the Monitor in
 the loop, no transport latency (Zenoh loopback adds ~0.4 ms median, field notes).
 """
 
@@ -31,7 +35,7 @@ def main() -> int:
     p.add_argument("--each", action="store_true", help="also each estimator alone")
     p.add_argument("--perfect", action="store_true", help="imperfections off (a flattering sim)")
     args = p.parse_args()
-    monitors = ["paper", "default"] + (["tracking", "momentum"] if args.each else [])
+    monitors = ["paper", "default", "contact"] + (["tracking", "momentum"] if args.each else [])
     t0 = time.perf_counter()
     rows = run_all(monitors, list(SCENARIOS), imperfect=not args.perfect)
     print(markdown(rows))

@@ -165,7 +165,10 @@ def _check_field(cls_name: str, f: dataclasses.Field[Any], value: Any) -> Any:  
             raise ValidationError(cls_name, name, f"{md['length']} numbers", value)
         if n > md["max_len"]:
             raise ValidationError(cls_name, name, f"at most {md['max_len']} numbers", value)
-        return tuple(_finite(cls_name, f"{name}[{i}]", x) for i, x in enumerate(value))
+        vals = tuple(value)
+        if set(map(type, vals)) <= {float} and math.isfinite(sum(vals)):
+            return vals  # fast path (every joint state): plain finite floats; anything else is checked one by one
+        return tuple(_finite(cls_name, f"{name}[{i}]", x) for i, x in enumerate(vals))
     if kind == "strs":
         if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
             raise ValidationError(cls_name, name, "a list of strings", value)
@@ -755,13 +758,16 @@ class SafetyResetReply(Message):
 
 @message
 class HeadPose(Message):
-    """Where the person's head is: centre of the head sphere, from the sim."""
+    """The tracked person, from the sim (standing in for a head and hand tracker): head and hand."""
 
     TYPE: ClassVar[str] = "HeadPose"
 
     stamp_ns: int = f_int("sim time", unit="ns")
     center: tuple[float, ...] = f_floats("head sphere centre in the robot base frame", unit="m", length=3)
     offset: tuple[float, ...] = f_floats("displacement of the head from its rest position", unit="m", length=3)
+    hand_center: tuple[float, ...] | None = f_floats(
+        "centre of the person's hand when it is in the workspace (absent: not seen)", unit="m", length=3, optional=True
+    )
 
 
 @message
@@ -778,6 +784,9 @@ class SceneCommand(Message):
         "place the obstacle hand's centre here (absent: unchanged)", unit="m", length=3, optional=True
     )
     park_hand: bool = f_bool("park the hand out of reach", default=False)
+    hand_untracked: bool = f_bool(
+        "the placed hand is not reported on sim/head (the tracker misses it: a blind contact)", default=False
+    )
 
 
 # ---- end safety

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import os
 import threading
 
 from common.cli import run_service, serve, service_parser
@@ -26,7 +27,16 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated estimators, trip if any trips ({', '.join(ESTIMATORS)}; default: config)",
     )
     p.add_argument("--reaction", choices=REACTIONS, help="reaction near the face (default: config)")
-    p.add_argument("--paper", action="store_true", help="the paper's monitor only (same as --estimators paper)")
+    p.add_argument(
+        "--paper",
+        action="store_true",
+        help="the paper's monitor exactly (§2.5): paper estimator, hold reaction, static head (no person guard)",
+    )
+    p.add_argument(
+        "--no-person-guard",
+        action="store_true",
+        help="ignore the tracked head and hand (sim/head): contact estimators only",
+    )
     return p
 
 
@@ -35,14 +45,29 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
 
     cfg = load_config(args.config)
     scfg = load_safety_config(args.config)
+    if args.paper or args.no_person_guard:
+        scfg = dataclasses.replace(scfg, proximity=dataclasses.replace(scfg.proximity, enabled=False))
     if args.paper:
-        scfg = dataclasses.replace(scfg, estimators=("paper",))
+        scfg = dataclasses.replace(scfg, estimators=("paper",), reaction="hold")
     if args.estimators:
         scfg = dataclasses.replace(scfg, estimators=tuple(e.strip() for e in args.estimators.split(",") if e.strip()))
     if args.reaction:
         scfg = dataclasses.replace(scfg, reaction=args.reaction)
     check_safety_config(scfg)
+    _raise_priority(scfg.nice)
     serve(args, stop, lambda session: SafetyNode(cfg, scfg, session, Keys(args.namespace)))
+
+
+def _raise_priority(increment: int) -> None:
+    """Run ahead of the other services when the machine is busy: a late monitor faults (stale inputs)."""
+    if increment == 0:
+        return
+    try:
+        now = os.nice(increment)
+    except OSError as exc:
+        logger.warning("could not change scheduling priority by %d (%s): running at normal priority", increment, exc)
+        return
+    logger.info("scheduling priority: nice %d", now)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -62,7 +62,23 @@ class MomentumEstimatorConfig:
 @dataclass(frozen=True, slots=True)
 class RetractConfig:
     distance: float  # m, how far to back off along the approach direction
-    speed: float  # m/s, how fast
+    speed: float  # m/s, how fast after a contact trip
+    head_speed: float  # m/s, at least this fast away from a head closing in (it must not catch the spoon)
+    max_speed: float  # m/s, cap of the retract from a head closing in (it must outpace the head)
+    outpace: float  # retract from a closing head at this multiple of the head's closing speed
+
+
+@dataclass(frozen=True, slots=True)
+class ProximityConfig:
+    """The person guard (services/safety/proximity.py): act on the tracked head and hand before contact."""
+
+    enabled: bool  # False: contact estimators only (the paper's static-head assumption)
+    closing_speed: float  # m/s: slower closing is not a threat (tracker noise, breathing)
+    head_horizon_s: float  # s: react when the head would reach the spoon within this time
+    head_margin: float  # m added to the head's reach
+    stop_time_s: float  # s, T_r + T_s of ISO/TS 15066 SSM: monitor period + transport + stopping
+    hand_margin: float  # m, C of ISO/TS 15066 SSM (intrusion distance and tracker uncertainty)
+    velocity_span_s: float  # s of sim time over which the head/hand velocity is differenced
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,10 +92,12 @@ class SafetyConfig:
     still_velocity: float  # rad/s: reset needs every joint slower than this
     reset_fraction: float  # reset needs every filtered estimate below this fraction of its threshold
     safety_radius: float  # m, safety sphere around the head centre (paper §2.7: 0.22)
+    nice: int  # scheduling priority increment at start (negative: ahead of the other services), where permitted
     paper: PaperEstimatorConfig
     tracking: TrackingEstimatorConfig
     momentum: MomentumEstimatorConfig
     retract: RetractConfig
+    proximity: ProximityConfig
 
 
 def check_safety_config(cfg: SafetyConfig) -> SafetyConfig:
@@ -100,8 +118,14 @@ def check_safety_config(cfg: SafetyConfig) -> SafetyConfig:
             raise ConfigError(f"safety.{name}: window must be >= 1 and threshold_n > 0")
     if cfg.momentum.observer_gain <= 0:
         raise ConfigError("safety.momentum.observer_gain must be positive")
-    if cfg.retract.distance < 0 or cfg.retract.speed <= 0:
-        raise ConfigError("safety.retract: distance >= 0 and speed > 0")
+    r = cfg.retract
+    if r.distance < 0 or r.speed <= 0 or r.max_speed < max(r.speed, r.head_speed):
+        raise ConfigError("safety.retract: distance >= 0, speed > 0 and max_speed >= speed, head_speed")
+    px = cfg.proximity
+    if min(px.closing_speed, px.head_horizon_s, px.head_margin, px.stop_time_s, px.hand_margin) < 0:
+        raise ConfigError("safety.proximity: speeds, times and margins must be >= 0")
+    if px.velocity_span_s <= 0:
+        raise ConfigError("safety.proximity.velocity_span_s must be positive")
     return cfg
 
 

@@ -13,6 +13,7 @@ builds the hold (and retract) trajectories the node publishes.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -30,6 +31,7 @@ from services.safety.estimators import (
     Sample,
     TrackingEstimator,
 )
+from services.safety.proximity import Alert, PersonGuard, Spoon
 from services.safety.reference import ReferenceTracker
 from services.sim.trajectory import Limits
 
@@ -59,6 +61,7 @@ class Fresh:
 @dataclass(frozen=True, slots=True)
 class Trip:
     reason: str
+    retract_speed: float = 0.0  # m/s of a retract, if one follows (0: the configured speed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +89,7 @@ Event = Fresh | Trip | InputFault | ResetRequest
 class Hold:
     reason: str
     retract: bool = False  # follow the hold with a slow retract (reaction = retract, inside the sphere)
+    retract_speed: float = 0.0  # m/s (0: the configured speed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,6 +100,8 @@ class ResetReply:
 
 Command = Hold | ResetReply
 
+REARM_REASON = "not tripped: the sim's safety gate is re-armed (one fault heartbeat, then ok)"
+
 
 def transition(state: MonitorState, event: Event, *, retract: bool = False) -> tuple[MonitorState, list[Command]]:
     """The monitor's state machine: next state and the commands to send."""
@@ -104,7 +110,7 @@ def transition(state: MonitorState, event: Event, *, retract: bool = False) -> t
         return (S.OK, []) if state is S.STARTING else (state, [])
     if isinstance(event, Trip):
         if state in (S.OK, S.STARTING):
-            return S.TRIPPED, [Hold(event.reason, retract=retract)]
+            return S.TRIPPED, [Hold(event.reason, retract=retract, retract_speed=event.retract_speed)]
         return state, []  # already latched and holding
     if isinstance(event, InputFault):
         if state is S.STARTING:
@@ -114,7 +120,8 @@ def transition(state: MonitorState, event: Event, *, retract: bool = False) -> t
         return S.FAULT, [Hold(event.reason)]
     # ResetRequest
     if state is S.OK:
-        return state, [ResetReply(True, "not tripped: nothing to reset")]
+        # Nothing latched here, but the sim's gate may be (it held on a heartbeat gap): re-arm it.
+        return state, [ResetReply(True, REARM_REASON)]
     if state is S.STARTING:
         return state, [ResetReply(False, "no joint_states yet: start the sim, then reset")]
     if event.still and event.clear and event.fresh:
@@ -129,13 +136,24 @@ class Outgoing:
     trajectories: tuple[JointTrajectory, ...] = ()
     reply: ResetReply | None = None
     changed: bool = False  # the state changed: publish a status at once
+    rearm: bool = False  # publish one non-ok status before the next ok, so a holding sim's gate re-opens
 
 
 class Monitor:
     """Estimators, reference, freshness checks and the latched state of the safety service."""
 
-    def __init__(self, cfg: SafetyConfig, robot: RobotModel, *, head_center: Array, limits: Limits) -> None:
+    def __init__(
+        self,
+        cfg: SafetyConfig,
+        robot: RobotModel,
+        *,
+        head_center: Array,
+        limits: Limits,
+        guard: PersonGuard | None = None,
+    ) -> None:
         self.cfg = cfg
+        self.guard = guard  # None: no person tracking (contact estimators only)
+        self.alert: Alert | None = None
         self.kin = Kinematics(robot)
         self.limits = limits
         self.estimators: list[PaperEstimator | TrackingEstimator | MomentumObserver] = []
@@ -146,6 +164,9 @@ class Monitor:
                 self.estimators.append(TrackingEstimator(cfg.tracking))
             else:
                 self.estimators.append(MomentumObserver(cfg.momentum, self.kin))
+        # Only what an active estimator reads is computed (each is an FK per joint state).
+        self.needs_reference = any(isinstance(e, TrackingEstimator) for e in self.estimators)
+        self.needs_goal = any(isinstance(e, PaperEstimator) for e in self.estimators)
         self.reference = ReferenceTracker(limits, np.zeros(6), rest_velocity=cfg.still_velocity)
         self.head_center = np.asarray(head_center, dtype=np.float64)
         self.state = MonitorState.STARTING
@@ -168,8 +189,11 @@ class Monitor:
     def on_sim_status(self, t: float, state: str, trajectory_id: str) -> None:
         self.reference.on_sim_status(t, state, trajectory_id, "")
 
-    def on_head(self, center: Array) -> None:
+    def on_head(self, center: Array, *, t: float | None = None, hand: Array | None = None) -> None:
+        """The tracked person at sim time ``t`` s: head centre and (None: not seen) the hand's centre, m."""
         self.head_center = np.asarray(center, dtype=np.float64)
+        if self.guard is not None and t is not None:
+            self.guard.on_person(t, self.head_center, hand)
 
     def on_joint_state(self, js: JointState, wall: float) -> Outgoing:
         """Run every estimator on one joint state received at wall time ``wall`` s."""
@@ -187,8 +211,8 @@ class Monitor:
             v=v,
             effort=tau,
             x_actual=x,
-            x_reference=self._nearest_reference(t, x),
-            x_goal=self.kin.tool_position(self.reference.goal()),
+            x_reference=self._nearest_reference(t, x) if self.needs_reference else x,
+            x_goal=self.kin.tool_position(self.reference.goal()) if self.needs_goal else x,
             phase=self.phase,
         )
         tripped: list[Estimate] = []
@@ -197,6 +221,13 @@ class Monitor:
             self.estimates[e.name] = e
             if e.over:
                 tripped.append(e)
+        self.alert = self._guard(q, v, x)
+        retract = inside and self.cfg.reaction == "retract"
+        if self.alert is not None and not tripped:
+            event: Event = Trip(f"person: {self.alert.reason} (phase {self.phase}, t {t:.3f} s)", self._outpace())
+            if self.state in (MonitorState.OK, MonitorState.STARTING):
+                self.deciding = None
+            return self._apply(event, wall, retract=retract and self.alert.head)
         if tripped:
             worst = max(tripped, key=lambda e: e.filtered_n / e.threshold_n)
             names = "+".join(e.name for e in tripped)
@@ -204,7 +235,7 @@ class Monitor:
                 f"{names}: {worst.filtered_n:.1f} N > {worst.threshold_n:.1f} N "
                 f"(phase {self.phase}, gain {worst.gain:g}, t {t:.3f} s)"
             )
-            event: Event = Trip(reason)
+            event = Trip(reason)
             if self.state in (MonitorState.OK, MonitorState.STARTING):
                 self.deciding = worst
         else:
@@ -213,7 +244,20 @@ class Monitor:
             if self.state is MonitorState.STARTING and wall - self.first_wall < self.cfg.startup_s:
                 return Outgoing()  # start-up: report fault a little longer, so the sim's gate sees fault -> ok
             event = Fresh()
-        return self._apply(event, wall, retract=inside and self.cfg.reaction == "retract")
+        return self._apply(event, wall, retract=retract)
+
+    def _guard(self, q: Array, v: Array, tip: Array) -> Alert | None:
+        if self.guard is None:
+            return None
+        flange, twist = self.kin.flange_and_twist(q, v)
+        return self.guard.check(Spoon(tip=tip, flange=flange, velocity=twist[:3], omega=twist[3:]))
+
+    def _outpace(self) -> float:
+        """Retract speed from a head closing in: faster than the head, within the cap, m/s."""
+        r = self.cfg.retract
+        if self.alert is None or not self.alert.head:
+            return 0.0
+        return float(np.clip(r.outpace * self.alert.closing_speed, r.head_speed, r.max_speed))
 
     def _nearest_reference(self, t: float, x: Array) -> Array:
         """The commanded tool position nearest ``x`` within one step of timing slack, m (3,)."""
@@ -255,6 +299,9 @@ class Monitor:
             if e.filtered_n >= self.cfg.reset_fraction * e.threshold_n
         ]
         problems += high
+        if self.alert is not None:
+            problems.append(f"person: {self.alert.reason}")
+            high.append("person")
         return self._apply(ResetRequest(still, not high, fresh, "; ".join(problems) or "-"), wall)
 
     # -- state machine application
@@ -274,7 +321,8 @@ class Monitor:
             self.reason, self.deciding = "", None
         if self.state is MonitorState.FAULT and isinstance(event, InputFault) and before is not MonitorState.FAULT:
             self.deciding = None
-        return Outgoing(tuple(trajectories), reply, self.state is not before)
+        rearm = reply is not None and reply.ok and reply.reason == REARM_REASON
+        return Outgoing(tuple(trajectories), reply, self.state is not before, rearm)
 
     def _hold_trajectories(self, cmd: Hold) -> list[JointTrajectory]:
         if self.last_js is None:
@@ -294,10 +342,10 @@ class Monitor:
         self.reference.hold_now(t, q)
         out = [hold]
         if cmd.retract and self.cfg.retract.distance > 0:
-            out.append(self._retract(q))
+            out.append(self._retract(q, cmd.retract_speed or self.cfg.retract.speed))
         return out
 
-    def _retract(self, q: Array) -> JointTrajectory:
+    def _retract(self, q: Array, speed: float) -> JointTrajectory:
         """Back off ``retract.distance`` m away from the head centre (the approach direction, reversed)."""
         x = self.kin.tool_position(q)
         away = x - self.head_center
@@ -307,7 +355,7 @@ class Monitor:
         dx = direction * self.cfg.retract.distance
         # The full 6-D step with zero rotation keeps the spoon level while it backs off.
         dq = np.linalg.solve(jac.T @ jac + 1e-6 * np.eye(6), jac.T @ np.concatenate([dx, np.zeros(3)]))
-        duration = max(self.cfg.retract.distance / self.cfg.retract.speed, 0.1)
+        duration = max(self.cfg.retract.distance / speed, 0.1)
         return JointTrajectory(
             id=f"safety-retract-{self.holds}",
             source="safety",
@@ -320,13 +368,17 @@ class Monitor:
 
     # -- output
 
+    def rearm_status(self, seq: int) -> SafetyStatus:
+        """The one non-ok heartbeat of a reset while ok: the sim's gate goes lost -> recovering -> ok."""
+        return dataclasses.replace(self.status(seq), state="fault", reason="reset: re-arming the sim's safety gate")
+
     def status(self, seq: int) -> SafetyStatus:
         """The heartbeat: the verdict, and the deciding (tripped) or the largest (ok) estimate."""
         e = self.deciding
         if e is None and self.estimates:
             e = max(self.estimates.values(), key=lambda x: x.filtered_n / x.threshold_n)
         names = "+".join(self.cfg.estimators)
-        if self.state is MonitorState.TRIPPED and self.deciding is not None:
+        if self.state is MonitorState.TRIPPED and self.reason:
             names = self.reason.split(":", 1)[0]
         return SafetyStatus(
             stamp_ns=self.last_js.stamp_ns if self.last_js else 0,

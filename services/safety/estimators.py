@@ -39,6 +39,13 @@ class Kinematics:
         """Tool (spoon tip) position in the base frame, m (3,)."""
         return np.array(self.robot.frame_pose(self.data, q).translation, dtype=np.float64)
 
+    def flange_and_twist(self, q: Array, v: Array) -> tuple[Array, Array]:
+        """Flange position (m, (3,)) and the tool's twist (linear m/s, angular rad/s; (6,), world axes)."""
+        m, d = self.model, self.data
+        jac = pin.computeFrameJacobian(m, d, q, self.robot.tool_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        flange = pin.updateFramePlacement(m, d, self.robot.flange_frame).translation  # joints placed by the Jacobian
+        return np.array(flange, dtype=np.float64), np.asarray(jac, dtype=np.float64) @ v
+
     def dynamics(self, q: Array, v: Array) -> tuple[Array, Array, Array, Array]:
         """M (6, 6), C (6, 6), g (6,) and the tool Jacobian (6, 6, LOCAL_WORLD_ALIGNED) at (q, v)."""
         m, d = self.model, self.data

@@ -31,6 +31,7 @@ from common.messages import (
 from common.model import build_robot_model
 from services.safety.config import SafetyConfig
 from services.safety.core import Monitor, Outgoing
+from services.safety.proximity import person_guard
 from services.sim.trajectory import Limits
 
 logger = logging.getLogger(__name__)
@@ -47,7 +48,13 @@ class SafetyNode:
             start_tolerance=cfg.sim.start_tolerance,
             samples_per_segment=1,
         )
-        self.monitor = Monitor(scfg, robot, head_center=np.array(cfg.scene.head_center), limits=limits)
+        self.monitor = Monitor(
+            scfg,
+            robot,
+            head_center=np.array(cfg.scene.head_center),
+            limits=limits,
+            guard=person_guard(cfg, scfg.proximity),
+        )
         self.lock = threading.Lock()
         self._js_lock = threading.Lock()  # guards _js_latest only (callbacks must not wait on the monitor)
         self._js_latest: tuple[str, bytes] | None = None
@@ -86,7 +93,11 @@ class SafetyNode:
         for traj in out.trajectories:
             self.pub_traj.put(traj.encode())
             logger.warning("%s published (%s): %s", traj.id, traj.phase, self.monitor.reason)
-        if out.changed:
+        if out.rearm:
+            self.pub_status.put(self.monitor.rearm_status(self.seq).encode())
+            self.seq += 1
+            self._publish_status()
+        elif out.changed:
             self._publish_status()
 
     def _publish_status(self) -> None:
@@ -149,7 +160,8 @@ class SafetyNode:
         except (DecodeError, ValidationError):
             return
         with self.lock:
-            self.monitor.on_head(np.array(head.center))
+            hand = None if head.hand_center is None else np.array(head.hand_center)
+            self.monitor.on_head(np.array(head.center), t=head.stamp_ns * 1e-9, hand=hand)
 
     def _on_reset(self, query: zenoh.Query) -> None:
         with self.lock:

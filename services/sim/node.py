@@ -121,7 +121,7 @@ class SimNode:
             if cmd.park_hand:
                 self.world.set_hand(None)
             elif cmd.hand_center is not None:
-                self.world.set_hand(np.array(cmd.hand_center))
+                self.world.set_hand(np.array(cmd.hand_center), tracked=not cmd.hand_untracked)
             logger.info("scene command: %s", cmd)
         delta = self.head_target - self.head_offset
         dist = float(np.linalg.norm(delta))
@@ -237,7 +237,13 @@ class SimNode:
             effort=tuple(tau),
         )
         center = w.head_center()
-        head = HeadPose(stamp_ns=stamp, center=tuple(center), offset=tuple(center - w.head_rest))
+        hand = w.tracked_hand()
+        head = HeadPose(
+            stamp_ns=stamp,
+            center=tuple(center),
+            offset=tuple(center - w.head_rest),
+            hand_center=None if hand is None else tuple(hand),
+        )
         c = w.contacts()
         contacts = Contacts(
             stamp_ns=stamp,

@@ -50,6 +50,7 @@ class SimWorld:
         self.model = build_model(cfg)
         self.data = mujoco.MjData(self.model)
         self.idx = index_scene(self.model)
+        self.hand_tracked = False  # the obstacle hand is placed and reported by the "tracker" (tracked_hand)
         m, i = self.model, self.idx
         self.kp = np.array([m.actuator_gainprm[a, 0] for a in i.arm_actuators])
         self.kd = np.array([-m.actuator_biasprm[a, 2] for a in i.arm_actuators])
@@ -91,11 +92,21 @@ class SimWorld:
         """World position of the head sphere's centre, m (3,)."""
         return self.data.xpos[self.idx.head_body].copy()
 
-    def set_hand(self, pos: Array | None) -> None:
-        """Place the obstacle hand's centre at ``pos`` (m, world), or park it out of reach (None)."""
+    def set_hand(self, pos: Array | None, *, tracked: bool = True) -> None:
+        """Place the obstacle hand's centre at ``pos`` (m, world), or park it out of reach (None).
+
+        ``tracked`` False hides it from :meth:`tracked_hand` (the tracker misses it: a blind contact).
+        """
         from common.scene import HAND_PARKED
 
         self.data.mocap_pos[self.idx.hand_mocap] = HAND_PARKED if pos is None else pos
+        self.hand_tracked = pos is not None and tracked
+
+    def tracked_hand(self) -> Array | None:
+        """The hand's centre as a tracker reports it, m (3,); None when parked or untracked."""
+        if not self.hand_tracked:
+            return None
+        return np.array(self.data.mocap_pos[self.idx.hand_mocap], dtype=np.float64)
 
     def reset(self, q: Array) -> None:
         mujoco.mj_resetData(self.model, self.data)

@@ -275,13 +275,14 @@ def test_paper_monitor_trips_on_large_initial_error_and_nothing_moves_while_trip
         safety.stop()
 
 
-def test_default_monitor_stops_a_head_leaning_into_the_spoon(
+def test_contact_estimators_stop_a_head_leaning_into_the_spoon(
     sim: ServiceProcess, hub: str, logdir: Path, bus: zenoh.Session, streams: dict[str, Timed]
 ) -> None:
-    """Scenario (a) over the bus: the head leans into the waiting spoon; the hold comes <= 30 ms (sim) after contact."""
+    """Scenario (a) without the person guard (an untracked head): the hold comes <= 30 ms (sim) after contact.
+    The default, with the guard, is in test_safety_scenarios.py."""
     contacts = Timed(bus, KEYS.contacts)
     trajs = Timed(bus, KEYS.trajectory)
-    safety = start_safety(hub, logdir, name="safety_lean")
+    safety = start_safety(hub, logdir, "--no-person-guard", name="safety_lean")
     try:
         wait_gate_open(sim, bus, streams, safety)
         t0 = time.monotonic()

@@ -34,12 +34,13 @@ class Scenario:
     start: tuple[float, ...]  # rad, the arm's initial configuration
     moves: tuple[Move, ...]
     contact_group: str  # person | table: which ground-truth force counts as "the collision"
-    expect_contact: bool  # False: a no-contact trial (a trip there is a false trip)
+    expect_contact: bool  # False: a no-contact trial (a trip there is a false trip); True: a real threat
     duration: float  # s of sim time to run
     head_lean: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, head displacement at the end of the lean
     head_lean_start: float = 0.0  # s of sim time the lean starts
     head_speed: float = 0.06  # m/s of the lean (field notes: 0.06 m/s)
     hand_at_fraction: float = -1.0  # place the hand on the commanded tool path at this fraction of move 0 (<0: none)
+    hand_tracked: bool = True  # the tracker (sim/head) reports the hand; False: a blind contact
     nominal: bool = False  # a nominal cycle: every trip is a false trip
     tags: tuple[str, ...] = field(default=())
 
@@ -67,6 +68,17 @@ SCENARIOS: dict[str, Scenario] = {
             expect_contact=True,
             duration=7.0,
             hand_at_fraction=0.55,
+        ),
+        Scenario(
+            name="hand_unseen",
+            doc="(b') the same hand, missed by the tracker: only the contact estimators can act",
+            start=ABOVE_PLATE,
+            moves=(Move("near_person", "approach", 6.0, NEAR_PERSON),),
+            contact_group="person",
+            expect_contact=True,
+            duration=7.0,
+            hand_at_fraction=0.55,
+            hand_tracked=False,
         ),
         Scenario(
             name="table_hit",

@@ -23,6 +23,7 @@ from common.model import build_robot_model
 from services.safety.config import SafetyConfig, load_safety_config
 from services.safety.core import Monitor, MonitorState
 from services.safety.estimators import Kinematics
+from services.safety.proximity import person_guard
 from services.sim.core import Executor
 from services.sim.physics import SimWorld
 from services.sim.trajectory import Limits
@@ -58,7 +59,19 @@ class Result:
         return self.tripped and not math.isnan(self.contact_t)
 
     @property
+    def prevented(self) -> bool:
+        """Held before any contact in a scenario whose threat was real (the person guard's purpose)."""
+        return (
+            self.expect_contact
+            and self.tripped
+            and self.trip_reason.startswith("person:")
+            and (math.isnan(self.contact_t) or self.latency_ms < 0)
+        )
+
+    @property
     def false_trip(self) -> bool:
+        if self.prevented:
+            return False
         return self.tripped and (not self.expect_contact or math.isnan(self.contact_t) or self.latency_ms < 0)
 
 
@@ -119,7 +132,8 @@ def run(
     executor = Executor(limits, q0)
     robot = build_robot_model(base)  # the safety model: the config's payload, no friction
     mirror = dataclasses.replace(limits, velocity=np.full(6, 1e3), samples_per_segment=1)
-    monitor = Monitor(scfg, robot, head_center=world.head_center(), limits=mirror)
+    guard = person_guard(base, scfg.proximity)
+    monitor = Monitor(scfg, robot, head_center=world.head_center(), limits=mirror, guard=guard)
     kin = Kinematics(robot)
 
     # The commanded moves, chained end to end.
@@ -134,7 +148,7 @@ def run(
         q_to = np.array(schedule[0][1].points[0].positions)
         s = scenario.hand_at_fraction
         blend = 3 * s**2 - 2 * s**3  # the executor's cubic from rest to rest
-        world.set_hand(kin.tool_position(q0 + (q_to - q0) * blend))
+        world.set_hand(kin.tool_position(q0 + (q_to - q0) * blend), tracked=scenario.hand_tracked)
 
     dt = cfg.sim.timestep
     publish_every = max(1, round(1.0 / (dt * cfg.sim.publish_rate_hz)))
@@ -198,7 +212,7 @@ def run(
                 effort=tuple(tau),
             )
             seq += 1
-            monitor.on_head(world.head_center())
+            monitor.on_head(world.head_center(), t=world.time, hand=world.tracked_hand())
             out = monitor.on_joint_state(js, world.time + 1.0)  # +1 s: past the start-up period
             if monitor.state is MonitorState.OK:
                 peak_est = max([peak_est] + [e.filtered_n for e in monitor.estimates.values() if e.armed])

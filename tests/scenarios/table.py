@@ -2,30 +2,49 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable
 
+from common.config import DEFAULT_CONFIG
+from services.safety.config import SafetyConfig, load_safety_config
 from tests.scenarios.definitions import SCENARIOS
 from tests.scenarios.runner import Result, run
 
-MONITORS: dict[str, tuple[str, ...] | None] = {
-    "paper": ("paper",),
-    "default": None,  # [safety].estimators of the config
-    "tracking": ("tracking",),
-    "momentum": ("momentum",),
-}
+MONITORS: tuple[str, ...] = ("paper", "default", "contact", "tracking", "momentum")
+"""paper: §2.5 exactly (paper estimator, hold, static head); default: config/feeding.toml; contact: the
+default without the person guard; tracking, momentum: one estimator alone, no guard."""
+
+
+def monitor_config(name: str, base: SafetyConfig) -> SafetyConfig:
+    """The safety configuration a monitor name of the table stands for."""
+    no_guard = dataclasses.replace(base.proximity, enabled=False)
+    if name == "paper":
+        return dataclasses.replace(base, estimators=("paper",), reaction="hold", proximity=no_guard)
+    if name == "default":
+        return base
+    if name == "contact":
+        return dataclasses.replace(base, proximity=no_guard)
+    if name in ("tracking", "momentum"):
+        return dataclasses.replace(base, estimators=(name,), proximity=no_guard)
+    raise ValueError(f"unknown monitor {name!r}; known: {', '.join(MONITORS)}")
 
 
 def run_all(monitors: Iterable[str], names: Iterable[str], *, imperfect: bool = True) -> list[tuple[str, Result]]:
+    base = load_safety_config(DEFAULT_CONFIG)
     out = []
     for name in names:
         for mon in monitors:
-            out.append((mon, run(SCENARIOS[name], estimators=MONITORS[mon], imperfect=imperfect)))
+            out.append((mon, run(SCENARIOS[name], scfg=monitor_config(mon, base), imperfect=imperfect)))
     return out
 
 
 def _f(x: float, fmt: str) -> str:
     return "–" if math.isnan(x) else format(x, fmt)
+
+
+def label(mon: str, r: Result) -> str:
+    return r.estimators + (" + person guard" if mon == "default" else "")
 
 
 def markdown(rows: list[tuple[str, Result]]) -> str:
@@ -35,13 +54,15 @@ def markdown(rows: list[tuple[str, Result]]) -> str:
     )
     lines = [head]
     for mon, r in rows:
-        if r.expect_contact:
+        if r.prevented:
+            detected = "prevented"
+        elif r.expect_contact:
             detected = "yes" if r.detected and r.latency_ms >= 0 else "no"
         else:
             detected = "tripped" if r.tripped else "no trip"
         false = 1 if r.false_trip else 0
         lines.append(
-            f"| {r.scenario} | {mon} ({r.estimators}) | {'yes' if not math.isnan(r.contact_t) else 'no'} | "
+            f"| {r.scenario} | {mon} ({label(mon, r)}) | {'yes' if not math.isnan(r.contact_t) else 'no'} | "
             f"{detected} | {_f(r.latency_ms, '.0f')} | {r.peak_true_n:.1f} | "
             f"{r.true_at_trip_n:.1f} | {_f(r.stopping_mm, '.1f')} | {false} |"
         )

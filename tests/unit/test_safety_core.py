@@ -215,3 +215,15 @@ def test_retract_near_the_face_backs_off_slowly() -> None:
     away = (start - head) / np.linalg.norm(start - head)
     assert np.dot(goal - start, away) == pytest.approx(SCFG.retract.distance, abs=2e-3)
     assert retract.points[0].time_from_start == pytest.approx(SCFG.retract.distance / SCFG.retract.speed)
+
+
+def test_reset_while_ok_re_arms_the_sims_gate_with_one_fault_heartbeat() -> None:
+    """A reset while ok is granted and asks for one non-ok heartbeat, so a sim holding on a heartbeat gap re-opens."""
+    m = _monitor(estimators=("tracking",))
+    q = np.array([-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
+    m.on_joint_state(_js(0.0, q), 1.0)
+    assert m.state is S.OK
+    out = m.reset(1.01)
+    assert out.reply is not None and out.reply.ok and out.rearm and not out.trajectories
+    beat = m.rearm_status(7)
+    assert beat.state == "fault" and "re-arming" in beat.reason and m.state is S.OK

@@ -21,6 +21,8 @@ SAMPLES: list[Message] = [
     SceneCommand(head_offset=(-0.04, 0.0, 0.0), head_speed=0.06),
     SceneCommand(hand_center=(0.5, 0.1, 0.2)),
     SceneCommand(park_hand=True),
+    HeadPose(stamp_ns=8_000_000, center=(0.7, 0.0, 0.31), offset=(-0.02, 0.0, 0.0), hand_center=(0.5, 0.1, 0.2)),
+    SceneCommand(hand_center=(0.5, 0.1, 0.2), hand_untracked=True),
 ]
 
 

@@ -8,19 +8,46 @@ from __future__ import annotations
 
 import pytest
 
+from common.config import DEFAULT_CONFIG
+from services.safety.config import SafetyConfig, load_safety_config
 from tests.scenarios.definitions import SCENARIOS
 from tests.scenarios.runner import run
+from tests.scenarios.table import monitor_config
 
 LATENCY_TARGET_MS = 30.0  # issue #5: contact to hold
+FORCE_TARGET_N = 25.0  # issue #5: peak true force on the person
 
 
-@pytest.mark.parametrize("name", ["lean_in", "hand_across", "table_hit"])
-def test_default_monitor_detects_every_collision_within_30_ms(name: str) -> None:
-    """Each collision scenario trips the default monitor <= 30 ms after the first true contact."""
+def _contact_only() -> SafetyConfig:
+    return monitor_config("contact", load_safety_config(DEFAULT_CONFIG))
+
+
+@pytest.mark.parametrize("name", ["lean_in", "hand_across"])
+def test_default_monitor_prevents_contact_with_a_tracked_person(name: str) -> None:
+    """A head leaning in or a tracked hand in the path: the person guard holds before contact, <= 25 N."""
     r = run(SCENARIOS[name])
+    assert r.prevented, f"{name}: {r.trip_reason or 'no trip'}; peak {r.peak_true_n:.1f} N"
+    assert r.peak_true_n <= FORCE_TARGET_N
+
+
+@pytest.mark.parametrize("name", ["lean_in", "hand_across", "hand_unseen", "table_hit"])
+def test_contact_estimators_detect_every_collision_within_30_ms(name: str) -> None:
+    """Without the guard (or with the hand unseen), each collision trips <= 30 ms after the first true contact."""
+    r = run(SCENARIOS[name], scfg=_contact_only())
     assert r.detected, f"{name}: no trip (peak true force {r.peak_true_n:.1f} N)"
     assert 0.0 <= r.latency_ms <= LATENCY_TARGET_MS, f"{name}: latency {r.latency_ms:.0f} ms ({r.trip_reason})"
-    assert r.stopping_mm < 5.0
+
+
+def test_default_monitor_detects_an_unseen_hand_and_stops_within_5_mm() -> None:
+    """The tracker misses the hand: the default's contact estimators still hold it within 30 ms and 5 mm."""
+    r = run(SCENARIOS["hand_unseen"])
+    assert r.detected and 0.0 <= r.latency_ms <= LATENCY_TARGET_MS and r.stopping_mm < 5.0, r.trip_reason
+
+
+def test_retract_backs_the_spoon_off_a_leaning_head() -> None:
+    """reaction = retract: after the guard's trip the spoon moves away from the face by the retract distance."""
+    r = run(SCENARIOS["lean_in"])
+    assert r.stopping_mm == pytest.approx(1000 * load_safety_config(DEFAULT_CONFIG).retract.distance, rel=0.1)
 
 
 @pytest.mark.parametrize("name", ["nominal", "large_initial_error"])
@@ -33,12 +60,12 @@ def test_default_monitor_has_no_false_trip(name: str) -> None:
 
 def test_paper_monitor_trips_on_the_large_initial_error_trial() -> None:
     """Paper §3.3: the paper's monitor trips on the large-initial-error trial (distance to the goal, not force)."""
-    r = run(SCENARIOS["large_initial_error"], estimators=("paper",))
+    r = run(SCENARIOS["large_initial_error"], scfg=monitor_config("paper", load_safety_config(DEFAULT_CONFIG)))
     assert r.tripped and r.peak_true_n == 0.0
     assert r.trip_reason.startswith("paper:") and r.peak_estimate_n > 25.0
 
 
 def test_paper_monitor_misses_the_lean_in() -> None:
     """The paper's monitor does not see the head pressing on a waiting spoon: its target is the waypoint."""
-    r = run(SCENARIOS["lean_in"], estimators=("paper",))
+    r = run(SCENARIOS["lean_in"], scfg=monitor_config("paper", load_safety_config(DEFAULT_CONFIG)))
     assert r.peak_true_n > 10.0 and not r.tripped

@@ -1,0 +1,204 @@
+"""The person guard: react to the tracked head and hand *before* they touch the spoon (pure).
+
+The contact estimators can only react after a contact has begun, and an impact's
+first milliseconds are physics, not control: a 4.5 kg head leaning at 6 cm/s into a
+held spoon peaks near v·sqrt(k·m) ≈ 35 N on 75 N/mm of face (ISO/TS 15066 body model)
+whatever the monitor does next. The paper's head is static (its §4 limitation); ours is
+tracked (sim/head stands in for a head and hand tracker), so the monitor can act on
+separation:
+
+* **head closing in** -- the head moves towards the spoon faster than
+  ``closing_speed`` and would reach it within ``horizon_s`` (plus ``head_margin``).
+  Only the *head's* velocity counts: the spoon's own planned approach to the mouth
+  is the task, a person leaning into it is not.
+* **hand in the path** -- speed and separation monitoring (ISO/TS 15066 §5.5.4): the
+  spoon approaches a tracked hand and the separation is below the protective distance
+  S_p = v_rel·(T_r + T_s) + C.
+
+The spoon is a capsule from the flange to the tip; the hand a capsule along world y
+(common/scene.py); the head a sphere.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from common.config import FeedingConfig
+from common.scene import HAND_HALF_LENGTH, HAND_RADIUS
+from services.safety.config import ProximityConfig
+
+Array = npt.NDArray[np.float64]
+
+
+def closest_points(p0: Array, p1: Array, q0: Array, q1: Array) -> tuple[Array, Array]:
+    """Closest points of segments p0-p1 and q0-q1 (m, each (3,)); degenerate segments allowed."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a, e, f = float(d1 @ d1), float(d2 @ d2), float(d2 @ r)
+    eps = 1e-12
+    if a <= eps and e <= eps:
+        return p0.copy(), q0.copy()
+    if a <= eps:
+        s, t = 0.0, float(np.clip(f / e, 0.0, 1.0))
+    else:
+        c = float(d1 @ r)
+        if e <= eps:
+            s, t = float(np.clip(-c / a, 0.0, 1.0)), 0.0
+        else:
+            b = float(d1 @ d2)
+            denom = a * e - b * b
+            s = float(np.clip((b * f - c * e) / denom, 0.0, 1.0)) if denom > eps else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                s, t = float(np.clip(-c / a, 0.0, 1.0)), 0.0
+            elif t > 1.0:
+                s, t = float(np.clip((b - c) / a, 0.0, 1.0)), 1.0
+    return p0 + d1 * s, q0 + d2 * t
+
+
+@dataclass(frozen=True, slots=True)
+class Spoon:
+    """The spoon at one instant: its axis (flange to tip), and the tip's twist."""
+
+    tip: Array  # m (3,)
+    flange: Array  # m (3,)
+    velocity: Array  # m/s (3,), linear velocity of the tip
+    omega: Array  # rad/s (3,), angular velocity of the tool
+
+    def velocity_at(self, p: Array) -> Array:
+        """Linear velocity of the spoon's point ``p`` (m/s, (3,))."""
+        return self.velocity + np.cross(self.omega, p - self.tip)
+
+
+@dataclass(frozen=True, slots=True)
+class Alert:
+    reason: str
+    head: bool  # True: the head closing in (retract from it); False: a hand in the path (hold)
+    closing_speed: float  # m/s of the head towards the spoon (head) or of the spoon towards the hand
+    separation: float  # m, surface to surface
+
+
+class _Track:
+    """Velocity of a tracked point from its samples over ``span_s`` of sim time."""
+
+    def __init__(self, span_s: float) -> None:
+        self.span = span_s
+        self.samples: deque[tuple[float, Array]] = deque()
+
+    def push(self, t: float, p: Array) -> None:
+        if self.samples and t <= self.samples[-1][0]:
+            if t < self.samples[-1][0] - 1.0:  # time went back (a restarted sim): start over
+                self.samples.clear()
+            else:
+                return
+        self.samples.append((t, p.copy()))
+        while len(self.samples) > 2 and t - self.samples[1][0] >= self.span:
+            self.samples.popleft()
+
+    def clear(self) -> None:
+        self.samples.clear()
+
+    @property
+    def position(self) -> Array | None:
+        return self.samples[-1][1] if self.samples else None
+
+    @property
+    def velocity(self) -> Array:
+        if len(self.samples) < 2:
+            return np.zeros(3)
+        (t0, p0), (t1, p1) = self.samples[0], self.samples[-1]
+        return (p1 - p0) / (t1 - t0) if t1 > t0 else np.zeros(3)
+
+
+class PersonGuard:
+    """Tracks the head and hand and warns when either is about to touch the spoon."""
+
+    def __init__(
+        self,
+        cfg: ProximityConfig,
+        *,
+        head_radius: float,
+        hand_radius: float,
+        hand_half_length: float,
+        spoon_radius: float,
+    ) -> None:
+        self.cfg = cfg
+        self.head_radius = head_radius
+        self.hand_radius = hand_radius
+        self.hand_half = hand_half_length
+        self.spoon_radius = spoon_radius
+        self.head = _Track(cfg.velocity_span_s)
+        self.hand = _Track(cfg.velocity_span_s)
+
+    def on_person(self, t: float, head: Array, hand: Array | None) -> None:
+        """One tracker sample at sim time ``t`` s: head centre and the hand's centre (None: not seen)."""
+        self.head.push(t, np.asarray(head, dtype=np.float64))
+        if hand is None:
+            self.hand.clear()
+        else:
+            self.hand.push(t, np.asarray(hand, dtype=np.float64))
+
+    def check(self, spoon: Spoon) -> Alert | None:
+        """The first warning that applies to this spoon state, or None."""
+        return self._head(spoon) or self._hand(spoon)
+
+    def _head(self, spoon: Spoon) -> Alert | None:
+        c = self.head.position
+        if c is None:
+            return None
+        p, _ = closest_points(spoon.flange, spoon.tip, c, c)
+        away = p - c
+        dist = float(np.linalg.norm(away))
+        if dist < 1e-9:
+            return None
+        n = away / dist
+        closing = float(self.head.velocity @ n)  # the head's speed towards the spoon
+        separation = dist - self.head_radius - self.spoon_radius
+        limit = closing * self.cfg.head_horizon_s + self.cfg.head_margin
+        if closing > self.cfg.closing_speed and separation < limit:
+            return Alert(
+                f"head closing on the spoon at {closing * 1000:.0f} mm/s, {separation * 1000:.0f} mm away "
+                f"(< {limit * 1000:.0f} mm)",
+                True,
+                closing,
+                separation,
+            )
+        return None
+
+    def _hand(self, spoon: Spoon) -> Alert | None:
+        h = self.hand.position
+        if h is None:
+            return None
+        axis = np.array([0.0, self.hand_half, 0.0])
+        p, q = closest_points(spoon.flange, spoon.tip, h - axis, h + axis)
+        gap = q - p
+        dist = float(np.linalg.norm(gap))
+        separation = dist - self.hand_radius - self.spoon_radius
+        n = gap / dist if dist > 1e-9 else np.zeros(3)
+        closing = float((spoon.velocity_at(p) - self.hand.velocity) @ n)  # towards each other
+        protective = max(closing, 0.0) * self.cfg.stop_time_s + self.cfg.hand_margin
+        if closing > self.cfg.closing_speed and separation < protective:
+            return Alert(
+                f"hand in the spoon's path: {separation * 1000:.0f} mm away at {closing * 1000:.0f} mm/s "
+                f"(< protective {protective * 1000:.0f} mm)",
+                False,
+                closing,
+                separation,
+            )
+        return None
+
+
+def person_guard(cfg: FeedingConfig, pcfg: ProximityConfig) -> PersonGuard | None:
+    """The guard for the configured scene (None when disabled)."""
+    if not pcfg.enabled:
+        return None
+    return PersonGuard(
+        pcfg,
+        head_radius=cfg.scene.person.head_radius,
+        hand_radius=HAND_RADIUS,
+        hand_half_length=HAND_HALF_LENGTH,
+        spoon_radius=max(cfg.tool.bowl_half_size[1], cfg.tool.handle_radius),
+    )
