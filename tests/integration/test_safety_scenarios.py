@@ -141,6 +141,12 @@ def contacts(streams: dict[str, Timed], t0: float) -> list[Contacts]:
     return [m for _, m in streams["contacts"].since(t0) if isinstance(m, Contacts)]
 
 
+def contact_to_hold_ms(truth: list[Contacts], hold: JointTrajectory, group: str) -> float:
+    """Sim time from the first true contact (> 0.5 N on ``group``: person | table) to the hold's stamp, ms."""
+    first = next(c for c in truth if (c.table_n if group == "table" else c.person_n) > CONTACT_ONSET_N)
+    return (hold.stamp_ns - first.stamp_ns) * 1e-6
+
+
 def wait_trip(safety: ServiceProcess, streams: dict[str, Timed], t0: float, what: str) -> SafetyStatus:
     return wait_alive(safety, lambda: first_trip(streams, t0), 15, what)  # type: ignore[no-any-return]
 
@@ -207,8 +213,7 @@ def test_hand_across_the_path(
             assert trip.estimator == "person" and "hand in the spoon's path" in trip.reason, trip.reason
             assert peak <= FORCE_TARGET_N, f"{peak:.1f} N ({trip.reason})"
         else:
-            first = next(c for c in truth if c.person_n > CONTACT_ONSET_N)
-            latency_ms = (hold.stamp_ns - first.stamp_ns) * 1e-6
+            latency_ms = contact_to_hold_ms(truth, hold, "person")
             record_property("latency_ms", round(latency_ms, 1))
             assert trip.estimator != "person", trip.reason
             assert 0.0 <= latency_ms <= LATENCY_TARGET_MS, f"{latency_ms:.0f} ms ({trip.reason})"
@@ -269,10 +274,7 @@ def test_waypoint_edited_into_the_table_is_held_within_30_ms(
     move(bus, "edited-low", q_low, sc.moves[0].duration)
     trip = wait_trip(safety, streams, t0, "trip on the table")
     settle(sim, streams, 0.3)
-    hold = safety_holds(streams, t0)[0]
-    truth = contacts(streams, t0)
-    first = next(c for c in truth if c.table_n > CONTACT_ONSET_N)
-    latency_ms = (hold.stamp_ns - first.stamp_ns) * 1e-6
+    latency_ms = contact_to_hold_ms(contacts(streams, t0), safety_holds(streams, t0)[0], "table")
     record_property("latency_ms", round(latency_ms, 1))
     assert 0.0 <= latency_ms <= LATENCY_TARGET_MS, f"{latency_ms:.0f} ms ({trip.reason})"
 

@@ -6,6 +6,7 @@ Joint waypoints come from ``[demo].waypoints`` / ``[ik.seeds]`` of config/feedin
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 # Named joint configurations used below (rad, UR order): the config's demo waypoints.
@@ -45,6 +46,17 @@ class Scenario:
     tags: tuple[str, ...] = field(default=())
 
 
+HAND_ACROSS = Scenario(
+    name="hand_across",
+    doc="(b) a hand across the plate-to-mouth line while the spoon travels it (seen by the tracker)",
+    start=ABOVE_PLATE,
+    moves=(Move("near_person", "approach", 6.0, NEAR_PERSON),),
+    contact_group="person",
+    expect_contact=True,
+    duration=7.0,
+    hand_at_fraction=0.55,
+)
+
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
@@ -59,25 +71,11 @@ SCENARIOS: dict[str, Scenario] = {
             head_lean=(-0.04, 0.0, 0.0),
             head_lean_start=0.3,
         ),
-        Scenario(
-            name="hand_across",
-            doc="(b) a hand across the plate-to-mouth line while the spoon travels it",
-            start=ABOVE_PLATE,
-            moves=(Move("near_person", "approach", 6.0, NEAR_PERSON),),
-            contact_group="person",
-            expect_contact=True,
-            duration=7.0,
-            hand_at_fraction=0.55,
-        ),
-        Scenario(
+        HAND_ACROSS,
+        dataclasses.replace(
+            HAND_ACROSS,
             name="hand_unseen",
             doc="(b') the same hand, missed by the tracker: only the contact estimators can act",
-            start=ABOVE_PLATE,
-            moves=(Move("near_person", "approach", 6.0, NEAR_PERSON),),
-            contact_group="person",
-            expect_contact=True,
-            duration=7.0,
-            hand_at_fraction=0.55,
             hand_tracked=False,
         ),
         Scenario(
