@@ -79,6 +79,7 @@ class ProximityConfig:
     stop_time_s: float  # s, T_r + T_s of ISO/TS 15066 SSM: monitor period + transport + stopping
     hand_margin: float  # m, C of ISO/TS 15066 SSM (intrusion distance and tracker uncertainty)
     velocity_span_s: float  # s of sim time over which the head/hand velocity is differenced
+    track_timeout_s: float  # s of sim time: inside the safety sphere, a head track older than this trips
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,8 +125,8 @@ def check_safety_config(cfg: SafetyConfig) -> SafetyConfig:
     px = cfg.proximity
     if min(px.closing_speed, px.head_horizon_s, px.head_margin, px.stop_time_s, px.hand_margin) < 0:
         raise ConfigError("safety.proximity: speeds, times and margins must be >= 0")
-    if px.velocity_span_s <= 0:
-        raise ConfigError("safety.proximity.velocity_span_s must be positive")
+    if px.velocity_span_s <= 0 or px.track_timeout_s <= 0:
+        raise ConfigError("safety.proximity.velocity_span_s and track_timeout_s must be positive")
     return cfg
 
 

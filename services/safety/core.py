@@ -221,7 +221,7 @@ class Monitor:
             self.estimates[e.name] = e
             if e.over:
                 tripped.append(e)
-        self.alert = self._guard(q, v, x)
+        self.alert = self._guard(t, q, v, x, inside)
         retract = inside and self.cfg.reaction == "retract"
         if self.alert is not None and not tripped:
             event: Event = Trip(f"person: {self.alert.reason} (phase {self.phase}, t {t:.3f} s)", self._outpace())
@@ -246,11 +246,12 @@ class Monitor:
             event = Fresh()
         return self._apply(event, wall, retract=retract)
 
-    def _guard(self, q: Array, v: Array, tip: Array) -> Alert | None:
+    def _guard(self, t: float, q: Array, v: Array, tip: Array, inside: bool) -> Alert | None:
         if self.guard is None:
             return None
         flange, twist = self.kin.flange_and_twist(q, v)
-        return self.guard.check(Spoon(tip=tip, flange=flange, velocity=twist[:3], omega=twist[3:]))
+        spoon = Spoon(tip=tip, flange=flange, velocity=twist[:3], omega=twist[3:])
+        return self.guard.check(spoon, t=t, near_face=inside)
 
     def _outpace(self) -> float:
         """Retract speed from a head closing in: faster than the head, within the cap, m/s."""

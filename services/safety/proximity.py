@@ -21,6 +21,7 @@ The spoon is a capsule from the flange to the tip; the hand a capsule along worl
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -102,6 +103,10 @@ class _Track:
         self.samples.clear()
 
     @property
+    def last_t(self) -> float | None:
+        return self.samples[-1][0] if self.samples else None
+
+    @property
     def position(self) -> Array | None:
         return self.samples[-1][1] if self.samples else None
 
@@ -141,8 +146,18 @@ class PersonGuard:
         else:
             self.hand.push(t, np.asarray(hand, dtype=np.float64))
 
-    def check(self, spoon: Spoon) -> Alert | None:
-        """The first warning that applies to this spoon state, or None."""
+    def check(self, spoon: Spoon, *, t: float, near_face: bool) -> Alert | None:
+        """The first warning that applies to this spoon state at sim time ``t`` s, or None.
+
+        ``near_face``: the spoon is inside the safety sphere, where a lost head track is itself a
+        threat (fail-safe: the guard cannot see the head, so the spoon must not stay there moving).
+        """
+        if near_face:
+            last = self.head.last_t
+            age = math.inf if last is None else t - last
+            if age > self.cfg.track_timeout_s:
+                seen = "never seen" if last is None else f"{age * 1000:.0f} ms old"
+                return Alert(f"head track lost near the face ({seen})", False, 0.0, math.nan)
         return self._head(spoon) or self._hand(spoon)
 
     def _head(self, spoon: Spoon) -> Alert | None:

@@ -15,6 +15,10 @@ HEAD = np.array([0.72, 0.0, 0.31])
 R_HEAD = CFG.scene.person.head_radius
 
 
+def _check(g: PersonGuard, spoon: Spoon) -> object:
+    return g.check(spoon, t=0.036, near_face=False)
+
+
 def _guard() -> PersonGuard:
     g = person_guard(CFG, PCFG)
     assert g is not None
@@ -51,7 +55,7 @@ def test_a_static_head_never_alerts_even_with_the_spoon_at_the_mouth() -> None:
     g = _guard()
     _feed_head(g, 0.0)
     tip = HEAD - np.array([R_HEAD + 0.025, 0.0, 0.0])  # 5 mm from the face (spoon radius 20 mm)
-    assert g.check(_spoon(tip, velocity=(0.05, 0.0, 0.0))) is None  # even while the spoon still approaches
+    assert _check(g, _spoon(tip, velocity=(0.05, 0.0, 0.0))) is None  # even while the spoon still approaches
 
 
 def test_a_head_leaning_in_alerts_before_contact_and_says_why() -> None:
@@ -59,7 +63,7 @@ def test_a_head_leaning_in_alerts_before_contact_and_says_why() -> None:
     g = _guard()
     c = _feed_head(g, -0.06)  # towards the robot (-x), i.e. towards the spoon
     tip = c - np.array([R_HEAD + 0.02 + 0.010, 0.0, 0.0])
-    alert = g.check(_spoon(tip))
+    alert = _check(g, _spoon(tip))
     assert alert is not None and alert.head
     assert alert.closing_speed == pytest.approx(0.06, rel=1e-6)
     assert alert.separation == pytest.approx(0.010, abs=1e-9)
@@ -70,10 +74,10 @@ def test_a_head_moving_away_or_far_does_not_alert() -> None:
     """Moving away, or closing but far beyond the horizon, is no threat."""
     g = _guard()
     c = _feed_head(g, +0.06)
-    assert g.check(_spoon(c - np.array([R_HEAD + 0.03, 0.0, 0.0]))) is None
+    assert _check(g, _spoon(c - np.array([R_HEAD + 0.03, 0.0, 0.0]))) is None
     g = _guard()
     c = _feed_head(g, -0.06)
-    assert g.check(_spoon(c - np.array([R_HEAD + 0.02 + 0.10, 0.0, 0.0]))) is None  # 1.7 s away
+    assert _check(g, _spoon(c - np.array([R_HEAD + 0.02 + 0.10, 0.0, 0.0]))) is None  # 1.7 s away
 
 
 def test_a_tracked_hand_in_the_path_alerts_inside_the_protective_distance() -> None:
@@ -85,11 +89,11 @@ def test_a_tracked_hand_in_the_path_alerts_inside_the_protective_distance() -> N
     protective = 0.2 * PCFG.stop_time_s + PCFG.hand_margin
     near = hand - np.array([0.0, 0.0, reach + protective - 0.002])  # below the hand, moving up
     far = hand - np.array([0.0, 0.0, reach + protective + 0.002])
-    alert = g.check(_spoon(near, velocity=(0.0, 0.0, 0.2)))
+    alert = _check(g, _spoon(near, velocity=(0.0, 0.0, 0.2)))
     assert alert is not None and not alert.head and "hand in the spoon's path" in alert.reason
-    assert g.check(_spoon(far, velocity=(0.0, 0.0, 0.2))) is None
-    assert g.check(_spoon(near, velocity=(0.0, 0.0, -0.2))) is None  # moving away
-    assert g.check(_spoon(near)) is None  # still
+    assert _check(g, _spoon(far, velocity=(0.0, 0.0, 0.2))) is None
+    assert _check(g, _spoon(near, velocity=(0.0, 0.0, -0.2))) is None  # moving away
+    assert _check(g, _spoon(near)) is None  # still
 
 
 def test_an_untracked_hand_is_forgotten() -> None:
@@ -98,7 +102,7 @@ def test_an_untracked_hand_is_forgotten() -> None:
     hand = np.array([0.4, 0.0, 0.2])
     g.on_person(0.0, HEAD, hand)
     g.on_person(0.004, HEAD, None)
-    assert g.check(_spoon(hand - np.array([0.0, 0.0, 0.07]), velocity=(0.0, 0.0, 0.2))) is None
+    assert _check(g, _spoon(hand - np.array([0.0, 0.0, 0.07]), velocity=(0.0, 0.0, 0.2))) is None
 
 
 def test_disabled_guard_is_none() -> None:
@@ -106,3 +110,16 @@ def test_disabled_guard_is_none() -> None:
     import dataclasses
 
     assert person_guard(CFG, dataclasses.replace(PCFG, enabled=False)) is None
+
+
+def test_near_the_face_a_lost_head_track_alerts() -> None:
+    """Fail-safe: inside the safety sphere, no head sample for > track_timeout_s (or none ever) alerts."""
+    g = _guard()
+    tip = HEAD - np.array([R_HEAD + 0.05, 0.0, 0.0])
+    alert = g.check(_spoon(tip), t=1.0, near_face=True)
+    assert alert is not None and "head track lost near the face (never seen)" in alert.reason
+    g.on_person(1.0, HEAD, None)
+    assert g.check(_spoon(tip), t=1.0 + PCFG.track_timeout_s - 0.004, near_face=True) is None
+    alert = g.check(_spoon(tip), t=1.0 + PCFG.track_timeout_s + 0.05, near_face=True)
+    assert alert is not None and "150 ms old" in alert.reason
+    assert g.check(_spoon(tip), t=5.0, near_face=False) is None  # away from the face a stale track is no threat
