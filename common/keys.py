@@ -69,6 +69,11 @@ class Keys:
     def ik_fk(self) -> str:
         return self.join("ik/fk")
 
+    @property
+    def ik_status(self) -> str:
+        """The IK service's call counters (IkStatus), so a recording can count IK calls and failures."""
+        return self.join("ik/status")
+
     # planner
     @property
     def planner_status(self) -> str:

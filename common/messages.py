@@ -713,6 +713,35 @@ class FkReply(Message):
     within_limits: bool = f_bool("the joint positions are inside the model's joint limits")
 
 
+@message
+class IkStatus(Message):
+    """The IK service's counters on ik/status, since it started: every second and after every ik/query.
+
+    ``calls`` = ``successes`` + ``failures``; a failure is a reply with no
+    solution or a rejected query (``rejected`` of them: malformed or an internal error).
+    """
+
+    TYPE: ClassVar[str] = "IkStatus"
+
+    stamp_ns: int = f_int("sim time of the latest joint state the service saw (0 before any)", unit="ns")
+    seq: int = f_int("status counter")
+    calls: int = f_int("ik/query requests answered")
+    successes: int = f_int("requests answered with a solution for every pose")
+    failures: int = f_int("requests answered without one: no solution, or rejected")
+    rejected: int = f_int("of the failures, queries answered with reply_err (malformed, internal error)")
+    poses: int = f_int("poses in the requests, a path counting each of its poses")
+    fk_calls: int = f_int("ik/fk requests answered")
+    mean_solve_ms: float = f_float("mean solve time of the answered ik/query requests", unit="ms", minimum=0.0)
+    max_solve_ms: float = f_float("longest solve time of one ik/query request", unit="ms", minimum=0.0)
+    last_error: str = f_str("why the latest failure failed ('' if none yet)", max_len=1024)
+
+    def check(self) -> None:
+        if self.successes + self.failures != self.calls:
+            raise ValidationError(self.TYPE, "calls", "successes + failures", self.calls)
+        if self.rejected > self.failures:
+            raise ValidationError(self.TYPE, "rejected", f"at most failures ({self.failures})", self.rejected)
+
+
 # --------------------------------------------------------------------------- safety (shared)
 
 SAFETY_STATES: tuple[str, ...] = ("ok", "tripped", "fault")

@@ -18,6 +18,8 @@ from services.ik.solver import IkSolver
 
 logger = logging.getLogger(__name__)
 
+STATUS_PERIOD_S = 1.0  # wall s between periodic ik/status messages (one also follows every ik/query)
+
 
 def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
     robot = build_robot_model(load_config(args.config))
@@ -30,8 +32,8 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
         node = IkNode(session, keys, solver, config)
         try:
             logger.info("ik ready")
-            while not stop.wait(0.5):
-                pass
+            while not stop.wait(STATUS_PERIOD_S):
+                node.publish_status()
         finally:
             node.close()
     finally:

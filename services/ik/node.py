@@ -5,7 +5,10 @@ Queries are handed from Zenoh's callbacks to one worker thread, so a long solve
 (one Pinocchio ``Data``) is only ever used by that thread. Every rejected
 input, a malformed query or an undecodable joint state, is logged at WARNING,
 published as an ErrorReport on ``ik/errors``, and (for a query) answered with
-``reply_err`` carrying the same ErrorReport.
+``reply_err`` carrying the same ErrorReport. The counters of answered queries
+go out as IkStatus on ``ik/status`` after every ik/query and whenever the
+owner calls :meth:`IkNode.publish_status` (``feeding-ik``: every second), so a
+recording can count IK calls and failures.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from common.messages import (
 )
 from services.ik.seeds import IkConfig, choose_seed
 from services.ik.solver import IkSolver, answer_fk, answer_ik
+from services.ik.stats import IkStats
 
 logger = logging.getLogger(__name__)
 
@@ -45,12 +49,16 @@ class IkNode:
         self._latest: JointState | None = None  # replaced whole by the subscriber thread; read by the worker
         self._queries: queue.Queue[tuple[str, zenoh.Query] | None] = queue.Queue()  # None stops the worker
         self._errors = session.declare_publisher(keys.errors(SERVICE))
+        self._stats = IkStats()
+        self._stats_lock = threading.Lock()  # the worker counts, the owner's thread publishes too
+        self._status = session.declare_publisher(keys.ik_status)
         self._worker = threading.Thread(target=self._work, name="ik-worker", daemon=True)
         self._worker.start()
         self._subscriber = session.declare_subscriber(keys.joint_states, self._on_joint_state)
         self._ik = session.declare_queryable(keys.ik_query, lambda q: self._queries.put((keys.ik_query, q)))
         self._fk = session.declare_queryable(keys.ik_fk, lambda q: self._queries.put((keys.ik_fk, q)))
         logger.info("serving %s and %s; seeding from %s", keys.ik_query, keys.ik_fk, keys.joint_states)
+        self.publish_status()
 
     def close(self) -> None:
         """Undeclare everything and stop the worker (pending queries are answered first)."""
@@ -58,7 +66,16 @@ class IkNode:
             entity.undeclare()
         self._queries.put(None)
         self._worker.join(timeout=self._config.timeout_ms / 1000 + 1.0)
+        self.publish_status()  # the final counts (the session is still open: the owner closes it after)
         self._errors.undeclare()
+        self._status.undeclare()
+
+    def publish_status(self) -> None:
+        """Put the current counters on ik/status."""
+        latest = self._latest
+        with self._stats_lock:
+            status = self._stats.status(latest.stamp_ns if latest is not None else 0)
+        self._status.put(status.encode())
 
     # -- inputs
 
@@ -80,6 +97,8 @@ class IkNode:
             key, query = item
             with query:  # drops (finalises) the query once answered
                 self._answer(key, query)
+            if key == self._keys.ik_query:
+                self.publish_status()
 
     def _answer(self, key: str, query: zenoh.Query) -> None:
         """Reply on ``key`` (the queryable's own key) to one query."""
@@ -89,12 +108,15 @@ class IkNode:
             if key == self._keys.ik_fk:
                 reply = answer_fk(self._solver, FkRequest.decode(payload))
             else:
-                reply = self._solve(IkRequest.decode(payload))
+                request = IkRequest.decode(payload)
+                reply = self._solve(request)
         except (DecodeError, ValidationError) as exc:
+            self._count_refused(key, str(exc))
             query.reply_err(self._report(key, str(exc), len(payload)).encode())
             return
         except Exception as exc:  # noqa: BLE001 - the service answers and keeps serving, whatever happens
             logger.exception("internal error answering %s", key)
+            self._count_refused(key, f"internal error: {exc!r}")
             query.reply_err(
                 self._report(
                     key,
@@ -103,9 +125,19 @@ class IkNode:
                 ).encode()
             )
             return
+        with self._stats_lock:
+            if isinstance(reply, IkReply):
+                self._stats.answered(reply, poses=len(request.poses()))
+            else:
+                self._stats.fk()
         if isinstance(reply, IkReply) and not reply.ok:
             logger.warning("no IK solution on %s: %s", key, reply.message)
         query.reply(key, reply.encode())
+
+    def _count_refused(self, key: str, reason: str) -> None:
+        if key == self._keys.ik_query:
+            with self._stats_lock:
+                self._stats.refused(reason)
 
     def _solve(self, request: IkRequest) -> IkReply:
         seed, seed_used = choose_seed(

@@ -8,6 +8,7 @@ import os
 import sys
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -15,6 +16,9 @@ from common.cli import install_stop_handlers, setup_logging
 from common.config import DEFAULT_CONFIG, load_config
 from common.errors import ConfigError, FeedingError
 from common.session import add_session_args
+
+if TYPE_CHECKING:
+    from services.sim.render import SceneState
 
 logger = logging.getLogger(__name__)
 
@@ -30,32 +34,36 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     d = sub.add_parser("demo", help="run every service on localhost, a feeding job, and record it")
-    d.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="feeding TOML config")
-    d.add_argument("--speed", type=_speed, default=1.0, help="sim real-time factor, or 'max' (default: 1)")
-    d.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go (default: runs/)")
-    d.add_argument("--namespace", default="", help="key prefix for every service")
-    d.add_argument(
-        "--router",
-        action="store_true",
-        help="run a Zenoh router (feeding router) and every service as its client, instead of peers",
-    )
+    _add_run_args(d)
     d.add_argument(
         "--no-safety",
         action="store_true",
         help="run without the safety monitor (for fast runs at --speed > 1 on a small machine; says so)",
     )
     d.add_argument(
-        "--strategy",
-        choices=("hybrid", "joint", "cartesian"),
-        default="hybrid",
-        help="the planner's strategy (paper §3.4; default: hybrid)",
+        "--fixed-duration",
+        type=float,
+        metavar="S",
+        help="seconds per planner segment (the paper's 8-10 s, §3.1) instead of the shortest within the limits",
     )
-    d.add_argument(
-        "--log-level",
-        default="INFO",
-        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
-        help="log level of the services (their logs go to the run directory)",
+    d.add_argument("--paper-safety", action="store_true", help="the safety monitor with the paper's estimator only")
+
+    rep = sub.add_parser(
+        "replicate",
+        help="the paper's configuration and ours, one demo run each, and a side-by-side table with Table 2",
+        description=(
+            "Runs two full demo cycles one after the other, each recorded to its own MCAP with its report: "
+            "the paper's configuration (planner --fixed-duration 8, safety monitor --paper: the paper's "
+            "estimator only) and our default configuration. Writes replication.md and replication.json "
+            "(rows: Table 2's metrics; columns: the paper's published value, threshold, each run with "
+            "pass/fail) in runs/<UTC time>-replicate/ and prints the table. At --speed 1 (the default: the "
+            "safety monitor cannot keep its 50 Hz heartbeat faster on a 2-core machine) it takes two "
+            "cycles of wall time plus start-up and reports: measured 125 s on a 2-core machine (paper "
+            "configuration 72 s, its cycle 64 s of sim time; default 40 s, cycle 30 s). On a loaded machine "
+            "the safety monitor may fault (stale joint states) and abort a cycle: the table then says so."
+        ),
     )
+    _add_run_args(rep)
 
     r = sub.add_parser("render", help="write PNG views of the scene, offscreen")
     r.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
@@ -79,12 +87,49 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(ro, default_listen=("tcp/127.0.0.1:7447",), default_connect=())
     ro.set_defaults(mode="router")
     ro.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    ro.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="JSON5",
+        help="a zenohd JSON5 config (e.g. docker/zenoh-router.json5, with its access control); "
+        "--listen/--connect given here replace its endpoints",
+    )
 
     rp = sub.add_parser("report", help="dashboard.png, metrics.json and metrics.md from a recording")
     rp.add_argument("mcap", type=Path, help="the recording (finished or cut by a kill)")
     rp.add_argument("--output", type=Path, help="output directory (default: next to the recording)")
     rp.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
+    rp.add_argument(
+        "--no-render",
+        action="store_true",
+        help="do not draw the scene at the safety trips (trip_<t>.png; drawing needs MUJOCO_GL=egl headless)",
+    )
     return p
+
+
+def _add_run_args(d: argparse.ArgumentParser) -> None:
+    """The options of a demo run (demo, replicate)."""
+    d.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="feeding TOML config")
+    d.add_argument("--speed", type=_speed, default=1.0, help="sim real-time factor, or 'max' (default: 1)")
+    d.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go (default: runs/)")
+    d.add_argument("--namespace", default="", help="key prefix for every service")
+    d.add_argument(
+        "--router",
+        action="store_true",
+        help="run a Zenoh router (feeding router) and every service as its client, instead of peers",
+    )
+    d.add_argument(
+        "--strategy",
+        choices=("hybrid", "joint", "cartesian"),
+        default="hybrid",
+        help="the planner's strategy (paper §3.4; default: hybrid)",
+    )
+    d.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="log level of the services (their logs go to the run directory)",
+    )
 
 
 def _render(args: argparse.Namespace) -> int:
@@ -111,27 +156,24 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
-def recorded_frames(mcap: Path, *, at: list[float], strip: int) -> list[tuple[str, np.ndarray]]:
-    """(label, joints) at the recorded joint states nearest to each time in ``at`` (sim s), or ``strip``
-    evenly spaced ones; ConfigError when the recording has no joint states."""
+def recorded_frames(mcap: Path, *, at: list[float], strip: int) -> list[tuple[str, SceneState]]:
+    """(label, scene state) at the recorded joint states nearest to each time in ``at`` (sim s), or ``strip``
+    evenly spaced ones, with the head (and hand) where the recording has them; ConfigError when the
+    recording has no joint states."""
     from services.report.load import load_recording
-    from services.report.metrics import joint_arrays
+    from services.report.moments import RecordedScene
 
-    rec = load_recording(mcap)
-    t, q, _ = joint_arrays(rec.get("joint_states"))
-    if not len(t):
-        raise ConfigError(f"{mcap} holds no robot/joint_states to draw: " + "; ".join(rec.notes))
+    scene = RecordedScene(load_recording(mcap))
+    t0, t1 = scene.span()
     times = list(at)
     if strip:
-        times += list(np.linspace(t[0], t[-1], strip))
+        times += list(np.linspace(t0, t1, strip))
     if not times:
         raise ConfigError("give --at T (sim seconds) or --strip N with a recording")
     frames = []
     for want in sorted(times):
-        i = int(np.argmin(np.abs(t - want)))
-        if abs(t[i] - want) > 0.5:
-            raise ConfigError(f"--at {want:g}: the recording's joint states span {t[0]:.2f}–{t[-1]:.2f} s of sim time")
-        frames.append((f"t{t[i]:08.3f}", q[i]))
+        t, state = scene.at(want)
+        frames.append((f"t{t:08.3f}", state))
     return frames
 
 
@@ -142,15 +184,42 @@ def _router(args: argparse.Namespace) -> int:
 
     def body(a: argparse.Namespace, stop: threading.Event) -> None:
         opts = options_from_args(a)
-        session = open_session(opts)
+        if a.zenoh_config is None:
+            session = open_session(opts)
+            listen = ", ".join(opts.listen)
+        else:
+            session, listen = _open_configured_router(a)
         try:
-            logger.info("zenoh router listening on %s", ", ".join(opts.listen))
+            logger.info("zenoh router listening on %s", listen)
             stop.wait()
         finally:
             session.close()
 
     args.mode = "router"
     return run_service("router", args, body)
+
+
+def _open_configured_router(args: argparse.Namespace) -> tuple[Any, str]:
+    """A router session from ``--zenoh-config``, endpoints overridden by explicit --listen/--connect."""
+    import json
+
+    import zenoh
+
+    path: Path = args.zenoh_config
+    try:
+        conf = zenoh.Config.from_file(str(path))
+    except (zenoh.ZError, OSError) as exc:
+        raise ConfigError(f"cannot load the zenoh config {path}: {exc}; check its JSON5 against zenoh's") from exc
+    conf.insert_json5("mode", json.dumps("router"))
+    if args.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(args.listen))
+    if args.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise ConfigError(f"cannot open a router from {path} ({exc}): is the port taken?") from exc
+    return session, str(conf.get_json("listen/endpoints"))
 
 
 def _health(args: argparse.Namespace) -> int:
@@ -182,9 +251,10 @@ def _health(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from services.report import metrics_markdown, write_report
 
-    out, rep = write_report(args.mcap, args.output, config=args.config)
+    out, rep = write_report(args.mcap, args.output, config=args.config, render_trips=not args.no_render)
     print(metrics_markdown(rep, args.mcap))
-    print(f"wrote {out / 'dashboard.png'}, {out / 'metrics.json'}, {out / 'metrics.md'}")
+    images = "".join(f", {out / name}" for name in rep.trip_images)
+    print(f"wrote {out / 'dashboard.png'}, {out / 'metrics.json'}, {out / 'metrics.md'}{images}")
     return 0
 
 
@@ -195,6 +265,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return replay_main(argv[1:])
     args = build_parser().parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")  # renders (render, report's trip moments) run headless
     try:
         if args.command == "render":
             return _render(args)
@@ -204,12 +275,16 @@ def main(argv: list[str] | None = None) -> int:
             return _health(args)
         if args.command == "router":
             return _router(args)
-        if args.command == "demo":
-            from services.launcher.demo import run_demo
-
+        if args.command in ("demo", "replicate"):
             setup_logging("WARNING", "feeding")
             stop = threading.Event()
             install_stop_handlers(stop)
+            if args.command == "replicate":
+                from services.launcher.replicate import run_replicate
+
+                return run_replicate(args, stop)
+            from services.launcher.demo import run_demo
+
             return run_demo(args, stop)
     except FeedingError as exc:
         print(f"feeding {args.command}: {exc}", file=sys.stderr)

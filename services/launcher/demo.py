@@ -130,13 +130,18 @@ class CycleWatch:
 class Demo:
     """Runs the services and one planner cycle, follows it, records it; always cleans up."""
 
-    def __init__(self, args: argparse.Namespace, stop: threading.Event) -> None:
+    def __init__(
+        self, args: argparse.Namespace, stop: threading.Event, *, run_dir: Path | None = None, report: bool = True
+    ) -> None:
+        """``run_dir``: where the recording and logs go (default: ``args.runs``/<UTC time>); ``report``: write
+        the report at the end (``feeding replicate`` writes its own, even after an aborted cycle)."""
         self.args = args
         self.stop = stop
+        self.write_report = report
         self.cfg = load_section(args.config, "demo", DemoConfig)
         self.planner_cfg = load_planner_config(args.config, strategy=args.strategy)
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-        self.run_dir = Path(args.runs) / stamp
+        self.run_dir = run_dir or Path(args.runs) / stamp
         self.log_dir = self.run_dir / "logs"
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.mcap = self.run_dir / "run.mcap"
@@ -179,10 +184,16 @@ class Demo:
         self.children.append(Child("ik", "services.ik", [*common, "--connect", self.hub], self.log_dir))
 
     def start_safety(self) -> None:
-        self.children.append(Child("safety", "services.safety", [*self._common(), "--connect", self.hub], self.log_dir))
+        args = [*self._common(), "--connect", self.hub]
+        if getattr(self.args, "paper_safety", False):
+            args.append("--paper")  # the paper's estimator only (§2.5)
+        self.children.append(Child("safety", "services.safety", args, self.log_dir))
 
     def start_planner(self) -> None:
         args = [*self._common(), "--connect", self.hub, "--auto", "--cycles", "1", "--strategy", self.args.strategy]
+        fixed = getattr(self.args, "fixed_duration", None)
+        if fixed is not None:
+            args += ["--fixed-duration", f"{fixed:g}"]  # the paper's 8-10 s segments (§3.1)
         self.children.append(Child("planner", "services.planner", args, self.log_dir))
 
     def check_children(self) -> None:
@@ -246,15 +257,16 @@ class Demo:
             session.close()
             self.stop_services()
         self.summary()
-        self.report()
+        if self.write_report:
+            self.report()
         return 0
 
     def report(self) -> None:
-        """The dashboard and metrics table next to the recording (feeding report)."""
+        """The dashboard and metrics table next to the recording (feeding report), trip moments drawn."""
         from services.report import metrics_markdown, write_report
 
         try:
-            out, rep = write_report(self.mcap, config=self.args.config)
+            out, rep = write_report(self.mcap, config=self.args.config, render_trips=True)
         except (FeedingError, OSError, ValueError) as exc:
             self.say(f"report: could not be written: {exc}")
             return

@@ -28,16 +28,27 @@ def metrics_markdown(rep: Report, source: Path) -> str:
             value = f"{m.value} {m.unit}".strip()
         else:
             value = f"{m.value:.3f} {m.unit}".strip()
+        if m.value is not None and m.note:
+            value += f" ({m.note})"
         thr = "" if m.threshold is None else ("= 0" if m.threshold == 0 else f"< {m.threshold:g} {m.unit}".strip())
         ok = {True: "pass", False: "FAIL", None: ""}[m.passed]
         lines.append(f"| {m.name} | {value} | {m.paper} | {thr} | {ok} |")
     if rep.notes:
         lines += ["", "Notes:", *[f"- {n}" for n in rep.notes]]
+    if rep.trip_images:
+        lines += ["", "## Safety trips: the scene at each (overview, side)", ""]
+        lines += [f"![{name}]({name})" for name in rep.trip_images]
     return "\n".join(lines) + "\n"
 
 
-def write_report(mcap: Path, out_dir: Path | None = None, *, config: Path | None = None) -> tuple[Path, Report]:
-    """Write dashboard.png, metrics.json and metrics.md next to ``mcap`` (or in ``out_dir``)."""
+def write_report(
+    mcap: Path, out_dir: Path | None = None, *, config: Path | None = None, render_trips: bool = False
+) -> tuple[Path, Report]:
+    """Write dashboard.png, metrics.json and metrics.md next to ``mcap`` (or in ``out_dir``).
+
+    With ``render_trips``, also the scene at each safety trip as trip_<t>.png (needs an OpenGL
+    context: MUJOCO_GL=egl without a display), linked from metrics.md; a failure is a note.
+    """
     from services.report.dashboard import draw
 
     out = out_dir or mcap.parent
@@ -51,8 +62,15 @@ def write_report(mcap: Path, out_dir: Path | None = None, *, config: Path | None
         safety_status=rec.get("safety_status"),
         robot=build_robot_model(cfg),
         planner_status=rec.get("planner_status"),
+        ik_status=rec.get("ik_status"),
     )
     rep.notes = rec.notes + rep.notes
+    if render_trips:
+        from services.report.moments import render_trips as draw_trips
+
+        images, notes = draw_trips(rec, cfg, out)
+        rep.trip_images = [p.name for p in images]
+        rep.notes += notes
     draw(
         out / "dashboard.png",
         joint_states=rec.get("joint_states"),

@@ -28,6 +28,9 @@ KNOWN = {
     "sim_status": _KEYS.sim_status,
     "safety_status": _KEYS.safety_status,
     "planner_status": _KEYS.planner_status,
+    "ik_status": _KEYS.ik_status,
+    "head": _KEYS.head,
+    "scene_command": _KEYS.scene_command,
 }
 
 

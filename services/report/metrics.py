@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from common.messages import Contacts, JointState, Message, SafetyStatus, SimStatus
+from common.messages import Contacts, IkStatus, JointState, Message, SafetyStatus, SimStatus
 from common.model import RobotModel
+from services.report.paper import paper_threshold, paper_value
 
 Array = npt.NDArray[np.float64]
 
@@ -43,6 +44,11 @@ class Metric:
         return self.value < self.threshold
 
 
+def _paper(key: str, name: str, unit: str, value: float | int | None, note: str = "") -> Metric:
+    """A metric with the paper's published value and threshold (services/report/paper.py)."""
+    return Metric(key, name, unit, value, paper_value(key), paper_threshold(key), note)
+
+
 @dataclass
 class Segment:
     """A stretch of sim time during which one trajectory executed."""
@@ -59,12 +65,14 @@ class Report:
     metrics: list[Metric] = field(default_factory=list)
     segments: list[Segment] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    trip_images: list[str] = field(default_factory=list)  # file names of the scene drawn at each trip, next to it
 
     def to_json(self) -> dict[str, Any]:
         return {
             "metrics": [{**asdict(m), "passed": m.passed} for m in self.metrics],
             "segments": [asdict(s) for s in self.segments],
             "notes": list(self.notes),
+            "trip_images": list(self.trip_images),
         }
 
 
@@ -173,6 +181,7 @@ def compute(
     safety_status: list[Message],
     robot: RobotModel,
     planner_status: list[Message] | None = None,
+    ik_status: list[Message] | None = None,
 ) -> Report:
     """Every metric the data allows; missing data gives a None value with a note."""
     rep = Report()
@@ -182,26 +191,18 @@ def compute(
 
     moving = np.flatnonzero(np.abs(v).max(axis=1) > MOTION_EPS) if len(t) else np.zeros(0, dtype=int)
     duration = float(t[moving[-1]] - t[moving[0]]) if len(moving) else (None if missing_js else 0.0)
-    rep.metrics.append(
-        Metric(
-            "total_time_s", "Total execution time (first to last motion)", "s", duration, "82.51 s", 120.0, missing_js
-        )
-    )
+    rep.metrics.append(_paper("total_time_s", "Total execution time (first to last motion)", "s", duration, missing_js))
     peak_v = float(np.abs(v).max()) if len(t) else None
-    rep.metrics.append(
-        Metric("peak_joint_velocity", "Peak joint velocity", "rad/s", peak_v, "0.148 rad/s", 0.5, missing_js)
-    )
+    rep.metrics.append(_paper("peak_joint_velocity", "Peak joint velocity", "rad/s", peak_v, missing_js))
 
     _, jerk = jerk_10hz(t, v)
     peak_jerk = float(np.abs(jerk).max()) if len(jerk) else None
     rep.metrics.append(
-        Metric(
+        _paper(
             "peak_jerk",
             "Peak joint jerk (velocities resampled at 10 Hz, as the paper logged)",
             "rad/s³",
             peak_jerk,
-            "about 0.015 rad/s³ (Fig. 6)",
-            None,
             "" if peak_jerk is not None else "too few joint states",
         )
     )
@@ -211,28 +212,24 @@ def compute(
     if ss:
         filtered = np.array([m.filtered_n for m in ss])
         rep.metrics.append(
-            Metric(
-                "peak_estimated_force", "Peak estimated force (filtered)", "N", float(filtered.max()), "19.12 N", 25.0
-            )
+            _paper("peak_estimated_force", "Peak estimated force (filtered)", "N", float(filtered.max()))
         )
         rep.metrics.append(
-            Metric(
-                "mean_estimated_force", "Mean estimated force (filtered)", "N", float(filtered.mean()), "5.72 N", 10.0
-            )
+            _paper("mean_estimated_force", "Mean estimated force (filtered)", "N", float(filtered.mean()))
         )
         for name in sorted({m.estimator for m in ss}):
             f = np.array([m.filtered_n for m in ss if m.estimator == name])
             rep.metrics.append(Metric(f"peak_force_{name}", f"Peak estimated force, {name}", "N", float(f.max())))
         trips = len(trip_times(ss))
-        rep.metrics.append(Metric("safety_violations", "Safety violations (trips)", "", trips, "0", 0))
+        rep.metrics.append(_paper("safety_violations", "Safety violations (trips)", "", trips))
     else:
         note = "no safety/status in the recording (no safety service ran)"
-        for key, name, unit, paper, thr in (
-            ("peak_estimated_force", "Peak estimated force (filtered)", "N", "19.12 N", 25.0),
-            ("mean_estimated_force", "Mean estimated force (filtered)", "N", "5.72 N", 10.0),
-            ("safety_violations", "Safety violations (trips)", "", "0", 0.0),
+        for key, name, unit in (
+            ("peak_estimated_force", "Peak estimated force (filtered)", "N"),
+            ("mean_estimated_force", "Mean estimated force (filtered)", "N"),
+            ("safety_violations", "Safety violations (trips)", ""),
         ):
-            rep.metrics.append(Metric(key, name, unit, None, paper, thr, note))
+            rep.metrics.append(_paper(key, name, unit, None, note))
 
     # Spoon orientation in the feeding segment, on the actual joint states.
     feeding = [s for s in rep.segments if s.phase in FEEDING_PHASES]
@@ -243,24 +240,15 @@ def compute(
         tilt = tilt_deg(robot, q[mask]) if mask.any() else np.zeros(0)
         value = float(tilt.max()) if len(tilt) else None
         rep.metrics.append(
-            Metric(
-                "feeding_orientation_deviation",
-                "Spoon tilt from level, feeding phase (actual)",
-                "deg",
-                value,
-                "< 2°",
-                5.0,
-            )
+            _paper("feeding_orientation_deviation", "Spoon tilt from level, feeding phase (actual)", "deg", value)
         )
     else:
         rep.metrics.append(
-            Metric(
+            _paper(
                 "feeding_orientation_deviation",
                 "Spoon tilt from level, feeding phase (actual)",
                 "deg",
                 None,
-                "< 2°",
-                5.0,
                 "no feeding-phase segment in sim/status" if len(t) else missing_js,
             )
         )
@@ -330,4 +318,33 @@ def compute(
                 "no sim/contacts in the recording",
             )
         )
+    rep.metrics.extend(ik_metrics(ik_status or []))
     return rep
+
+
+def ik_metrics(statuses: list[Message]) -> list[Metric]:
+    """IK calls and failures from the last ik/status recorded (the IK service's counters since it started)."""
+    last = next((m for m in reversed(statuses) if isinstance(m, IkStatus)), None)
+    if last is None:
+        note = "no ik/status in the recording (no IK service ran, or one too old to publish its counters)"
+        return [
+            Metric("ik_calls", "IK calls", "", None, note=note),
+            Metric("ik_failures", "IK failures (no solution or rejected)", "", None, note=note),
+        ]
+    detail = f"{last.rejected} rejected" + (f"; last: {last.last_error}" if last.last_error else "")
+    return [
+        Metric(
+            "ik_calls",
+            "IK calls",
+            "",
+            last.calls,
+            note=f"{last.poses} poses, solve mean {last.mean_solve_ms:.2f} ms, max {last.max_solve_ms:.2f} ms",
+        ),
+        Metric(
+            "ik_failures",
+            "IK failures (no solution or rejected)",
+            "",
+            last.failures,
+            note=detail if last.failures else "",
+        ),
+    ]

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -15,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from common.config import FeedingConfig
-from common.scene import build_spec, index_scene
+from common.scene import HAND_PARKED, NECK_JOINTS, build_spec, index_scene
 
 CAMERAS = ("overview", "side")
 
@@ -52,10 +54,51 @@ def render_views(
     )
 
 
+@dataclass(frozen=True, slots=True)
+class SceneState:
+    """What to draw besides the fixed scene: the arm, the head on its neck, the obstacle hand."""
+
+    q: npt.NDArray[np.float64]  # rad, six arm joints
+    head_offset: npt.NDArray[np.float64] | None = None  # m, head displacement from rest (HeadPose.offset); None: rest
+    hand: npt.NDArray[np.float64] | None = None  # m, obstacle hand centre in the world; None: parked
+
+
+class SceneRenderer:
+    """One offscreen renderer of the feeding scene; ``image`` draws a :class:`SceneState` from a camera."""
+
+    def __init__(self, cfg: FeedingConfig, *, width: int, height: int, show_safety_sphere: bool = True) -> None:
+        spec = build_spec(cfg)
+        spec.visual.global_.offwidth = max(width, 640)
+        spec.visual.global_.offheight = max(height, 480)
+        self.model = spec.compile()
+        self.idx = index_scene(self.model)
+        self.neck_qpos = [int(self.model.joint(n).qposadr[0]) for n in NECK_JOINTS]
+        self.data = mujoco.MjData(self.model)
+        self.opt = mujoco.MjvOption()
+        self.opt.geomgroup[4] = 1 if show_safety_sphere else 0
+        self.renderer = mujoco.Renderer(self.model, height, width)
+
+    def __enter__(self) -> SceneRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.renderer.close()
+
+    def image(self, state: SceneState, camera: str) -> npt.NDArray[np.uint8]:
+        """(height, width, 3) RGB of ``state`` seen from ``camera``."""
+        d = self.data
+        d.qpos[self.idx.arm_qpos] = state.q
+        d.qpos[self.neck_qpos] = np.zeros(3) if state.head_offset is None else state.head_offset
+        d.mocap_pos[self.idx.hand_mocap] = HAND_PARKED if state.hand is None else state.hand
+        mujoco.mj_forward(self.model, d)
+        self.renderer.update_scene(d, camera=camera, scene_option=self.opt)
+        return np.asarray(self.renderer.render(), dtype=np.uint8)
+
+
 def render_frames(
     cfg: FeedingConfig,
     out_dir: Path,
-    frames: list[tuple[str, npt.NDArray[np.float64]]],
+    frames: Sequence[tuple[str, npt.NDArray[np.float64] | SceneState]],
     *,
     cameras: tuple[str, ...] = CAMERAS,
     width: int = 960,
@@ -63,26 +106,16 @@ def render_frames(
     strip: bool = False,
     show_safety_sphere: bool = True,
 ) -> list[Path]:
-    """Render (label, joints) frames from each camera: one PNG per frame and camera, or with
-    ``strip`` one PNG per camera with the frames side by side (label in the file name)."""
-    spec = build_spec(cfg)
-    spec.visual.global_.offwidth = max(width, 640)
-    spec.visual.global_.offheight = max(height, 480)
-    model = spec.compile()
-    idx = index_scene(model)
-    data = mujoco.MjData(model)
-    opt = mujoco.MjvOption()
-    opt.geomgroup[4] = 1 if show_safety_sphere else 0
+    """Render (label, joints or scene state) frames from each camera: one PNG per frame and camera,
+    or with ``strip`` one PNG per camera with the frames side by side (label in the file name)."""
+    states = [(label, f if isinstance(f, SceneState) else SceneState(q=f)) for label, f in frames]
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    with mujoco.Renderer(model, height, width) as renderer:
+    with SceneRenderer(cfg, width=width, height=height, show_safety_sphere=show_safety_sphere) as renderer:
         for cam in cameras:
             images = []
-            for label, q in frames:
-                data.qpos[idx.arm_qpos] = q
-                mujoco.mj_forward(model, data)
-                renderer.update_scene(data, camera=cam, scene_option=opt)
-                img = renderer.render()
+            for label, state in states:
+                img = renderer.image(state, cam)
                 if strip:
                     images.append(img)
                     continue

@@ -106,6 +106,7 @@ def test_demo_runs_the_job_and_records_it(tmp_path: Path) -> None:
         "sim/status",
         "planner/status",
         "safety/status",
+        "ik/status",  # the IK service's counters: the report's IK calls and failures
     } <= topics
     assert processes_with(endpoint) == []
 

@@ -22,6 +22,7 @@ from common.messages import (
     FkRequest,
     IkReply,
     IkRequest,
+    IkStatus,
     JointState,
     decode_any,
 )
@@ -200,6 +201,28 @@ def test_bad_joint_state_is_reported(ready: ServiceProcess, bus: zenoh.Session, 
     bus.put(KEYS.joint_states, b"junk")
     wait_for_report(errors, "payload is not msgpack", prefix=True)
     assert isinstance(ask(bus, FkRequest(positions=HOME)), FkReply)
+
+
+def test_counters_on_ik_status(ready: ServiceProcess, bus: zenoh.Session) -> None:
+    """ik/status counts one solved, one unsolved and one refused query exactly, right after they are answered."""
+    status = Collector(bus, KEYS.ik_status)
+    try:
+        base = wait_for(status.last, 5, "a periodic ik/status")
+        assert isinstance(base, IkStatus)
+        ask(bus, IkRequest(position=(0.45, 0.1, 0.3), rpy=(0.0, 0.0, 0.0), seed_name="home"))
+        ask(bus, IkRequest(position=(2.0, 0.0, 0.3), rpy=(0.0, 0.0, 0.0)))
+        rejected(bus, KEYS.ik_query, b"\xc1 not msgpack")
+
+        def counted() -> IkStatus | None:
+            last = status.last()
+            return last if isinstance(last, IkStatus) and last.calls >= base.calls + 3 else None
+
+        last = wait_for(counted, 5, "ik/status counting the three queries")
+        assert last.calls == base.calls + 3 and last.successes == base.successes + 1
+        assert last.failures == base.failures + 2 and last.rejected == base.rejected + 1
+        assert last.last_error.startswith("payload is not msgpack") and last.max_solve_ms > 0
+    finally:
+        status.close()
 
 
 def test_service_survives_and_exits_cleanly(ready: ServiceProcess) -> None:

@@ -56,3 +56,21 @@ def test_render_at_recorded_moments(tmp_path: Path) -> None:
     assert png_size(tmp_path / "scene_side_strip.png") == (960, 240)
     out = render(str(mcap), "--at", "99", "--output", str(tmp_path))
     assert out.returncode == 2 and "span" in out.stderr
+
+
+def test_report_draws_the_trip_moments(tmp_path: Path) -> None:
+    """`feeding report` on a recording with a trip writes trip_<t>.png (both cameras side by side) and links it;
+    --no-render writes none."""
+    mcap = tmp_path / "run.mcap"
+    synthetic(mcap)  # one trip, at 3.0 s
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    cmd = [sys.executable, "-m", "services.launcher", "report", str(mcap)]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=180, cwd=REPO, env=env)
+    assert out.returncode == 0, out.stderr
+    image = tmp_path / "trip_0003.000.png"
+    assert png_size(image) == (1280, 480) and image.stat().st_size > 10_000
+    assert "![trip_0003.000.png](trip_0003.000.png)" in (tmp_path / "metrics.md").read_text()
+    image.unlink()
+    out = subprocess.run([*cmd, "--no-render"], capture_output=True, text=True, timeout=180, cwd=REPO, env=env)
+    assert out.returncode == 0, out.stderr
+    assert not image.exists() and "![trip_" not in (tmp_path / "metrics.md").read_text()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from common.keys import Keys
-from common.messages import JOINT_NAMES, Contacts, JointState, SafetyStatus, SimStatus
+from common.messages import JOINT_NAMES, Contacts, IkStatus, JointState, SafetyStatus, SimStatus
 from services.recorder.core import McapRecorder
 from services.report import write_report
 from services.report.dashboard import HEIGHT_PX, WIDTH_PX
@@ -20,7 +20,7 @@ MOUTH = np.array([-3.7073, -1.8555, 2.4236, -0.568, -5.2781, 1.5708])  # [demo] 
 NS = 1_000_000_000
 
 
-def synthetic(path: Path, *, cut: bool = False) -> None:
+def synthetic(path: Path, *, cut: bool = False, ik: bool = False) -> None:
     """4 s at 250 Hz: still, joint 0 at 0.1 rad/s for 2 s (feeding phase), still; known forces."""
     with open(path, "wb") as f:
         rec = McapRecorder(f, name="test", chunk_size=4096)
@@ -84,6 +84,22 @@ def synthetic(path: Path, *, cut: bool = False) -> None:
                     reason="",
                 )
                 rec.write(KEYS.safety_status, ss.encode(), t_ns)
+            if ik and k % 250 == 0:  # the IK service's counters, growing: the last one counts
+                n = k // 250
+                st_ik = IkStatus(
+                    stamp_ns=t_ns,
+                    seq=n,
+                    calls=5 * n,
+                    successes=4 * n,
+                    failures=n,
+                    rejected=1 if n else 0,
+                    poses=50 * n,
+                    fk_calls=0,
+                    mean_solve_ms=1.5,
+                    max_solve_ms=4.0,
+                    last_error="unreachable: the target is 2.0 m away" if n else "",
+                )
+                rec.write(KEYS.ik_status, st_ik.encode(), t_ns)
         if not cut:
             rec.finish()
 
@@ -187,3 +203,28 @@ def test_line_deviation_and_lin_stretches() -> None:
 
     statuses = [st(0, 0, "ptp"), st(1, 1, "lin"), st(2, 1, "lin"), st(3, 2, "lin"), st(4, 2, "lin", "done")]
     assert lin_stretches(statuses) == [("w1", 1.0, 3.0), ("w2", 3.0, 4.0)]
+
+
+def test_ik_calls_and_failures_from_the_last_ik_status(tmp_path: Path) -> None:
+    """IK calls and failures are the last recorded ik/status counters (15 and 3), with the details in the note."""
+    path = tmp_path / "run.mcap"
+    synthetic(path, ik=True)
+    out, _ = write_report(path)
+    m = metrics_of(out)
+    assert m["ik_calls"]["value"] == 15 and m["ik_failures"]["value"] == 3
+    assert m["ik_calls"]["note"] == "150 poses, solve mean 1.50 ms, max 4.00 ms"
+    assert m["ik_failures"]["note"] == "1 rejected; last: unreachable: the target is 2.0 m away"
+    md = (out / "metrics.md").read_text()
+    assert "| IK calls | 15 (150 poses, solve mean 1.50 ms, max 4.00 ms) |" in md
+
+
+def test_no_ik_status_is_a_note(tmp_path: Path) -> None:
+    """A recording without ik/status gives no IK figures, and says why."""
+    path = tmp_path / "run.mcap"
+    synthetic(path)
+    out, _ = write_report(path)
+    m = metrics_of(out)
+    assert m["ik_calls"]["value"] is None and m["ik_calls"]["note"].startswith("no ik/status in the recording")
+    assert (
+        "| IK failures (no solution or rejected) | — (no ik/status in the recording" in (out / "metrics.md").read_text()
+    )
