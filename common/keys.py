@@ -103,6 +103,12 @@ class Keys:
         """Every safety instance's liveliness token (what the sim watches)."""
         return self.join("safety/alive/*")
 
+    # recorder
+    @property
+    def recorder_status(self) -> str:
+        """The recorder's health: messages, channels and bytes written so far (issue #7 health checks)."""
+        return self.join("recorder/status")
+
     # errors and wildcards
     def errors(self, service: str) -> str:
         """Where ``service`` publishes every input it rejected."""

@@ -886,6 +886,27 @@ class PlannerReply(Message):
     message: str = f_str("what happened, or why the command was refused", max_len=1024)
 
 
+# --------------------------------------------------------------------------- ---- recorder
+# The recorder's health on recorder/status (services/recorder, docs/recording.md).
+
+
+@message
+class RecorderStatus(Message):
+    """What the recorder has written so far: its file, messages, channels and bytes (1 Hz wall)."""
+
+    TYPE: ClassVar[str] = "RecorderStatus"
+
+    file: str = f_str("the recording being written (path as the recorder sees it)", max_len=1024)
+    messages: int = f_int("messages written so far (raw and JSON copies)")
+    channels: int = f_int("MCAP channels written so far")
+    bytes_written: int = f_int("bytes of the file written so far (closed chunks)", unit="B")
+    queued: int = f_int("samples received but not yet written")
+    undecodable: int = f_int("payloads recorded raw only (not feeding messages, no JSON copy)")
+
+
+# ---- end recorder
+
+
 # --------------------------------------------------------------------------- docs
 
 

@@ -29,7 +29,8 @@ services:
 
   sim:
     <<: *service
-    command: ["feeding-sim", "--mode", "client", "--connect", "tcp/zenoh:7447", "--speed", "1"]
+    # --require-safety: no motion before the safety monitor's first ok heartbeat (the gate is armed from the start).
+    command: ["feeding-sim", "--mode", "client", "--connect", "tcp/zenoh:7447", "--speed", "1", "--require-safety"]
     restart: unless-stopped # the sim holds the arm on its own while the safety monitor is gone
     healthcheck:
       test: ["CMD", "feeding", "health", "--mode", "client", "--connect", "tcp/zenoh:7447", "--key", "sim/status"]
@@ -70,6 +71,8 @@ services:
         condition: service_healthy
       ik:
         condition: service_healthy
+      safety:
+        condition: service_healthy
     restart: on-failure
     healthcheck:
       test: ["CMD", "feeding", "health", "--mode", "client", "--connect", "tcp/zenoh:7447", "--key", "planner/status"]
@@ -84,3 +87,9 @@ services:
     volumes:
       - ../runs:/opt/feeding/runs
     restart: unless-stopped
+    healthcheck:
+      test: ["CMD", "feeding", "health", "--mode", "client", "--connect", "tcp/zenoh:7447", "--key", "recorder/status"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 20s

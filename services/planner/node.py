@@ -118,6 +118,7 @@ class PlannerNode:
         self.seq = Sequencer(n_waypoints=len(cfg.waypoints), require_safety=cfg.require_safety)
         self._epoch = 0
         self._holds = 0
+        self._starts = 0  # accepted starts: trajectory ids stay unique when a new start repeats a cycle's ids
         self._js: JointState | None = None
         self._js_wall = 0.0
         self._sim: SimStatus | None = None
@@ -219,6 +220,8 @@ class PlannerNode:
             before = self.seq
             tr = transition(self.seq, event)
             self.seq = tr.seq
+            if isinstance(event, Start) and tr.accepted:
+                self._starts += 1
             for cmd in tr.commands:
                 if isinstance(cmd, Cancel):
                     self._epoch += 1
@@ -300,7 +303,8 @@ class PlannerNode:
             self._fail(epoch, self.keys.ik_query, f"{w.name} ({mode}): {exc}")
             return
         cycle = self.seq.cycle
-        tid = f"planner-c{cycle}-{index}-{w.name}" + ("-return" if returning else "")
+        # Unique per process: a monitor that mirrors trajectories by id must never mistake one for another.
+        tid = f"planner-s{self._starts}-c{cycle}-{index}-{w.name}" + ("-return" if returning else "")
         with self._lock:
             if epoch != self._epoch:
                 return  # cancelled while planning: send nothing

@@ -39,7 +39,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
 from common.errors import FeedingError
-from common.messages import Message, decode_any
+from common.messages import Message, RecorderStatus, decode_any
 
 logger = logging.getLogger(__name__)
 
@@ -224,6 +224,17 @@ class McapRecorder:
     @property
     def messages(self) -> int:
         return sum(self.counts.values())
+
+    def status(self, *, queued: int) -> RecorderStatus:
+        """What is written so far, for recorder/status; ``queued``: samples received, not yet written."""
+        return RecorderStatus(
+            file=self.name[:1024],
+            messages=self.messages,
+            channels=len(self.counts),
+            bytes_written=self.bytes_written,
+            queued=queued,
+            undecodable=sum(self.undecodable.values()),
+        )
 
     def write(self, key: str, payload: bytes, receive_ns: int) -> Message | None:
         """Record one sample; returns the decoded message, or None if it was recorded raw only."""

@@ -29,6 +29,9 @@ BATCH = 200
 PROGRESS_S = 5.0
 """Interval between progress lines at INFO (s)."""
 
+STATUS_S = 1.0
+"""Interval between RecorderStatus puts on recorder/status (s of wall time): health checks wait for one."""
+
 REPORT_WAIT_S = 1.0
 """How long a fatal error waits for a subscriber on the errors key before giving up (s)."""
 
@@ -45,6 +48,9 @@ class RecorderNode:
         self._errors = session.declare_publisher(
             keys.errors("recorder"), congestion_control=zenoh.CongestionControl.BLOCK
         )
+        # Not delivered to this session's own subscriber: the recorder does not record its own health, so a
+        # recording holds exactly what the other services published.
+        self._status = session.declare_publisher(keys.recorder_status, allowed_destination=zenoh.Locality.REMOTE)
         self._warned_delete = False
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -61,11 +67,16 @@ class RecorderNode:
         sub = self._session.declare_subscriber(self._keys.everything, self._on_sample)
         logger.info("recording %s to %s", self._keys.everything, recorder.name)
         progress = _Progress(recorder)
+        next_status = time.monotonic()
         try:
             while not stop.is_set():
                 self._drain(recorder, timeout=POLL_S, limit=BATCH)
                 recorder.poll(time.time_ns())
-                progress.maybe_log(time.monotonic(), self._queue.qsize())
+                now = time.monotonic()
+                progress.maybe_log(now, self._queue.qsize())
+                if now >= next_status:
+                    self._status.put(recorder.status(queued=self._queue.qsize()).encode())
+                    next_status = now + STATUS_S
         finally:
             sub.undeclare()
         self._drain(recorder, timeout=0.0)

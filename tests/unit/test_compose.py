@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 import yaml
 
+from common.keys import SERVICES as SERVICE_NAMES
 from common.keys import Keys
 
 REPO = Path(__file__).resolve().parents[2]
@@ -21,7 +22,8 @@ SERVICES: dict[str, dict[str, Any]] = COMPOSE["services"]
 SCRIPTS = set(tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"])
 ROUTER = "zenoh"
 KEYS = Keys()
-KNOWN_KEYS = {KEYS.sim_status, KEYS.safety_status, KEYS.planner_status, KEYS.ik_fk, KEYS.ik_query}
+# Every concrete key common/keys.py builds (its properties, wildcards left out): the only place keys come from.
+KNOWN_KEYS = {k for n, v in vars(Keys).items() if isinstance(v, property) and "*" not in (k := getattr(KEYS, n))}
 
 
 def test_compose_matches_the_compose_spec() -> None:
@@ -68,9 +70,10 @@ def test_depends_on_and_mounts_exist(name: str) -> None:
         assert path.exists(), f"{name} mounts {host}, which is not in the repo"
 
 
-@pytest.mark.parametrize("name", sorted(n for n, s in SERVICES.items() if "healthcheck" in s))
+@pytest.mark.parametrize("name", sorted(set(SERVICES) - {ROUTER}))
 def test_health_checks_use_status_keys(name: str) -> None:
-    """Health checks ask `feeding health` for a status key or queryable of the service, via the router."""
+    """Every service but the router has a health check: `feeding health` on a key of common/keys.py, via the router."""
+    assert "healthcheck" in SERVICES[name], f"{name} has no healthcheck"
     test = SERVICES[name]["healthcheck"]["test"]
     assert test[:3] == ["CMD", "feeding", "health"]
     assert test[test.index("--connect") + 1].startswith(f"tcp/{ROUTER}:")
@@ -82,3 +85,16 @@ def test_restart_policies_fit_the_roles() -> None:
     """The safety monitor always restarts; the sim keeps running (and holds) while it is gone."""
     assert SERVICES["safety"]["restart"] == "always"
     assert SERVICES["sim"]["restart"] in ("unless-stopped", "always")
+
+
+def test_router_config_parses_with_access_control() -> None:
+    """zenoh itself loads docker/zenoh-router.json5, access control on, only the stack's keys allowed."""
+    import json
+
+    import zenoh
+
+    conf = zenoh.Config.from_file(str(DOCKER / "zenoh-router.json5"))
+    acl = json.loads(conf.get_json("access_control"))
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    allowed = {k for rule in acl["rules"] if "put" in rule["messages"] for k in rule["key_exprs"]}
+    assert allowed == {"**/robot/**"} | {f"**/{service}/**" for service in SERVICE_NAMES}

@@ -39,7 +39,7 @@ def test_unknown_service_errors_key_refused() -> None:
 
 def test_no_key_string_outside_keys_module() -> None:
     """Key expressions are built only in common/keys.py (no literal elsewhere in the code)."""
-    pattern = re.compile(r"""["'](robot|sim|ik|planner|safety)/[a-z_]+["']""")
+    pattern = re.compile(r"""["'](robot|sim|ik|planner|safety|recorder)/[a-z_]+["']""")
     offenders = []
     for path in list((REPO / "common").rglob("*.py")) + list((REPO / "services").rglob("*.py")):
         if path.name == "keys.py":

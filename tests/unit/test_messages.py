@@ -16,6 +16,7 @@ from common.messages import (
     JointState,
     JointTrajectory,
     Message,
+    RecorderStatus,
     SimStatus,
     TrajectoryPoint,
     decode_any,
@@ -74,6 +75,9 @@ SAMPLES: list[Message] = [
         reason="",
     ),
     ErrorReport(stamp_ns=0, service="sim", key="robot/trajectory", reason="bad", received_bytes=3),
+    RecorderStatus(
+        file="runs/20260101T000000Z/run.mcap", messages=10, channels=2, bytes_written=4096, queued=0, undecodable=0
+    ),
 ]
 
 

@@ -126,6 +126,19 @@ def test_undecodable_payload_is_recorded_raw_only_and_counted() -> None:
     assert "payload is not msgpack" in rec.last_decode_error
 
 
+def test_status_counts_what_was_written() -> None:
+    """RecorderStatus reports the file, messages (raw and JSON copies), topics, bytes and raw-only payloads."""
+    buf = io.BytesIO()
+    rec = McapRecorder(buf, name="runs/x/run.mcap")
+    for i in range(3):
+        rec.write(KEY, joint_state(i), T0 + i * PERIOD)
+    rec.write("x/garbage", b"\xc1", T0)
+    st = rec.status(queued=7)
+    assert (st.file, st.messages, st.channels, st.queued, st.undecodable) == ("runs/x/run.mcap", 7, 3, 7, 1)
+    assert st.bytes_written == rec.bytes_written
+    assert type(st).decode(st.encode()) == st
+
+
 def test_recording_metadata_names_the_namespace(tmp_path: Path) -> None:
     """The summary lists the msgpack topics and the metadata record the namespace."""
     info = recording_info(finished(10, tmp_path))
