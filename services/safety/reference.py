@@ -52,7 +52,14 @@ class ReferenceTracker:
             self.on_sim_status(t_start, "executing", tid, "")
 
     def on_trajectory(self, traj: JointTrajectory) -> None:
+        older = self.pending.get(traj.id)
         self.pending[traj.id] = traj
+        if traj.id == self.active_id and older is not None and older != traj and self.plan.segments:
+            # An id used again, and the sim's status for the new one came first: the plan was made from
+            # the older trajectory of that id. Plan the new one from the same start instead.
+            self.active_id = ""
+            self.on_sim_status(self.t_start, "executing", traj.id, "")
+            return
         if self.awaiting is not None and self.awaiting[1] == traj.id and self.states:
             t_start, tid = self.awaiting
             self.awaiting = None
@@ -103,6 +110,7 @@ class ReferenceTracker:
             self.active_id = trajectory_id
         elif state == "idle":
             self.phase = "none"
+            self.active_id = ""  # done: the same id executing again later is a new trajectory
 
     def hold_now(self, t: float, q: Array) -> None:
         """The monitor commanded a hold at ``q``: follow it at once (before the sim's status arrives)."""

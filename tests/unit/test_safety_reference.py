@@ -1,0 +1,63 @@
+"""The monitor's mirror of the commanded reference (services/safety/reference.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.config import load_config
+from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint
+from common.model import build_robot_model
+from services.safety.reference import ReferenceTracker
+from services.sim.trajectory import Limits
+
+CFG = load_config()
+ROBOT = build_robot_model(CFG)
+LIMITS = Limits(
+    lower=ROBOT.lower, upper=ROBOT.upper, velocity=np.full(6, 1e3), start_tolerance=0.05, samples_per_segment=1
+)
+Q0 = np.array(CFG.sim.initial_positions)
+
+
+def _traj(ident: str, q: np.ndarray, duration: float) -> JointTrajectory:
+    point = TrajectoryPoint(positions=tuple(q), velocities=(0.0,) * 6, time_from_start=duration)
+    return JointTrajectory(id=ident, source="planner", phase="transport", joint_names=JOINT_NAMES, points=(point,))
+
+
+def test_executing_status_plans_the_trajectory_from_the_state_at_its_stamp() -> None:
+    """The sim's 'executing' at t plans the trajectory of that id from the joint state at t; its goal is the last point."""
+    ref = ReferenceTracker(LIMITS, Q0)
+    ref.on_joint_state(1.0, Q0, np.zeros(6))
+    goal = Q0 + 0.2
+    ref.on_trajectory(_traj("a", goal, 2.0))
+    ref.on_sim_status(1.0, "executing", "a", "")
+    assert np.allclose(ref.goal(), goal) and np.allclose(ref.reference(1.0), Q0)
+    assert np.allclose(ref.reference(3.0), goal)
+
+
+def test_a_reused_id_whose_status_came_first_is_replanned_from_the_new_trajectory() -> None:
+    """An id used again (a restarted planner): when the new trajectory arrives after the sim's status,
+    the reference follows the new trajectory, not the old one of the same id."""
+    ref = ReferenceTracker(LIMITS, Q0)
+    ref.on_joint_state(1.0, Q0, np.zeros(6))
+    ref.on_trajectory(_traj("cycle-0", Q0 + 0.3, 2.0))  # the first cycle's, long done
+    ref.on_sim_status(5.0, "idle", "cycle-0", "")
+    ref.on_joint_state(5.0, Q0, np.zeros(6))
+    ref.on_sim_status(6.0, "executing", "cycle-0", "")  # the new one's status, before the trajectory
+    new_goal = Q0 - 0.1
+    ref.on_trajectory(_traj("cycle-0", new_goal, 1.0))
+    assert np.allclose(ref.goal(), new_goal)
+    assert np.allclose(ref.reference(7.0), new_goal)
+
+
+def test_a_reused_id_arriving_before_its_status_is_planned_anew() -> None:
+    """Normal order with a reused id: the new trajectory, then 'executing' for it, after the old one went idle."""
+    ref = ReferenceTracker(LIMITS, Q0)
+    ref.on_joint_state(1.0, Q0, np.zeros(6))
+    ref.on_trajectory(_traj("cycle-0", Q0 + 0.3, 2.0))
+    ref.on_sim_status(1.0, "executing", "cycle-0", "")
+    ref.on_sim_status(3.0, "idle", "cycle-0", "")
+    ref.on_joint_state(6.0, Q0 + 0.3, np.zeros(6))
+    new_goal = Q0 - 0.1
+    ref.on_trajectory(_traj("cycle-0", new_goal, 1.0))
+    ref.on_sim_status(6.0, "executing", "cycle-0", "")
+    assert np.allclose(ref.goal(), new_goal) and np.allclose(ref.reference(7.0), new_goal)
