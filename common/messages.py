@@ -768,6 +768,19 @@ class SafetyStatus(Message):
     phase: str = f_str("task phase the gain was taken from", choices=PHASES)
     gain: float = f_float("phase gain applied to the stiffness (paper Table 1)", minimum=0.0)
     reason: str = f_str("why tripped or faulted ('' when ok)", max_len=1024)
+    estimator_names: tuple[str, ...] = f_strs("every active estimator, in order (absent: not reported)", default=())
+    estimator_filtered_n: tuple[float, ...] = f_floats(
+        "each active estimator's filtered estimate, in the order of estimator_names", unit="N", default=()
+    )
+
+    def check(self) -> None:
+        if len(self.estimator_filtered_n) != len(self.estimator_names):
+            raise ValidationError(
+                self.TYPE,
+                "estimator_filtered_n",
+                f"{len(self.estimator_names)} numbers (one per estimator_names)",
+                self.estimator_filtered_n,
+            )
 
 
 # --------------------------------------------------------------------------- ---- safety

@@ -44,6 +44,22 @@ class Metric:
         return self.value < self.threshold
 
 
+def per_estimator(ss: list[SafetyStatus]) -> dict[str, Array]:
+    """Each estimator's filtered estimates over the heartbeats, N, by name.
+
+    From ``estimator_names``/``estimator_filtered_n`` where the monitor reports them; a recording of an
+    older monitor only has the deciding (or largest) estimate, under its ``estimator`` label.
+    """
+    out: dict[str, list[float]] = {}
+    for m in ss:
+        if m.estimator_names:
+            for name, f in zip(m.estimator_names, m.estimator_filtered_n, strict=True):
+                out.setdefault(name, []).append(f)
+        else:
+            out.setdefault(m.estimator, []).append(m.filtered_n)
+    return {name: np.array(v, dtype=np.float64) for name, v in sorted(out.items())}
+
+
 def _paper(key: str, name: str, unit: str, value: float | int | None, note: str = "") -> Metric:
     """A metric with the paper's published value and threshold (services/report/paper.py)."""
     return Metric(key, name, unit, value, paper_value(key), paper_threshold(key), note)
@@ -217,9 +233,9 @@ def compute(
         rep.metrics.append(
             _paper("mean_estimated_force", "Mean estimated force (filtered)", "N", float(filtered.mean()))
         )
-        for name in sorted({m.estimator for m in ss}):
-            f = np.array([m.filtered_n for m in ss if m.estimator == name])
+        for name, f in per_estimator(ss).items():
             rep.metrics.append(Metric(f"peak_force_{name}", f"Peak estimated force, {name}", "N", float(f.max())))
+            rep.metrics.append(Metric(f"mean_force_{name}", f"Mean estimated force, {name}", "N", float(f.mean())))
         trips = len(trip_times(ss))
         rep.metrics.append(_paper("safety_violations", "Safety violations (trips)", "", trips))
     else:

@@ -392,4 +392,6 @@ class Monitor:
             phase=self.phase,
             gain=e.gain if e else 0.0,
             reason="" if self.state is MonitorState.OK else self.reason,
+            estimator_names=tuple(self.estimates),
+            estimator_filtered_n=tuple(x.filtered_n for x in self.estimates.values()),
         )

@@ -82,6 +82,8 @@ def synthetic(path: Path, *, cut: bool = False, ik: bool = False) -> None:
                     phase="contact",
                     gain=0.5,
                     reason="",
+                    estimator_names=("tracking", "momentum"),
+                    estimator_filtered_n=(float(i % 4), 0.5 * (i % 4)),
                 )
                 rec.write(KEYS.safety_status, ss.encode(), t_ns)
             if ik and k % 250 == 0:  # the IK service's counters, growing: the last one counts
@@ -119,6 +121,9 @@ def test_known_values_are_computed_exactly(tmp_path: Path) -> None:
     assert m["total_time_s"]["value"] == pytest.approx(2.0 - 0.004)
     assert m["peak_estimated_force"]["value"] == pytest.approx(3.0)
     assert m["mean_estimated_force"]["value"] == pytest.approx(1.5)
+    # per estimator, from each heartbeat's estimator_names / estimator_filtered_n
+    assert m["peak_force_tracking"]["value"] == pytest.approx(3.0) and m["mean_force_tracking"]["value"] == 1.5
+    assert m["peak_force_momentum"]["value"] == pytest.approx(1.5) and m["mean_force_momentum"]["value"] == 0.75
     assert m["safety_violations"]["value"] == 1 and m["safety_violations"]["passed"] is False
     assert m["peak_true_person_force"]["value"] == pytest.approx(7.5) and m["peak_true_person_force"]["passed"]
     # only the feeding-segment samples count: 0.1 rad of roll about the spoon axis, not the 0.5 outside

@@ -10,7 +10,7 @@ import pytest
 from common.config import load_config
 from common.errors import ValidationError
 from common.keys import Keys
-from common.messages import HeadPose, Message, SafetyResetReply, SceneCommand, decode_any
+from common.messages import HeadPose, Message, SafetyResetReply, SafetyStatus, SceneCommand, decode_any
 from services.sim.physics import SimWorld
 
 CFG = load_config()
@@ -23,6 +23,20 @@ SAMPLES: list[Message] = [
     SceneCommand(park_hand=True),
     HeadPose(stamp_ns=8_000_000, center=(0.7, 0.0, 0.31), offset=(-0.02, 0.0, 0.0), hand_center=(0.5, 0.1, 0.2)),
     SceneCommand(hand_center=(0.5, 0.1, 0.2), hand_untracked=True),
+    SafetyStatus(
+        stamp_ns=12_000_000,
+        seq=3,
+        state="ok",
+        estimator="tracking+momentum",
+        force_n=1.2,
+        filtered_n=1.0,
+        threshold_n=6.0,
+        phase="approach",
+        gain=1.0,
+        reason="",
+        estimator_names=("tracking", "momentum"),
+        estimator_filtered_n=(1.0, 2.5),
+    ),
 ]
 
 
@@ -38,6 +52,25 @@ def test_validation_names_the_field() -> None:
         SafetyResetReply(ok=True, state="fine", reason="")
     with pytest.raises(ValidationError, match="center"):
         HeadPose(stamp_ns=0, center=(0.0, 0.0), offset=(0.0, 0.0, 0.0))
+
+
+def test_per_estimator_values_must_pair_with_the_names() -> None:
+    """estimator_filtered_n has one value per estimator_names entry, or the status is refused."""
+    with pytest.raises(ValidationError, match="estimator_filtered_n: expected 2 numbers"):
+        SafetyStatus(
+            stamp_ns=0,
+            seq=0,
+            state="ok",
+            estimator="tracking+momentum",
+            force_n=0.0,
+            filtered_n=0.0,
+            threshold_n=6.0,
+            phase="none",
+            gain=1.0,
+            reason="",
+            estimator_names=("tracking", "momentum"),
+            estimator_filtered_n=(1.0,),
+        )
 
 
 def test_keys() -> None:

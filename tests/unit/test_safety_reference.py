@@ -24,7 +24,7 @@ def _traj(ident: str, q: np.ndarray, duration: float) -> JointTrajectory:
 
 
 def test_executing_status_plans_the_trajectory_from_the_state_at_its_stamp() -> None:
-    """The sim's 'executing' at t plans the trajectory of that id from the joint state at t; its goal is the last point."""
+    """'executing' at t plans the trajectory of that id from the joint state at t; its goal is the last point."""
     ref = ReferenceTracker(LIMITS, Q0)
     ref.on_joint_state(1.0, Q0, np.zeros(6))
     goal = Q0 + 0.2
