@@ -45,6 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="seconds per segment (the paper's 8-10 s, §3.1) instead of the shortest within the limits",
     )
     p.add_argument("--no-collision-check", action="store_true", help="do not check planned paths against the scene")
+    p.add_argument(
+        "--require-safety",
+        action="store_true",
+        help="refuse to start before a safety/status 'ok' has been seen (default: [planner] require_safety)",
+    )
     return p
 
 
@@ -54,6 +59,8 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
     if args.fixed_duration is not None:
         cfg = dataclasses.replace(cfg, fixed_duration=args.fixed_duration)
         cfg.check()
+    if args.require_safety:
+        cfg = dataclasses.replace(cfg, require_safety=True)
     robot = build_robot_model(feeding)
     checker = None if args.no_collision_check else SceneChecker(feeding)
     session = open_session(options_from_args(args))

@@ -286,7 +286,8 @@ def test_the_planner_cannot_move_the_arm_while_tripped(
     beat = streams["safety"].last()
     assert isinstance(beat, SafetyStatus) and beat.state == "tripped", beat
     ik = ServiceProcess("services.ik", ["--connect", hub], logdir, name="ik")
-    planner = ServiceProcess("services.planner", ["--connect", hub], logdir, name="planner")
+    # --require-safety: a start before the planner has heard any heartbeat is refused too.
+    planner = ServiceProcess("services.planner", ["--connect", hub, "--require-safety"], logdir, name="planner")
 
     def control(command: str) -> PlannerReply | None:
         for reply in bus.get(KEYS.planner_control, payload=PlannerCommand(command=command).encode(), timeout=2.0):
@@ -300,8 +301,16 @@ def test_the_planner_cannot_move_the_arm_while_tripped(
         wait_alive(planner, lambda: control("status"), 30, "planner/control")
         t0 = time.monotonic()
         q0 = latest_q(streams)
-        refused = wait_alive(planner, lambda: control("start"), 10, "a reply to start")
-        assert not refused.ok and "safety" in refused.message, refused
+        refusals: list[PlannerReply] = []
+
+        def refused_for_the_trip() -> PlannerReply | None:
+            reply = control("start")
+            assert reply is not None and not reply.ok, reply  # never started, whatever it has heard
+            refusals.append(reply)
+            return reply if "reset" in reply.message else None  # the planner has seen the tripped heartbeat
+
+        refused = wait_alive(planner, refused_for_the_trip, 10, "start refused because the monitor is tripped")
+        assert "safety" in refused.message, refusals
         settle(sim, streams, 0.5)
         assert not [m for _, m in streams["traj"].since(t0) if isinstance(m, JointTrajectory)]
         assert np.abs(latest_q(streams) - q0).max() < 2e-3
