@@ -30,6 +30,46 @@ from tests.scenarios.definitions import SCENARIOS  # noqa: E402
 from tests.scenarios.table import markdown, run_all  # noqa: E402
 
 
+def judge_cost_ms(n: int = 2000) -> float:
+    """Wall ms per joint state of the default monitor: decode the payload, run the estimators and the guard."""
+    import dataclasses
+
+    import numpy as np
+
+    from common.config import load_config
+    from common.messages import JOINT_NAMES, JointState
+    from common.model import build_robot_model
+    from services.safety.config import load_safety_config
+    from services.safety.core import Monitor
+    from services.safety.proximity import person_guard
+    from services.sim.trajectory import Limits
+
+    cfg = load_config()
+    scfg = dataclasses.replace(load_safety_config(cfg.source), startup_s=0.0)
+    robot = build_robot_model(cfg)
+    limits = Limits(
+        lower=robot.lower,
+        upper=robot.upper,
+        velocity=np.full(6, 1e3),
+        start_tolerance=cfg.sim.start_tolerance,
+        samples_per_segment=1,
+    )
+    head = np.array(cfg.scene.head_center)
+    monitor = Monitor(scfg, robot, head_center=head, limits=limits, guard=person_guard(cfg, scfg.proximity))
+    q = np.array(cfg.sim.initial_positions)
+    payloads = [
+        JointState(
+            stamp_ns=k * 4_000_000, seq=k, name=JOINT_NAMES, position=tuple(q), velocity=(0.0,) * 6, effort=(0.0,) * 6
+        ).encode()
+        for k in range(n)
+    ]
+    t0 = time.perf_counter()
+    for k, payload in enumerate(payloads):
+        monitor.on_head(head, t=k * 0.004)
+        monitor.on_joint_state(JointState.decode(payload), k * 0.004)
+    return (time.perf_counter() - t0) / n * 1000
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--each", action="store_true", help="also each estimator alone")
@@ -45,6 +85,7 @@ def main() -> int:
         + ", ".join(f"{r.estimators} {int(r.false_trip)}" for r in nominal)
         + f"; {time.perf_counter() - t0:.0f} s"
     )
+    print(f"default monitor, per joint state (decode + estimators + person guard): {judge_cost_ms():.2f} ms")
     return 0
 
 
