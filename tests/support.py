@@ -95,14 +95,21 @@ class ServiceProcess:
         return self.log_path.read_text(errors="replace")
 
 
+def open_zenoh(mode: str, *, connect: tuple[str, ...] = (), listen: tuple[str, ...] = ()) -> zenoh.Session:
+    """A test's own Zenoh session in ``mode`` (peer | client), multicast scouting off."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    return zenoh.open(conf)
+
+
 def open_test_session(endpoint: str) -> zenoh.Session:
     """A peer session connected to ``endpoint`` with multicast off."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("peer"))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
-    return zenoh.open(conf)
+    return open_zenoh("peer", connect=(endpoint,), listen=("tcp/127.0.0.1:0",))
 
 
 class Collector:
@@ -152,11 +159,7 @@ def services(specs: list[tuple[str, list[str]]], log_dir: Path) -> Iterator[list
 
 def open_listening_session(endpoint: str) -> zenoh.Session:
     """A peer session listening on ``endpoint`` (multicast off), for services to connect to."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("peer"))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    return zenoh.open(conf)
+    return open_zenoh("peer", listen=(endpoint,))
 
 
 class StepClock:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -12,7 +11,7 @@ import zenoh
 
 from common.keys import Keys
 from tests.integration.conftest import wait_alive
-from tests.support import REPO, ServiceProcess, free_port, wait_for
+from tests.support import REPO, ServiceProcess, free_port, open_zenoh, wait_for
 
 pytestmark = pytest.mark.integration
 
@@ -20,11 +19,7 @@ ROUTER_CONFIG = REPO / "docker" / "zenoh-router.json5"
 
 
 def client(endpoint: str) -> zenoh.Session:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("client"))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    return zenoh.open(conf)
+    return open_zenoh("client", connect=(endpoint,))
 
 
 @pytest.fixture(scope="module")
