@@ -22,7 +22,7 @@ EXTRA_ROWS: tuple[str, ...] = (
 )
 """Our metrics shown below Table 2's rows: figures the paper gives outside the table, or none."""
 
-EMERGENCY_STOP_NOTE = "a scenario, not a nominal-run figure: see tests/integration/test_safety.py"
+EMERGENCY_STOP_NOTE = "a scenario, not a nominal run: bench/safety.py, tests/integration/test_safety_scenarios.py"
 
 
 @dataclass
