@@ -49,7 +49,6 @@ class DemoWaypoint:
 class DemoConfig:
     waypoints: tuple[DemoWaypoint, ...]  # joint-space waypoints of the former scripted job (bench/tracking.py)
     startup_timeout: float  # s of wall time for every service to come up
-    segment_timeout_factor: float  # a segment may take this many times its duration (wall, at --speed 1)
 
 
 def _accepts(port: int) -> bool:
