@@ -54,6 +54,8 @@ services:
     <<: *service
     command: ["feeding-safety", "--mode", "client", "--connect", "tcp/zenoh:7447"]
     restart: always # the monitor must always come back; the sim refuses motion until it is reset
+    ulimits:
+      nice: 25 # RLIMIT_NICE: lets the non-root monitor take [safety] nice = -5 (20 - 25), ahead of the others
     healthcheck:
       test: ["CMD", "feeding", "health", "--mode", "client", "--connect", "tcp/zenoh:7447", "--key", "safety/status"]
       interval: 5s
