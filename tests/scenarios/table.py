@@ -50,7 +50,7 @@ def label(mon: str, r: Result) -> str:
 def markdown(rows: list[tuple[str, Result]]) -> str:
     head = (
         "| scenario | monitor | contact | detected | latency ms | peak true N | true N at hold | stopping mm | "
-        "false trips |\n|---|---|---|---|---|---|---|---|---|"
+        "peak estimate N | false trips |\n|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for mon, r in rows:
@@ -64,6 +64,6 @@ def markdown(rows: list[tuple[str, Result]]) -> str:
         lines.append(
             f"| {r.scenario} | {mon} ({label(mon, r)}) | {'yes' if not math.isnan(r.contact_t) else 'no'} | "
             f"{detected} | {_f(r.latency_ms, '.0f')} | {r.peak_true_n:.1f} | "
-            f"{r.true_at_trip_n:.1f} | {_f(r.stopping_mm, '.1f')} | {false} |"
+            f"{r.true_at_trip_n:.1f} | {_f(r.stopping_mm, '.1f')} | {r.peak_estimate_n:.1f} | {false} |"
         )
     return "\n".join(lines)
