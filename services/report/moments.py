@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 from common.config import FeedingConfig
 from common.errors import ConfigError
-from common.messages import HeadPose, SceneCommand
+from common.messages import HeadPose, SafetyStatus, SceneCommand
 from services.report.load import Recording
 from services.report.metrics import joint_arrays, trip_times
 from services.sim.render import SceneState
@@ -78,8 +78,7 @@ class RecordedScene:
             j = max(int(np.searchsorted(self.head_t, t, side="right")) - 1, 0)
             head = self.heads[j]
             head_offset = np.array(head.offset)
-            seen = getattr(head, "hand_center", None)  # the tracker's view of the hand, when the sim reports one
-            hand = np.array(seen) if seen is not None else None
+            hand = None if head.hand_center is None else np.array(head.hand_center)  # the tracker's view
         for when, where in self.hand_events:  # the hand as placed, tracked or not
             if when <= t:
                 hand = where
@@ -91,8 +90,7 @@ def render_trips(rec: Recording, cfg: FeedingConfig, out_dir: Path) -> tuple[lis
 
     Returns the images written and notes; a failure to render is a note, never an exception.
     """
-    statuses = [m for m in rec.get("safety_status") if getattr(m, "TYPE", "") == "SafetyStatus"]
-    times = trip_times(statuses)  # type: ignore[arg-type]
+    times = trip_times([m for m in rec.get("safety_status") if isinstance(m, SafetyStatus)])
     if not times:
         return [], []
     notes: list[str] = []
@@ -110,7 +108,7 @@ def render_trips(rec: Recording, cfg: FeedingConfig, out_dir: Path) -> tuple[lis
     if not frames:
         return [], notes
     try:
-        from services.sim.render import SceneRenderer, write_png
+        from services.sim.render import SceneRenderer, write_png  # looked up at call time (tests replace it)
 
         paths = []
         w, h = TRIP_SIZE

@@ -11,7 +11,14 @@ import threading
 from common.cli import run_service, serve, service_parser
 from common.config import load_config
 from common.keys import Keys
-from services.safety.config import ESTIMATORS, REACTIONS, check_safety_config, load_safety_config
+from services.safety.config import (
+    ESTIMATORS,
+    REACTIONS,
+    check_safety_config,
+    load_safety_config,
+    paper_monitor,
+    without_person_guard,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -45,10 +52,10 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
 
     cfg = load_config(args.config)
     scfg = load_safety_config(args.config)
-    if args.paper or args.no_person_guard:
-        scfg = dataclasses.replace(scfg, proximity=dataclasses.replace(scfg.proximity, enabled=False))
+    if args.no_person_guard:
+        scfg = without_person_guard(scfg)
     if args.paper:
-        scfg = dataclasses.replace(scfg, estimators=("paper",), reaction="hold")
+        scfg = paper_monitor(scfg)
     if args.estimators:
         scfg = dataclasses.replace(scfg, estimators=tuple(e.strip() for e in args.estimators.split(",") if e.strip()))
     if args.reaction:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,6 +129,16 @@ def check_safety_config(cfg: SafetyConfig) -> SafetyConfig:
     if px.velocity_span_s <= 0 or px.track_timeout_s <= 0:
         raise ConfigError("safety.proximity.velocity_span_s and track_timeout_s must be positive")
     return cfg
+
+
+def without_person_guard(cfg: SafetyConfig) -> SafetyConfig:
+    """The configuration with the person guard off: contact estimators only (``--no-person-guard``)."""
+    return dataclasses.replace(cfg, proximity=dataclasses.replace(cfg.proximity, enabled=False))
+
+
+def paper_monitor(cfg: SafetyConfig) -> SafetyConfig:
+    """The paper's monitor exactly (§2.5, ``--paper``): its estimator alone, hold, a static head (no guard)."""
+    return dataclasses.replace(without_person_guard(cfg), estimators=("paper",), reaction="hold")
 
 
 def load_safety_config(path: Path | str) -> SafetyConfig:

@@ -96,11 +96,10 @@ class Hold:
 class ResetReply:
     ok: bool
     reason: str
+    rearm: bool = False  # granted while ok: one non-ok heartbeat re-opens a sim's gate that held on a gap
 
 
 Command = Hold | ResetReply
-
-REARM_REASON = "not tripped: the sim's safety gate is re-armed (one fault heartbeat, then ok)"
 
 
 def transition(state: MonitorState, event: Event, *, retract: bool = False) -> tuple[MonitorState, list[Command]]:
@@ -121,7 +120,11 @@ def transition(state: MonitorState, event: Event, *, retract: bool = False) -> t
     # ResetRequest
     if state is S.OK:
         # Nothing latched here, but the sim's gate may be (it held on a heartbeat gap): re-arm it.
-        return state, [ResetReply(True, REARM_REASON)]
+        return state, [
+            ResetReply(
+                True, "not tripped: the sim's safety gate is re-armed (one fault heartbeat, then ok)", rearm=True
+            )
+        ]
     if state is S.STARTING:
         return state, [ResetReply(False, "no joint_states yet: start the sim, then reset")]
     if event.still and event.clear and event.fresh:
@@ -302,8 +305,8 @@ class Monitor:
         problems += high
         if self.alert is not None:
             problems.append(f"person: {self.alert.reason}")
-            high.append("person")
-        return self._apply(ResetRequest(still, not high, fresh, "; ".join(problems) or "-"), wall)
+        clear = not high and self.alert is None
+        return self._apply(ResetRequest(still, clear, fresh, "; ".join(problems) or "-"), wall)
 
     # -- state machine application
 
@@ -322,8 +325,7 @@ class Monitor:
             self.reason, self.deciding = "", None
         if self.state is MonitorState.FAULT and isinstance(event, InputFault) and before is not MonitorState.FAULT:
             self.deciding = None
-        rearm = reply is not None and reply.ok and reply.reason == REARM_REASON
-        return Outgoing(tuple(trajectories), reply, self.state is not before, rearm)
+        return Outgoing(tuple(trajectories), reply, self.state is not before, reply is not None and reply.rearm)
 
     def _hold_trajectories(self, cmd: Hold) -> list[JointTrajectory]:
         if self.last_js is None:

@@ -39,7 +39,7 @@ SETTLE_S = 0.1  # s of sim time before the first command: the monitor has joint_
 @dataclass(frozen=True, slots=True)
 class Result:
     scenario: str
-    estimators: str
+    estimators: str  # the monitor: its estimators, "+ person guard" when the guard ran
     imperfect: bool
     tripped: bool
     trip_t: float  # s of sim time of the hold (nan if none)
@@ -229,7 +229,7 @@ def run(
     latency = (trip_t - contact_t) * 1000 if not (math.isnan(trip_t) or math.isnan(contact_t)) else math.nan
     return Result(
         scenario=scenario.name,
-        estimators="+".join(scfg.estimators),
+        estimators="+".join(scfg.estimators) + (" + person guard" if guard is not None else ""),
         imperfect=imperfect,
         tripped=not math.isnan(trip_t),
         trip_t=trip_t,

@@ -7,7 +7,7 @@ import math
 from collections.abc import Iterable
 
 from common.config import DEFAULT_CONFIG
-from services.safety.config import SafetyConfig, load_safety_config
+from services.safety.config import SafetyConfig, load_safety_config, paper_monitor, without_person_guard
 from tests.scenarios.definitions import SCENARIOS
 from tests.scenarios.runner import Result, run
 
@@ -18,15 +18,14 @@ default without the person guard; tracking, momentum: one estimator alone, no gu
 
 def monitor_config(name: str, base: SafetyConfig) -> SafetyConfig:
     """The safety configuration a monitor name of the table stands for."""
-    no_guard = dataclasses.replace(base.proximity, enabled=False)
     if name == "paper":
-        return dataclasses.replace(base, estimators=("paper",), reaction="hold", proximity=no_guard)
+        return paper_monitor(base)
     if name == "default":
         return base
     if name == "contact":
-        return dataclasses.replace(base, proximity=no_guard)
+        return without_person_guard(base)
     if name in ("tracking", "momentum"):
-        return dataclasses.replace(base, estimators=(name,), proximity=no_guard)
+        return dataclasses.replace(without_person_guard(base), estimators=(name,))
     raise ValueError(f"unknown monitor {name!r}; known: {', '.join(MONITORS)}")
 
 
@@ -41,10 +40,6 @@ def run_all(monitors: Iterable[str], names: Iterable[str], *, imperfect: bool = 
 
 def _f(x: float, fmt: str) -> str:
     return "–" if math.isnan(x) else format(x, fmt)
-
-
-def label(mon: str, r: Result) -> str:
-    return r.estimators + (" + person guard" if mon == "default" else "")
 
 
 def markdown(rows: list[tuple[str, Result]]) -> str:
@@ -62,7 +57,7 @@ def markdown(rows: list[tuple[str, Result]]) -> str:
             detected = "tripped" if r.tripped else "no trip"
         false = 1 if r.false_trip else 0
         lines.append(
-            f"| {r.scenario} | {mon} ({label(mon, r)}) | {'yes' if not math.isnan(r.contact_t) else 'no'} | "
+            f"| {r.scenario} | {mon} ({r.estimators}) | {'yes' if not math.isnan(r.contact_t) else 'no'} | "
             f"{detected} | {_f(r.latency_ms, '.0f')} | {r.peak_true_n:.1f} | "
             f"{r.true_at_trip_n:.1f} | {_f(r.stopping_mm, '.1f')} | {r.peak_estimate_n:.1f} | {false} |"
         )
