@@ -238,7 +238,7 @@ class Monitor:
                 f"{names}: {worst.filtered_n:.1f} N > {worst.threshold_n:.1f} N "
                 f"(phase {self.phase}, gain {worst.gain:g}, t {t:.3f} s)"
             )
-            event = Trip(reason)
+            event = Trip(reason, self._outpace())  # a head closing in at the same time sets the retract's pace
             if self.state in (MonitorState.OK, MonitorState.STARTING):
                 self.deciding = worst
         else:

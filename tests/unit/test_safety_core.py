@@ -22,6 +22,7 @@ from services.safety.core import (
     Trip,
     transition,
 )
+from services.safety.proximity import person_guard
 from services.sim import watchdog
 from services.sim.trajectory import Limits
 
@@ -215,6 +216,33 @@ def test_retract_near_the_face_backs_off_slowly() -> None:
     away = (start - head) / np.linalg.norm(start - head)
     assert np.dot(goal - start, away) == pytest.approx(SCFG.retract.distance, abs=2e-3)
     assert retract.points[0].time_from_start == pytest.approx(SCFG.retract.distance / SCFG.retract.speed)
+
+
+def test_a_contact_trip_with_the_head_closing_in_retracts_fast_enough_to_outpace_it() -> None:
+    """An estimator trips while the tracked head closes on the spoon: the retract is the guard's (>= 0.1 m/s),
+    not the slow one of a contact trip, or the head would catch the spoon."""
+    scfg = dataclasses.replace(SCFG, startup_s=0.0, estimators=("tracking",), reaction="retract")
+    robot = build_robot_model(CFG)
+    limits = Limits(
+        lower=robot.lower, upper=robot.upper, velocity=np.full(6, 1e3), start_tolerance=0.05, samples_per_segment=1
+    )
+    head0 = np.array(CFG.scene.head_center)
+    m = Monitor(scfg, robot, head_center=head0, limits=limits, guard=person_guard(CFG, scfg.proximity))
+    m.tick(0.0)
+    x = m.kin.tool_position(Q0)
+    head = x + np.array([0.19, 0.0, 0.0])  # 20 mm from the spoon's surface (the spoon hangs vertically at home)
+    for k in range(6):  # still until t = 0: no alert on the first joint state
+        m.on_head(head, t=0.004 * k - 0.02)
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    assert m.state is S.OK and m.alert is None
+    _, _, _, jac = m.kin.dynamics(Q0, np.zeros(6))
+    dq = np.linalg.lstsq(jac[:3], np.array([0.002, 0.0, 0.0]), rcond=None)[0]  # blocked: 2 mm of tracking error
+    m.on_head(head - np.array([0.0012, 0.0, 0.0]), t=0.004)  # then closing at 1.2 mm / 24 ms = 0.05 m/s
+    out = m.on_joint_state(_js(0.004, Q0 + dq), wall=0.004)
+    assert m.state is S.TRIPPED and m.reason.startswith("tracking:"), m.reason
+    assert m.alert is not None and m.alert.head
+    _, retract = out.trajectories
+    assert retract.points[0].time_from_start == pytest.approx(SCFG.retract.distance / SCFG.retract.head_speed)
 
 
 def test_reset_while_ok_re_arms_the_sims_gate_with_one_fault_heartbeat() -> None:
