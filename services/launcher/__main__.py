@@ -46,7 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="seconds per planner segment (the paper's 8-10 s, §3.1) instead of the shortest within the limits",
     )
-    d.add_argument("--paper-safety", action="store_true", help="the safety monitor with the paper's estimator only")
+    d.add_argument(
+        "--paper-safety", action="store_true", help="the paper's safety monitor exactly (feeding-safety --paper)"
+    )
 
     rep = sub.add_parser(
         "replicate",

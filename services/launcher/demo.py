@@ -184,15 +184,14 @@ class Demo:
 
     def start_safety(self) -> None:
         args = [*self._common(), "--connect", self.hub]
-        if getattr(self.args, "paper_safety", False):
-            args.append("--paper")  # the paper's estimator only (§2.5)
+        if self.args.paper_safety:
+            args.append("--paper")  # the paper's monitor exactly (§2.5)
         self.children.append(Child("safety", "services.safety", args, self.log_dir))
 
     def start_planner(self) -> None:
         args = [*self._common(), "--connect", self.hub, "--auto", "--cycles", "1", "--strategy", self.args.strategy]
-        fixed = getattr(self.args, "fixed_duration", None)
-        if fixed is not None:
-            args += ["--fixed-duration", f"{fixed:g}"]  # the paper's 8-10 s segments (§3.1)
+        if self.args.fixed_duration is not None:
+            args += ["--fixed-duration", f"{self.args.fixed_duration:g}"]  # the paper's 8-10 s segments (§3.1)
         self.children.append(Child("planner", "services.planner", args, self.log_dir))
 
     def check_children(self) -> None:

@@ -29,7 +29,7 @@ class RunSpec:
     label: str  # directory name and table column key
     heading: str  # table column heading
     fixed_duration: float | None  # s per planner segment; None: the planner's shortest within its limits
-    paper_safety: bool  # the safety monitor with the paper's estimator only
+    paper_safety: bool  # the paper's safety monitor exactly (feeding-safety --paper)
 
 
 RUNS = (
