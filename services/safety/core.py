@@ -200,6 +200,12 @@ class Monitor:
 
     def on_joint_state(self, js: JointState, wall: float) -> Outgoing:
         """Run every estimator on one joint state received at wall time ``wall`` s."""
+        stalled = self._stalled(wall)
+        if stalled is not None:
+            # Woken from a stop (SIGSTOP, a long GC pause): the reference and the person track are as old as
+            # the stop, so judging this state would blame a contact on our own pause. Say what happened.
+            self.last_js, self.last_js_wall = js, wall
+            return self._apply(stalled, wall)
         t = js.stamp_ns * 1e-9
         q, v, tau = (np.array(x, dtype=np.float64) for x in (js.position, js.velocity, js.effort))
         self.last_js, self.last_js_wall = js, wall
@@ -272,18 +278,26 @@ class Monitor:
 
     def tick(self, wall: float) -> Outgoing:
         """Heartbeat tick at wall time ``wall`` s: check that inputs are fresh and that we ran."""
-        gap = None if self.last_tick_wall is None else wall - self.last_tick_wall
         if self.first_wall is None:
             self.first_wall = wall
-        self.last_tick_wall = wall
-        if gap is not None and gap > self.cfg.hang_gap_s:
-            return self._apply(InputFault(f"safety monitor stalled for {gap * 1000:.0f} ms (hung?)"), wall)
+        stalled = self._stalled(wall, ticked=True)
+        if stalled is not None:
+            return self._apply(stalled, wall)
         if self.last_js_wall is not None:
             age = wall - self.last_js_wall
             if age > self.cfg.stale_after_s:
                 ms = self.cfg.stale_after_s * 1000
                 return self._apply(InputFault(f"joint_states stale: {age * 1000:.0f} ms old (> {ms:.0f} ms)"), wall)
         return Outgoing()
+
+    def _stalled(self, wall: float, *, ticked: bool = False) -> InputFault | None:
+        """A fault if the heartbeat timer last ran more than hang_gap_s before ``wall`` (``ticked``: it runs now)."""
+        gap = None if self.last_tick_wall is None else wall - self.last_tick_wall
+        if ticked:
+            self.last_tick_wall = wall
+        if gap is not None and gap > self.cfg.hang_gap_s:
+            return InputFault(f"safety monitor stalled for {gap * 1000:.0f} ms (hung?)")
+        return None
 
     def reset(self, wall: float) -> Outgoing:
         """A reset request on safety/reset at wall time ``wall`` s."""

@@ -115,6 +115,19 @@ def test_a_stalled_monitor_faults_itself() -> None:
     assert m.state is S.FAULT and "stalled" in m.reason
 
 
+def test_a_stalled_monitor_blames_itself_not_a_contact() -> None:
+    """Woken from a stop, a joint state judged first would read the pause as a contact; it faults instead."""
+    m = _monitor(estimators=("tracking",))
+    m.tick(0.0)
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    off = Q0 + np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0])  # far from the reference: a trip if judged
+    out = m.on_joint_state(_js(0.004, off), wall=1.0)
+    assert m.state is S.FAULT and "stalled" in m.reason
+    assert len(out.trajectories) == 1 and out.changed
+    assert not m.tick(1.01).trajectories  # the tick that follows finds no second stall
+    assert m.state is S.FAULT
+
+
 def test_tracking_trip_on_blocked_spoon_and_reset_when_gone() -> None:
     """A tool 1 mm off its commanded position reads ~10 N and trips; reset is granted once it is back."""
     m = _monitor(estimators=("tracking",))
