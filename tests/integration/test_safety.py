@@ -215,10 +215,15 @@ def test_safety_lost_mid_motion_holds_within_250_ms(
         else:
             t_cont = time.monotonic()
             safety.signal(signal.SIGCONT)
+            # The first heartbeat it publishes on waking says it stalled; an "ok" put just before the stop
+            # may still leave its send queue after SIGCONT, so that one is skipped.
             hung = wait_for(
-                lambda: next((m for _, m in streams["safety"].since(t_cont) if isinstance(m, SafetyStatus)), None),
+                lambda: next(
+                    (m for _, m in streams["safety"].since(t_cont) if isinstance(m, SafetyStatus) and m.state != "ok"),
+                    None,
+                ),
                 5,
-                "a heartbeat after SIGCONT",
+                "a non-ok heartbeat after SIGCONT",
             )
             assert hung.state == "fault" and "stalled" in hung.reason
             assert_refused_and_still(sim, bus, streams, "after-sigcont")
