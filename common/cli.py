@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
@@ -65,6 +66,21 @@ def install_stop_handlers(stop: threading.Event) -> None:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+
+
+def raise_priority(increment: int) -> None:
+    """Change this process's nice value by ``increment`` (negative: ahead of the others), where permitted.
+
+    Lowering it needs root, CAP_SYS_NICE or a high enough RLIMIT_NICE; without them, a warning and
+    normal priority."""
+    if increment == 0:
+        return
+    try:
+        now = os.nice(increment)
+    except OSError as exc:
+        logger.warning("could not change scheduling priority by %d (%s): running at normal priority", increment, exc)
+        return
+    logger.info("scheduling priority: nice %d", now)
 
 
 class Node(Protocol):

@@ -144,6 +144,7 @@ class Sim:
     feedforward: bool  # inverse-dynamics and velocity feed-forward on the servo
     safety_timeout_s: float = 0.2  # s of wall time without safety/status heartbeats before the sim holds
     require_safety: bool = False  # the safety gate is armed from the start (CLI: --require-safety)
+    nice: int = 0  # scheduling priority increment at start (negative: ahead of the other services), where permitted
     imperfections: Imperfections = Imperfections()
 
 

@@ -32,6 +32,8 @@ services:
     # --require-safety: no motion before the safety monitor's first ok heartbeat (the gate is armed from the start).
     command: ["feeding-sim", "--mode", "client", "--connect", "tcp/zenoh:7447", "--speed", "1", "--require-safety"]
     restart: unless-stopped # the sim holds the arm on its own while the safety monitor is gone
+    ulimits:
+      nice: 25 # RLIMIT_NICE: lets the non-root sim take [sim] nice = -5, as the monitor does
     healthcheck:
       test: ["CMD", "feeding", "health", "--mode", "client", "--connect", "tcp/zenoh:7447", "--key", "sim/status"]
       interval: 10s

@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
-import os
 import threading
 
-from common.cli import run_service, serve, service_parser
+from common.cli import raise_priority, run_service, serve, service_parser
 from common.config import load_config
 from common.keys import Keys
 from services.safety.config import (
@@ -61,20 +60,8 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     if args.reaction:
         scfg = dataclasses.replace(scfg, reaction=args.reaction)
     check_safety_config(scfg)
-    _raise_priority(scfg.nice)
+    raise_priority(scfg.nice)  # a late monitor faults on stale inputs
     serve(args, stop, lambda session: SafetyNode(cfg, scfg, session, Keys(args.namespace)))
-
-
-def _raise_priority(increment: int) -> None:
-    """Run ahead of the other services when the machine is busy: a late monitor faults (stale inputs)."""
-    if increment == 0:
-        return
-    try:
-        now = os.nice(increment)
-    except OSError as exc:
-        logger.warning("could not change scheduling priority by %d (%s): running at normal priority", increment, exc)
-        return
-    logger.info("scheduling priority: nice %d", now)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,7 +7,7 @@ import dataclasses
 import logging
 import threading
 
-from common.cli import run_service, serve, service_parser
+from common.cli import raise_priority, run_service, serve, service_parser
 from common.config import load_config
 from common.keys import Keys
 from common.session import DEFAULT_HUB
@@ -59,6 +59,7 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     if args.imperfect:
         imp = dataclasses.replace(cfg.sim.imperfections, enabled=True)
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, imperfections=imp))
+    raise_priority(cfg.sim.nice)  # it stands in for the arm's real-time controller: late states read as stale
     opts = SimOptions(speed=args.speed, viewer=args.viewer, duration=args.duration, require_safety=args.require_safety)
     serve(args, stop, lambda session: SimNode(cfg, session, Keys(args.namespace), opts))
 

@@ -98,3 +98,12 @@ def test_router_config_parses_with_access_control() -> None:
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     allowed = {k for rule in acl["rules"] if "put" in rule["messages"] for k in rule["key_exprs"]}
     assert allowed == {"**/robot/**"} | {f"**/{service}/**" for service in SERVICE_NAMES}
+
+
+@pytest.mark.parametrize("name", ["sim", "safety"])
+def test_containers_may_take_their_configured_priority(name: str) -> None:
+    """A non-root process lowers its nice value only to 20 - RLIMIT_NICE: compose grants what the config asks."""
+    data = tomllib.loads((REPO / "config" / "feeding.toml").read_text())
+    nice = data[name]["nice"]
+    assert nice < 0, f"[{name}] nice = {nice}: nothing to grant"
+    assert 20 - SERVICES[name]["ulimits"]["nice"] <= nice, SERVICES[name].get("ulimits")
