@@ -210,6 +210,8 @@ class Monitor:
         q, v, tau = (np.array(x, dtype=np.float64) for x in (js.position, js.velocity, js.effort))
         self.last_js, self.last_js_wall = js, wall
         self.reference.on_joint_state(t, q, v)
+        if self.reference.unmirrored:
+            return self._apply(InputFault(self.reference.unmirrored), wall)  # no reference: judge nothing, hold
         x = self.kin.tool_position(q)
         self.x_actual = x
         inside = float(np.linalg.norm(x - self.head_center)) < self.cfg.safety_radius

@@ -39,6 +39,7 @@ class ReferenceTracker:
         self.initialised = False
         self.hold_from: float | None = None  # a hold at this sim time waits for its joint state
         self.awaiting: tuple[float, str] | None = None  # executing before the first joint state / trajectory
+        self.unmirrored = ""  # why the trajectory the sim executes has no plan here ("": it has one)
 
     def on_joint_state(self, t: float, q: Array, v: Array) -> None:
         if not self.initialised:
@@ -92,10 +93,12 @@ class ReferenceTracker:
             v0 = at[1] if float(np.max(np.abs(at[1]))) > self.rest_velocity else np.zeros_like(at[1])
             try:
                 plan = plan_trajectory(traj, at[0], v0, self.limits)
-            except TrajectoryRejected:
+            except TrajectoryRejected as exc:
+                # The sim moves along a path this mirror cannot draw: the reference is unknown.
+                self.unmirrored = f"cannot mirror trajectory {trajectory_id!r} the sim executes: {exc}"
                 return
             self.plan, self.t_start, self.phase, self.active_id = plan, t, traj.phase, trajectory_id
-            self.hold_from = None
+            self.hold_from, self.unmirrored = None, ""
         elif state in ("holding", "rejected"):
             if self.active_id == trajectory_id and self.phase in ("hold", "none") and not self.plan.segments:
                 return
@@ -107,7 +110,7 @@ class ReferenceTracker:
             else:
                 self.hold_from = t
             self.phase = "hold" if state == "holding" else "none"
-            self.active_id = trajectory_id
+            self.active_id, self.unmirrored = trajectory_id, ""
         elif state == "idle":
             self.phase = "none"
             self.active_id = ""  # done: the same id executing again later is a new trajectory
@@ -115,7 +118,7 @@ class ReferenceTracker:
     def hold_now(self, t: float, q: Array) -> None:
         """The monitor commanded a hold at ``q``: follow it at once (before the sim's status arrives)."""
         self.plan, self.t_start, self.phase, self.active_id = hold_plan(q), t, "hold", ""
-        self.hold_from = None
+        self.hold_from, self.unmirrored = None, ""
 
     def reference(self, t: float) -> Array:
         """Commanded joint positions at sim time t, rad (6,)."""

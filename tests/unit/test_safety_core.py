@@ -177,6 +177,27 @@ def test_paper_estimator_measures_distance_to_the_waypoint() -> None:
     assert not m.estimates["paper"].fresh
 
 
+def test_a_trajectory_the_mirror_cannot_plan_is_a_fault_not_a_blind_spot() -> None:
+    """The sim executes a trajectory whose reference the monitor cannot draw: hold and say why."""
+    m = _monitor(estimators=("tracking",))
+    m.tick(0.0)
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    m.on_joint_state(_js(0.004, Q0), wall=0.004)
+    assert m.state is S.OK
+    too_fast = JointTrajectory(
+        id="too-fast",
+        source="test",
+        phase="approach",
+        joint_names=JOINT_NAMES,
+        points=(TrajectoryPoint(positions=tuple(Q0 + 3.0), velocities=(0.0,) * 6, time_from_start=0.1),),
+    )
+    m.on_trajectory(too_fast)
+    m.on_sim_status(0.004, "executing", "too-fast")
+    out = m.on_joint_state(_js(0.008, Q0), wall=0.008)
+    assert m.state is S.FAULT and "cannot mirror trajectory 'too-fast'" in m.reason
+    assert len(out.trajectories) == 1 and out.trajectories[0].is_hold
+
+
 def test_contact_gain_inside_the_safety_sphere() -> None:
     """Inside r = 0.22 m of the head centre the phase is contact whatever the trajectory says (paper §2.7)."""
     m = _monitor(estimators=("paper",))
