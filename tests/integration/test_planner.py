@@ -137,8 +137,16 @@ class CycleMeasure:
     sources: set[str]
 
 
-def measure(stack: Stack, mark: tuple[int, int, int]) -> CycleMeasure:
-    """Per waypoint: the actual pose when the next segment was sent (or at the end), from joint_states by FK."""
+def measure(stack: Stack, mark: tuple[int, int, int], final: PlannerStatus) -> CycleMeasure:
+    """Per waypoint: the actual pose when the next segment was sent (or at the end), from joint_states by FK.
+
+    Waits until this test has the joint states the planner judged ``final`` on: on a busy machine
+    our subscriber may run behind the planner's, and the last pose would be one from before the end."""
+    wait_for(
+        lambda: (j := stack.joints.last()) is not None and j.stamp_ns >= final.stamp_ns,
+        10,
+        "the joint states the planner's last status saw",
+    )
     trajs = [m for m in stack.trajectories.snapshot()[mark[0] :] if isinstance(m, JointTrajectory)]
     segs = [t for t in trajs if t.source == "planner" and t.phase != "hold"]
     joints = [m for m in stack.joints.snapshot()[mark[1] :] if isinstance(m, JointState)]
@@ -178,7 +186,7 @@ def hybrid(stack: Stack) -> Iterator[CycleMeasure]:
         final = stack.wait_state(planner, ("done", "aborted"), 60)
         assert final.state == "done", f"{final}\n{planner.log()[-3000:]}"
         assert final.reached == len(CFG.waypoints)
-        result = measure(stack, mark)
+        result = measure(stack, mark, final)
     finally:
         planner.stop()  # before the other tests start their own planner
     yield result
@@ -211,7 +219,7 @@ def test_joint_strategy_curves_the_feeding_paths(stack: Stack, hybrid: CycleMeas
         assert stack.control("start").ok
         final = stack.wait_state(planner, ("done", "aborted"), 60)
         assert final.state == "done", f"{final}\n{planner.log()[-3000:]}"
-        joint = measure(stack, mark)
+        joint = measure(stack, mark, final)
     finally:
         planner.stop()
     for name, (perr, _) in joint.errors.items():
