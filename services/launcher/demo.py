@@ -192,6 +192,8 @@ class Demo:
         args = [*self._common(), "--connect", self.hub, "--auto", "--cycles", "1", "--strategy", self.args.strategy]
         if self.args.fixed_duration is not None:
             args += ["--fixed-duration", f"{self.args.fixed_duration:g}"]  # the paper's 8-10 s segments (§3.1)
+        if self.args.no_safety:
+            args.append("--no-require-safety")  # said out loud at start-up
         self.children.append(Child("planner", "services.planner", args, self.log_dir))
 
     def check_children(self) -> None:

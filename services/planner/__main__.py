@@ -47,8 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-collision-check", action="store_true", help="do not check planned paths against the scene")
     p.add_argument(
         "--require-safety",
-        action="store_true",
-        help="refuse to start before a safety/status 'ok' has been seen (default: [planner] require_safety)",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="refuse to start before a safety/status 'ok' has been seen; --no-require-safety runs with no safety "
+        "service at all (default: [planner] require_safety, true)",
     )
     return p
 
@@ -59,8 +61,8 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
     if args.fixed_duration is not None:
         cfg = dataclasses.replace(cfg, fixed_duration=args.fixed_duration)
         cfg.check()
-    if args.require_safety:
-        cfg = dataclasses.replace(cfg, require_safety=True)
+    if args.require_safety is not None:
+        cfg = dataclasses.replace(cfg, require_safety=args.require_safety)
     robot = build_robot_model(feeding)
     checker = None if args.no_collision_check else SceneChecker(feeding)
     session = open_session(options_from_args(args))
@@ -74,8 +76,9 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
                         return
                     if time.monotonic() > deadline:
                         raise ServiceError(
-                            f"--auto: no joint_states or no IK service after {cfg.startup_timeout:g} s; "
-                            "start feeding-sim and feeding-ik (same --connect/--namespace)"
+                            f"--auto: no joint_states, no IK service or (require_safety) no safety/status after "
+                            f"{cfg.startup_timeout:g} s; start feeding-sim, feeding-ik and feeding-safety "
+                            "(same --connect/--namespace)"
                         )
                 ok, message = node.apply(Start(cycles=args.cycles))
                 if not ok:

@@ -429,8 +429,10 @@ class PlannerNode:
     # -- lifecycle
 
     def ready(self) -> bool:
-        """Joint states are arriving and the IK service answers."""
+        """Joint states are arriving, the IK service answers and (require_safety) a safety verdict was heard."""
         if self._js is None:
+            return False
+        if self.cfg.require_safety and self.seq.safety is None:
             return False
         replies = self.session.get(self.keys.ik_fk, payload=b"ping", timeout=0.5)
         return any(True for _ in replies)

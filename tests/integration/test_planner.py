@@ -61,7 +61,9 @@ class Stack:
 
     def planner(self, *extra: str, name: str = "planner") -> ServiceProcess:
         n = self.status.count()
-        proc = ServiceProcess("services.planner", ["--connect", self.hub, *extra], self.logdir, name=name)
+        # No safety service runs here (FakeSafety stands in where one is needed).
+        args = ["--connect", self.hub, "--no-require-safety", *extra]
+        proc = ServiceProcess("services.planner", args, self.logdir, name=name)
         wait_alive(proc, lambda: self.control_reply("status") is not None, 30, "planner/control")
         # From now on the latest planner/status is this planner's (the previous one has exited).
         wait_alive(proc, lambda: self.status.count() > n and self.last_status(), 10, "its first status")
@@ -355,7 +357,7 @@ def test_safety_trip_aborts_and_needs_reset_and_start(stack: Stack, hybrid: Cycl
     planner = stack.planner(name="planner-safety")
     heartbeat: FakeSafety | None = None
     try:
-        assert stack.control("start").ok  # no safety service yet: require_safety = false lets it run
+        assert stack.control("start").ok  # no safety service yet: --no-require-safety lets it run
         wait_alive(planner, lambda: (s := stack.last_status()) and s.index >= 2, 30, "third segment")
         heartbeat = FakeSafety(stack.bus, "tripped")
         st = stack.wait_state(planner, ("aborted",), 10)

@@ -286,7 +286,7 @@ def test_the_planner_cannot_move_the_arm_while_tripped(
     beat = streams["safety"].last()
     assert isinstance(beat, SafetyStatus) and beat.state == "tripped", beat
     ik = ServiceProcess("services.ik", ["--connect", hub], logdir, name="ik")
-    # --require-safety: a start before the planner has heard any heartbeat is refused too.
+    # --require-safety (the config's default too): a start before the planner has heard any heartbeat is refused.
     planner = ServiceProcess("services.planner", ["--connect", hub, "--require-safety"], logdir, name="planner")
 
     def control(command: str) -> PlannerReply | None:

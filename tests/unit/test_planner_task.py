@@ -56,6 +56,17 @@ def test_task_is_the_papers_eight_waypoints(planner: PlannerConfig) -> None:
     assert planner.slow_speed < planner.limits.approach.tool_speed
 
 
+def test_no_start_without_a_safety_monitor_unless_asked(planner: PlannerConfig) -> None:
+    """require_safety is on by default; only --no-require-safety (a bare test stack) turns it off."""
+    from services.planner.__main__ import build_parser
+
+    assert planner.require_safety
+    parse = build_parser().parse_args
+    assert parse([]).require_safety is None  # the config decides
+    assert parse(["--no-require-safety"]).require_safety is False
+    assert parse(["--require-safety"]).require_safety is True
+
+
 def test_strategies_choose_the_modes(planner: PlannerConfig) -> None:
     """hybrid uses each waypoint's mode, joint is all PTP, cartesian all LIN (paper §3.4)."""
     n = len(planner.waypoints)
