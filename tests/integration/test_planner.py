@@ -69,6 +69,17 @@ class Stack:
         wait_alive(proc, lambda: self.status.count() > n and self.last_status(), 10, "its first status")
         return proc
 
+    def joint_state_since(self, stamp_ns: int) -> JointState:
+        """The newest joint state once this test has one from sim time ``stamp_ns`` on: a status from another
+        service may be ahead of our own joint_states subscriber on a busy machine."""
+        js = wait_for(
+            lambda: (j := self.joints.last()) is not None and j.stamp_ns >= stamp_ns and j,  # type: ignore[attr-defined]
+            10,
+            f"a joint state from sim time {stamp_ns * 1e-9:.3f} s",
+        )
+        assert isinstance(js, JointState)
+        return js
+
     def ik_answers(self) -> bool:
         """The IK queryable serves (any reply, even an error to a bad payload)."""
         return any(True for _ in self.bus.get(KEYS.ik_fk, payload=b"ping", timeout=1.0))
@@ -144,11 +155,7 @@ def measure(stack: Stack, mark: tuple[int, int, int], final: PlannerStatus) -> C
 
     Waits until this test has the joint states the planner judged ``final`` on: on a busy machine
     our subscriber may run behind the planner's, and the last pose would be one from before the end."""
-    wait_for(
-        lambda: (j := stack.joints.last()) is not None and j.stamp_ns >= final.stamp_ns,
-        10,
-        "the joint states the planner's last status saw",
-    )
+    stack.joint_state_since(final.stamp_ns)
     trajs = [m for m in stack.trajectories.snapshot()[mark[0] :] if isinstance(m, JointTrajectory)]
     segs = [t for t in trajs if t.source == "planner" and t.phase != "hold"]
     joints = [m for m in stack.joints.snapshot()[mark[1] :] if isinstance(m, JointState)]
@@ -251,14 +258,13 @@ def test_pause_resume_and_abort_return_home(stack: Stack, hybrid: CycleMeasure) 
         assert stack.control("resume").state == "running"
         wait_alive(planner, lambda: (s := stack.last_status()) and s.index >= 3, 30, "fourth segment")
         assert stack.control("abort").state == "returning"
-        wait_alive(
+        aborted = wait_alive(
             planner,
-            lambda: (s := stack.last_status()) and s.state == "aborted" and "home" in s.reason,
+            lambda: (s := stack.last_status()) and s.state == "aborted" and "home" in s.reason and s,
             60,
             "aborted, back home",
         )
-        js = stack.joints.last()
-        assert isinstance(js, JointState)
+        js = stack.joint_state_since(aborted.stamp_ns)
         home = np.array(load_config().sim.initial_positions)
         assert np.max(np.abs(np.array(js.position) - home)) < 0.002
     finally:
@@ -285,8 +291,7 @@ def test_killed_ik_stops_the_cycle_and_the_arm_holds(stack: Stack, hybrid: Cycle
             "the sim holding",
         )
         assert held.trajectory_id.startswith("planner-hold")
-        js = wait_for(lambda: stack.joints.last(), 5, "joint state")
-        assert isinstance(js, JointState)
+        js = stack.joint_state_since(held.stamp_ns)
         assert max(abs(v) for v in js.velocity) < 1e-3
     finally:
         planner.stop()
