@@ -114,6 +114,8 @@ class ReferenceTracker:
         elif state == "idle":
             self.phase = "none"
             self.active_id = ""  # done: the same id executing again later is a new trajectory
+            if self.unmirrored:  # it ended where we cannot say: the arm rests where it is now
+                self.hold_from, self.unmirrored = t, ""
 
     def hold_now(self, t: float, q: Array) -> None:
         """The monitor commanded a hold at ``q``: follow it at once (before the sim's status arrives)."""

@@ -70,7 +70,7 @@ def test_reset_while_starting_is_refused_with_a_hint() -> None:
 
 
 def _monitor(**over: object) -> Monitor:
-    scfg = dataclasses.replace(SCFG, startup_s=0.0, **over)  # type: ignore[arg-type]
+    scfg = dataclasses.replace(SCFG, **{"startup_s": 0.0, **over})  # type: ignore[arg-type]
     robot = build_robot_model(CFG)
     limits = Limits(
         lower=robot.lower, upper=robot.upper, velocity=np.full(6, 1e3), start_tolerance=0.05, samples_per_segment=1
@@ -196,6 +196,31 @@ def test_a_trajectory_the_mirror_cannot_plan_is_a_fault_not_a_blind_spot() -> No
     out = m.on_joint_state(_js(0.008, Q0), wall=0.008)
     assert m.state is S.FAULT and "cannot mirror trajectory 'too-fast'" in m.reason
     assert len(out.trajectories) == 1 and out.trajectories[0].is_hold
+
+
+def test_an_unmirrored_trajectory_during_start_up_leaves_a_known_reference_when_done() -> None:
+    """Still starting (nothing to hold), the monitor waits it out; once the sim is idle it judges again."""
+    m = _monitor(estimators=("tracking",), startup_s=0.5)
+    m.tick(0.0)
+    too_fast = JointTrajectory(
+        id="too-fast",
+        source="test",
+        phase="approach",
+        joint_names=JOINT_NAMES,
+        points=(TrajectoryPoint(positions=tuple(Q0 + 3.0), velocities=(0.0,) * 6, time_from_start=0.1),),
+    )
+    m.on_joint_state(_js(0.0, Q0), wall=0.0)
+    m.on_trajectory(too_fast)
+    m.on_sim_status(0.0, "executing", "too-fast")
+    m.on_joint_state(_js(0.004, Q0), wall=0.004)
+    assert m.reference.unmirrored and m.state is S.STARTING
+    q1 = Q0 + 0.01  # wherever it ended
+    m.on_sim_status(0.2, "idle", "too-fast")
+    for k in range(100):
+        m.tick(0.2 + 0.01 * k)
+        m.on_joint_state(_js(0.2 + 0.004 * k, q1, seq=k), wall=0.2 + 0.01 * k)
+    assert m.state is S.OK and not m.reference.unmirrored
+    assert np.allclose(m.reference.reference(0.6), q1)
 
 
 def test_contact_gain_inside_the_safety_sphere() -> None:
