@@ -44,6 +44,26 @@ class DemoRun:
     def text(self) -> str:
         return "\n".join(self.lines)
 
+    def wait_text(self, needle: str, timeout: float, what: str) -> None:
+        """Wait for ``needle`` in the output; fail at once, with the output, if the demo exits first."""
+
+        def seen() -> bool:
+            if needle in self.text():
+                return True
+            if self.proc.poll() is not None:
+                self._reader.join(5)
+                if needle in self.text():
+                    return True
+                raise AssertionError(f"the demo exited ({self.proc.returncode}) before {what}:\n{self.text()}")
+            return False
+
+        try:
+            wait_for(seen, timeout, what)
+        except AssertionError as exc:
+            if "timed out" in str(exc):
+                raise AssertionError(f"{exc}; the demo printed:\n{self.text()}") from None
+            raise
+
     def endpoint(self) -> str:
         m = wait_for(
             lambda: re.search(r"(?:Zenoh peers|clients of the router) on (tcp/\S+)\)", self.text()), 60, "services up"
@@ -115,7 +135,7 @@ def test_ctrl_c_stops_every_child_cleanly(tmp_path: Path) -> None:
     """SIGINT mid-job: the demo exits 130, the recording is finished, no process is left behind."""
     demo = DemoRun(tmp_path, "--speed", "1")
     endpoint = demo.endpoint()
-    wait_for(lambda: "[1/" in demo.text(), 60, "the first segment")
+    demo.wait_text("[1/", 60, "the first segment")
     os.killpg(demo.proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
     rc = demo.finish(timeout=30)
     assert rc == 130, demo.text()
@@ -128,14 +148,14 @@ def test_a_dying_child_stops_the_demo_with_its_error(tmp_path: Path) -> None:
     """When the sim is killed, the demo stops with the sim's failure and stops the others."""
     demo = DemoRun(tmp_path, "--speed", "1")
     endpoint = demo.endpoint()
-    wait_for(lambda: "[1/" in demo.text(), 60, "the first segment")
+    demo.wait_text("[1/", 60, "the first segment")
     sims = [p for p in processes_with(endpoint) if "services.sim" in Path(f"/proc/{p}/cmdline").read_text()]
     assert len(sims) == 1
     os.kill(sims[0], signal.SIGKILL)
     rc = demo.finish(timeout=30)
     assert rc == 1, demo.text()
-    assert "sim exited with code -9" in demo.text()
-    assert processes_with(endpoint) == []
+    assert "sim exited with code -9" in demo.text(), demo.text()
+    assert processes_with(endpoint) == [], demo.text()
 
 
 def test_demo_through_a_router(tmp_path: Path) -> None:
