@@ -12,6 +12,9 @@ $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	@# The install leaves ~1 GB of dirty pages; written back during the first real-time run, that
+	@# stalls the services past the safety monitor's 100 ms staleness limit. Flush it now.
+	sync
 	touch $(STAMP)
 
 venv: $(STAMP)
