@@ -243,11 +243,14 @@ class Demo:
             self.wait(lambda: self._ik_ready(session), timeout, "the IK service")
             if self.args.no_safety:
                 self.say("WARNING: --no-safety: no safety monitor runs; nothing will stop the arm on a contact")
-            else:
-                self.start_safety()
-                self.wait(lambda: self.watch.safety_state() == "ok", timeout, "the safety monitor's ok")
+            # The planner before the monitor: its start-up (imports, the scene's collision model) is
+            # seconds of CPU, and on a small machine it starved a running monitor past its 100 ms
+            # staleness limit. It waits (--auto, require_safety) for the monitor's ok to start.
             self.start_planner()
             self.wait(lambda: self.watch.snapshot()[0] is not None, timeout, "the planner's status")
+            if not self.args.no_safety:
+                self.start_safety()
+                self.wait(lambda: self.watch.safety_state() == "ok", timeout, "the safety monitor's ok")
             how = "clients of the router on" if self.args.router else "Zenoh peers on"
             self.say(f"services up: {', '.join(c.name for c in self.children)} ({how} {self.hub})")
             self.follow_cycle()

@@ -72,11 +72,12 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
             if args.auto:
                 deadline = time.monotonic() + cfg.startup_timeout
                 while not node.ready():
+                    node.publish_status()  # up and waiting: whoever starts the monitor next can see it
                     if stop.wait(0.1):
                         return
                     if time.monotonic() > deadline:
                         raise ServiceError(
-                            f"--auto: no joint_states, no IK service or (require_safety) no safety/status after "
+                            f"--auto: no joint_states, no IK service or (require_safety) no safety 'ok' after "
                             f"{cfg.startup_timeout:g} s; start feeding-sim, feeding-ik and feeding-safety "
                             "(same --connect/--namespace)"
                         )

@@ -429,11 +429,11 @@ class PlannerNode:
     # -- lifecycle
 
     def ready(self) -> bool:
-        """Joint states are arriving, the IK service answers and (require_safety) a safety verdict was heard."""
+        """Joint states are arriving, the IK service answers and (require_safety) the safety monitor says ok."""
         if self._js is None:
             return False
-        if self.cfg.require_safety and self.seq.safety is None:
-            return False
+        if self.cfg.require_safety and self.seq.safety is not True:
+            return False  # none yet, or starting (its first heartbeats say fault), or latched
         replies = self.session.get(self.keys.ik_fk, payload=b"ping", timeout=0.5)
         return any(True for _ in replies)
 
