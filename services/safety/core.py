@@ -200,15 +200,14 @@ class Monitor:
 
     def on_joint_state(self, js: JointState, wall: float) -> Outgoing:
         """Run every estimator on one joint state received at wall time ``wall`` s."""
+        self.last_js, self.last_js_wall = js, wall
         stalled = self._stalled(wall)
         if stalled is not None:
             # Woken from a stop (SIGSTOP, a long GC pause): the reference and the person track are as old as
             # the stop, so judging this state would blame a contact on our own pause. Say what happened.
-            self.last_js, self.last_js_wall = js, wall
             return self._apply(stalled, wall)
         t = js.stamp_ns * 1e-9
         q, v, tau = (np.array(x, dtype=np.float64) for x in (js.position, js.velocity, js.effort))
-        self.last_js, self.last_js_wall = js, wall
         self.reference.on_joint_state(t, q, v)
         if self.reference.unmirrored:
             return self._apply(InputFault(self.reference.unmirrored), wall)  # no reference: judge nothing, hold
