@@ -22,14 +22,15 @@ STATUS_PERIOD_S = 1.0  # wall s between periodic ik/status messages (one also fo
 
 
 def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
-    robot = build_robot_model(load_config(args.config))
+    feeding = load_config(args.config)
+    robot = build_robot_model(feeding)
     config = load_ik_config(args.config)
     config.check(robot.lower, robot.upper)
     solver = IkSolver(robot, config.solver, clock=time.monotonic)
     keys = Keys(args.namespace)
     session = open_session(options_from_args(args))
     try:
-        node = IkNode(session, keys, solver, config)
+        node = IkNode(session, keys, solver, config, joint_velocity=feeding.sim.velocity_limits)
         try:
             logger.info("ik ready")
             while not stop.wait(STATUS_PERIOD_S):

@@ -16,13 +16,14 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
+from collections.abc import Sequence
 
 import zenoh
 
 from common.errors import DecodeError, ValidationError
 from common.keys import Keys
 from common.messages import (
-    JOINT_NAMES,
     ErrorReport,
     FkRequest,
     IkReply,
@@ -30,6 +31,7 @@ from common.messages import (
     JointState,
     Message,
 )
+from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter
 from services.ik.seeds import IkConfig, choose_seed
 from services.ik.solver import IkSolver, answer_fk, answer_ik
 from services.ik.stats import IkStats
@@ -37,13 +39,26 @@ from services.ik.stats import IkStats
 logger = logging.getLogger(__name__)
 
 SERVICE = "ik"
+JS_RESYNC_S = 0.5  # s of wall time without a plausible joint state: a new sequence is taken (a restarted sim)
 
 
 class IkNode:
     """Serves IK and FK on ``keys`` until :meth:`close`."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, solver: IkSolver, config: IkConfig) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        solver: IkSolver,
+        config: IkConfig,
+        *,
+        joint_velocity: Sequence[float] | float = UR5E_JOINT_VELOCITY,
+    ) -> None:
         self._solver = solver
+        # Touched only on the subscriber's thread: a forged joint state must not become the default seed.
+        self._js_filter = JointStateFilter(
+            solver.lower, solver.upper, velocity=joint_velocity, resync_after_s=JS_RESYNC_S
+        )
         self._config = config
         self._keys = keys
         self._latest: JointState | None = None  # replaced whole by the subscriber thread; read by the worker
@@ -86,9 +101,9 @@ class IkNode:
         except (DecodeError, ValidationError) as exc:
             self._report(str(sample.key_expr), str(exc), len(payload))
             return
-        if state.name != JOINT_NAMES:
-            reason = f"JointState.name: expected the UR order {list(JOINT_NAMES)}, got {list(state.name)}"
-            self._report(str(sample.key_expr), reason, len(payload))
+        why = self._js_filter.check(state, time.monotonic())
+        if why is not None:
+            self._report(str(sample.key_expr), f"implausible joint state ignored: {why}", len(payload))
             return
         self._latest = state
 

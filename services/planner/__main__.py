@@ -70,7 +70,14 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
     session = open_session(options_from_args(args))
     try:
         node = PlannerNode(
-            session, Keys(args.namespace), cfg, robot, checker=checker, impact=impact, cycles=args.cycles
+            session,
+            Keys(args.namespace),
+            cfg,
+            robot,
+            checker=checker,
+            impact=impact,
+            cycles=args.cycles,
+            joint_velocity=feeding.sim.velocity_limits,
         )
         try:
             if args.auto:

@@ -15,6 +15,7 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +38,7 @@ from common.messages import (
     TrajectoryPoint,
 )
 from common.model import RobotModel
+from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter
 from services.planner.collision import SceneChecker
 from services.planner.ik_client import ZenohIk
 from services.planner.path import PlanningError, tilt, waypoint_errors
@@ -64,6 +66,7 @@ from services.planner.task import PhaseLimit, PlannerConfig
 logger = logging.getLogger(__name__)
 
 SERVICE = "planner"
+JS_RESYNC_S = 0.5  # s of wall time without a plausible joint state: a new sequence is taken (a restarted sim)
 Array = npt.NDArray[np.float64]
 
 
@@ -105,6 +108,7 @@ class PlannerNode:
         impact: ImpactModel | None,
         cycles: int,
         ik: IkClient | None = None,
+        joint_velocity: Sequence[float] | float = UR5E_JOINT_VELOCITY,
     ) -> None:
         self.session = session
         self.keys = keys
@@ -124,6 +128,10 @@ class PlannerNode:
         self._starts = 0  # accepted starts: trajectory ids stay unique when a new start repeats a cycle's ids
         self._js: JointState | None = None
         self._js_wall = 0.0
+        # A forged or replayed joint state would become the state a segment is planned from and judged on.
+        self._js_filter = JointStateFilter(
+            robot.lower, robot.upper, velocity=joint_velocity, resync_after_s=JS_RESYNC_S
+        )
         self._sim: SimStatus | None = None
         self._active: _Active | None = None
         self._progress = 0.0
@@ -162,6 +170,11 @@ class PlannerNode:
             js = JointState.decode(payload)
         except (DecodeError, ValidationError) as exc:
             self._report(str(sample.key_expr), f"bad joint state ignored: {exc}", len(payload))
+            return
+        with self._lock:
+            why = self._js_filter.check(js, time.monotonic())
+        if why is not None:
+            self._report(str(sample.key_expr), f"implausible joint state ignored: {why}", len(payload))
             return
         with self._lock:
             self._js, self._js_wall = js, time.monotonic()

@@ -37,6 +37,7 @@ from common.messages import (
     SimStatus,
 )
 from common.model import build_robot_model
+from common.plausible import JointStateFilter
 from services.safety.config import SafetyConfig
 from services.safety.core import Monitor, Outgoing
 from services.safety.proximity import person_guard
@@ -44,6 +45,10 @@ from services.safety.speed import speed_check
 from services.sim.trajectory import Limits
 
 logger = logging.getLogger(__name__)
+
+JS_MAX_AHEAD_S = 0.5
+"""s of sim time: a joint state further ahead of the last one is not the live stream (at the speeds the monitor
+runs at, a real gap that long has faulted it on staleness already)."""
 
 
 class SafetyNode:
@@ -70,6 +75,15 @@ class SafetyNode:
         )
         # What arrived, in order: (kind, key, payload); kind js | traj | sim | person | tick | reset.
         self.inbox: queue.SimpleQueue[tuple[str, str, object]] = queue.SimpleQueue()
+        # Forged or replayed joint states never reach the monitor: they would trip it, or plan a retract from
+        # nowhere. Used by the worker only.
+        self.js_filter = JointStateFilter(
+            robot.lower,
+            robot.upper,
+            velocity=cfg.sim.velocity_limits,
+            resync_after_s=scfg.stale_after_s,
+            max_ahead_s=JS_MAX_AHEAD_S,
+        )
         self.seq = 0
         self.clock = time.monotonic
         self.pub_traj = session.declare_publisher(
@@ -164,11 +178,34 @@ class SafetyNode:
                     batch.append(self.inbox.get_nowait())
                 except queue.Empty:
                     break
-            newest_js = max((i for i, item in enumerate(batch) if item[0] == "js"), default=-1)
+            # Every joint state is decoded and checked, in order (each refusal reported, none dropped unseen);
+            # only the newest plausible one is judged, at its place among the other inputs.
+            states = {
+                i: self._joint_state(key, payload) for i, (kind, key, payload) in enumerate(batch) if kind == "js"
+            }
+            newest_js = max((i for i, js in states.items() if js is not None), default=-1)
             for i, (kind, key, payload) in enumerate(batch):
-                if kind == "js" and i != newest_js:
-                    continue  # an older joint state waiting behind a newer one: judge the newest only
-                self._handle(kind, key, payload)
+                if kind != "js":
+                    self._handle(kind, key, payload)
+                elif i == newest_js:
+                    js = states[i]
+                    assert js is not None
+                    self._send(self.monitor.on_joint_state(js, self.clock()))
+                # else: an older joint state waiting behind a newer one: judge the newest only
+
+    def _joint_state(self, key: str, payload: object) -> JointState | None:
+        """The joint state in ``payload`` if it decodes and can be a measurement of the arm; else report why."""
+        assert isinstance(payload, bytes)
+        try:
+            js = JointState.decode(payload)
+        except (DecodeError, ValidationError) as exc:
+            self._error(key, f"malformed joint state ignored: {exc}", len(payload))
+            return None
+        why = self.js_filter.check(js, self.clock())
+        if why is not None:
+            self._error(key, f"implausible joint state ignored: {why}", len(payload))
+            return None
+        return js
 
     def _handle(self, kind: str, key: str, payload: object) -> None:
         if kind == "tick":
@@ -191,14 +228,7 @@ class SafetyNode:
             self._handle_message(kind, key, payload)
 
     def _handle_message(self, kind: str, key: str, payload: bytes) -> None:
-        if kind == "js":
-            try:
-                js = JointState.decode(payload)
-            except (DecodeError, ValidationError) as exc:
-                self._error(key, f"malformed joint state ignored: {exc}", len(payload))
-                return
-            self._send(self.monitor.on_joint_state(js, self.clock()))
-        elif kind == "traj":
+        if kind == "traj":
             try:
                 traj = JointTrajectory.decode(payload)
             except (DecodeError, ValidationError) as exc:

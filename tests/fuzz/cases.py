@@ -61,8 +61,9 @@ FAR_M = 10_000.0
 BACK_MIN_NS = 500_000_000
 """ns: a stamp that goes back goes back at least this far (0.5 s of sim time), more than any receiver lags."""
 
-FAR_JOINT_RAD = 0.5
-"""rad: a joint 'far from the current state' is at least this far from the arm's (10× the sim's start tolerance)."""
+FAR_JOINT_RAD = 3.3
+"""rad: a joint 'far from the current state' is at least this far from the arm's: more than twice the 3.14 rad/s
+limit covers in the 0.5 s a busy receiver may lag the fuzzer's view of the arm (a nearer one could be real)."""
 
 MOTION_PHASES = ("none", "transport", "approach", "contact", "retract")
 """Phases of the semantic trajectory cases: a 'hold' is a stop the sim always honours, whatever its points."""
@@ -504,11 +505,12 @@ GENERIC = (
 def _far_joints(ctx: Context, rng: np.random.Generator) -> np.ndarray:
     """Joint positions within the limits, one joint at least FAR_JOINT_RAD from the arm's."""
     q, lo, hi = _q(ctx), np.array(ctx.lower), np.array(ctx.upper)
-    j = int(rng.integers(0, 6))
-    room_up, room_down = hi[j] - q[j], q[j] - lo[j]
-    up = room_up >= room_down
-    room = room_up if up else room_down
-    shift = rng.uniform(FAR_JOINT_RAD, max(FAR_JOINT_RAD, min(room - 0.01, 3.0)))
+    room_up, room_down = hi - q - 0.01, q - lo - 0.01
+    movable = np.flatnonzero(np.maximum(room_up, room_down) >= FAR_JOINT_RAD)
+    j = int(rng.choice(movable))
+    up = room_up[j] >= room_down[j]
+    room = room_up[j] if up else room_down[j]
+    shift = rng.uniform(FAR_JOINT_RAD, min(room, 2 * FAR_JOINT_RAD))
     out = q.copy()
     out[j] += shift if up else -shift
     return out

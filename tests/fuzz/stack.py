@@ -10,7 +10,6 @@ processes' exit codes and the MCAP file.
 from __future__ import annotations
 
 import hashlib
-import signal
 import threading
 import time
 from collections import Counter
@@ -245,9 +244,7 @@ class FuzzStack:
         if self.session is not None:
             self.session.close()
         if "recorder" in self.procs:
-            rec = self.procs["recorder"]
-            rec.signal(signal.SIGINT)
-            codes["recorder"] = rec.stop(timeout=30.0)
+            codes["recorder"] = self.procs["recorder"].stop(timeout=30.0)  # SIGINT: it finishes the file
         return codes
 
     # -- fuzzing

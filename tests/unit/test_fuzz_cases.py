@@ -7,7 +7,7 @@ import pytest
 from common.errors import MessageError
 from common.keys import Keys
 from common.messages import JOINT_NAMES, decode_any
-from tests.fuzz.cases import HUGE_BYTES, HUGE_EVERY, TARGETS, Case, Context, Target, categories, stream
+from tests.fuzz.cases import FAR_JOINT_RAD, HUGE_BYTES, HUGE_EVERY, TARGETS, Case, Context, Target, categories, stream
 
 CTX = Context(
     q=(-1.57, -1.9, 2.3, -1.9, -1.57, 0.0),
@@ -110,7 +110,7 @@ def _numbers(value: object) -> list[float]:
 
 
 def test_joint_cases_are_out_of_limits_or_far() -> None:
-    """Out-of-limits joint states leave the limits by >= 0.1 rad; far ones stay inside but move a joint >= 0.5 rad."""
+    """Out-of-limits joint states leave the limits by >= 0.1 rad; far ones stay inside but move a joint >= 3.3 rad."""
     target = next(t for t in TARGETS if t.name == "robot/joint_states")
     seen = set()
     for case in cases(target, 400):
@@ -121,7 +121,7 @@ def test_joint_cases_are_out_of_limits_or_far() -> None:
         if case.category == "out_of_limits":
             assert over >= 0.1
         else:
-            assert over < 0 and max(abs(a - b) for a, b in zip(q, CTX.q, strict=True)) >= 0.5
+            assert over < 0 and max(abs(a - b) for a, b in zip(q, CTX.q, strict=True)) >= FAR_JOINT_RAD
         seen.add(case.category)
     assert seen == {"out_of_limits", "far_from_current"}
 
