@@ -2,6 +2,25 @@
 
 from __future__ import annotations
 
+import reprlib
+
+_HEAD = reprlib.Repr()
+_HEAD.maxlist = _HEAD.maxtuple = _HEAD.maxset = _HEAD.maxdeque = 32
+_HEAD.maxdict = 16
+_HEAD.maxstring = _HEAD.maxother = 200
+
+
+def shown(value: object, limit: int = 120) -> str:
+    """``repr(value)`` cut to ``limit`` characters, built from the value's head only when it is large.
+
+    A full repr of a 10 MB field (a fuzzed joint state with a million numbers) took 0.43 s, long enough
+    to stall the safety monitor into a fault before the message saying why was even made.
+    """
+    large = isinstance(value, (str, bytes, bytearray)) and len(value) > 200
+    large = large or (isinstance(value, (list, tuple, dict, set, frozenset)) and len(value) > 32)
+    text = _HEAD.repr(value) if large else repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
 
 class FeedingError(Exception):
     """Root of every error this project raises on purpose."""
@@ -23,10 +42,7 @@ class ValidationError(MessageError):
         self.field = field
         self.expected = expected
         self.received = received
-        shown = repr(received)
-        if len(shown) > 120:
-            shown = shown[:117] + "..."
-        super().__init__(f"{message_type}.{field}: expected {expected}, got {shown}")
+        super().__init__(f"{message_type}.{field}: expected {expected}, got {shown(received)}")
 
 
 class DecodeError(MessageError):

@@ -251,3 +251,15 @@ def test_error_report_about_cuts_to_the_field_limits() -> None:
     r = ErrorReport.about(service="sim", key="k" * 600, reason="r" * 5000, received_bytes=1)
     assert len(r.key) == 512 and len(r.reason) == 2048 and r.stamp_ns == 0
     assert ErrorReport.decode(r.encode()) == r
+
+
+def test_a_huge_bad_value_is_refused_fast_and_shown_short() -> None:
+    """A million-number field is refused in milliseconds, its value shown in at most 120 characters."""
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(ValidationError) as err:
+        joint_state(position=[0.5] * 1_200_000)
+    assert time.perf_counter() - t0 < 0.05  # a full repr took 0.43 s here
+    assert str(err.value).startswith("JointState.position: expected 6 numbers, got [0.5, 0.5,")
+    assert len(str(err.value).split(", got ", 1)[1]) <= 120
