@@ -310,8 +310,18 @@ def _field_schema(f: dataclasses.Field[Any]) -> dict[str, Any]:
     raise AssertionError(kind)
 
 
+MAX_PAYLOAD_BYTES = 4 * 2**20
+"""Largest payload a reader unpacks (4 MiB). A recorded feeding cycle's largest message is 7 kB and a 1000-pose
+IK path about 100 kB; unpacking 10 MB of numbers held a reader's thread (and the GIL) for 55 ms."""
+
+
 def decode_any(payload: bytes | bytearray | memoryview) -> Message:
-    """Decode any registered message from its envelope."""
+    """Decode any registered message from its envelope; a payload over MAX_PAYLOAD_BYTES is refused unread."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise DecodeError(
+            f"payload of {len(payload)} bytes is over the {MAX_PAYLOAD_BYTES} bytes any message of the contract "
+            "takes: not unpacked"
+        )
     try:
         env = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types on garbage

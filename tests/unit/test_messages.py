@@ -263,3 +263,15 @@ def test_a_huge_bad_value_is_refused_fast_and_shown_short() -> None:
     assert time.perf_counter() - t0 < 0.05  # a full repr took 0.43 s here
     assert str(err.value).startswith("JointState.position: expected 6 numbers, got [0.5, 0.5,")
     assert len(str(err.value).split(", got ", 1)[1]) <= 120
+
+
+def test_a_payload_over_the_limit_is_refused_unread() -> None:
+    """A payload over MAX_PAYLOAD_BYTES is refused with its size before msgpack sees it, even a valid envelope."""
+    from common.messages import MAX_PAYLOAD_BYTES
+
+    body = joint_state().to_dict()
+    body["name"] = ["x" * MAX_PAYLOAD_BYTES] + list(JOINT_NAMES[1:])
+    payload = msgpack.packb({"type": "JointState", "v": 1, "data": body})
+    with pytest.raises(DecodeError, match=rf"payload of {len(payload)} bytes is over the {MAX_PAYLOAD_BYTES} bytes"):
+        JointState.decode(payload)
+    assert JointState.decode(joint_state().encode()) == joint_state()
