@@ -32,6 +32,7 @@ from common.messages import (
 from services.sim import watchdog
 from services.sim.core import ExecState, Executor, is_hold
 from services.sim.physics import SimWorld
+from services.sim.scene_command import scene_command_problem
 from services.sim.trajectory import Limits
 from services.sim.truth import head_truth
 
@@ -123,13 +124,16 @@ class SimNode:
             except (DecodeError, ValidationError) as exc:
                 self._error(key, f"malformed scene command ignored: {exc}", len(payload))
                 continue
+            neck = self.cfg.scene.neck
+            why = scene_command_problem(cmd, neck_range=neck.range, yaw_range=neck.yaw_range)
+            if why is not None:
+                self._error(key, f"scene command refused, nothing changed: {why}", len(payload))
+                continue
             if cmd.head_offset is not None:
-                limit = self.cfg.scene.neck.range
-                self.head_target = np.clip(np.array(cmd.head_offset), -limit, limit)
+                self.head_target = np.array(cmd.head_offset)
                 self.head_speed = cmd.head_speed
             if cmd.head_yaw is not None:
-                limit = self.cfg.scene.neck.yaw_range
-                self.yaw_target = float(np.clip(cmd.head_yaw, -limit, limit))
+                self.yaw_target = float(cmd.head_yaw)
                 self.yaw_speed = cmd.head_yaw_speed
             if cmd.park_hand:
                 self.world.set_hand(None)
