@@ -9,16 +9,20 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 
 import zenoh
 
 from common.errors import DecodeError, ValidationError
 from common.keys import Keys
 from common.messages import ErrorReport, HeadPose
+from common.plausible import StampOrder, outside_workspace
 from services.perception.config import PerceptionConfig
 from services.perception.core import Perception
 
 logger = logging.getLogger(__name__)
+
+TRUTH_RESYNC_S = 1.0  # s of wall time with no truth taken: a new sequence (a restarted sim starts again at 0)
 
 
 class PerceptionNode:
@@ -27,6 +31,7 @@ class PerceptionNode:
         self.core = Perception(cfg)
         self.lock = threading.Lock()
         self.last_stamp_ns = 0
+        self.order = StampOrder(strict=True, resync_after_s=TRUTH_RESYNC_S)
         self.pub_person = session.declare_publisher(
             keys.person,
             reliability=zenoh.Reliability.RELIABLE,
@@ -45,6 +50,21 @@ class PerceptionNode:
             self._error(str(sample.key_expr), f"malformed head truth ignored: {exc}", len(payload))
             return
         with self.lock:
+            # An old truth would make the camera start over (its schedule follows the stamps), a far one
+            # would become a frame: neither is the sim's live person.
+            why = self.order.problem(truth.stamp_ns, time.monotonic(), what="head truth") or outside_workspace(
+                "HeadPose",
+                {
+                    "center": truth.center,
+                    "mouth": truth.mouth,
+                    "hand_center": truth.hand_center,
+                    "flange": truth.flange,
+                },
+            )
+            if why is not None:
+                self._error(str(sample.key_expr), f"implausible head truth ignored: {why}", len(payload))
+                return
+            self.order.accept(truth.stamp_ns, time.monotonic())
             self.last_stamp_ns = truth.stamp_ns
             try:
                 frames = self.core.on_truth(truth)
