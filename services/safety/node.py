@@ -37,7 +37,7 @@ from common.messages import (
     SimStatus,
 )
 from common.model import build_robot_model
-from common.plausible import JointStateFilter
+from common.plausible import JointStateFilter, StampOrder, outside_workspace
 from services.safety.config import SafetyConfig
 from services.safety.core import Monitor, Outgoing
 from services.safety.proximity import person_guard
@@ -49,6 +49,9 @@ logger = logging.getLogger(__name__)
 JS_MAX_AHEAD_S = 0.5
 """s of sim time: a joint state further ahead of the last one is not the live stream (at the speeds the monitor
 runs at, a real gap that long has faulted it on staleness already)."""
+
+RESYNC_S = 1.0
+"""s of wall time with no percept taken: a new sequence of stamps is taken (a restarted sim)."""
 
 
 class SafetyNode:
@@ -84,6 +87,8 @@ class SafetyNode:
             resync_after_s=scfg.stale_after_s,
             max_ahead_s=JS_MAX_AHEAD_S,
         )
+        # An old percept would run the person filter backwards (worker only).
+        self.person_order = StampOrder(strict=True, resync_after_s=RESYNC_S)
         self.seq = 0
         self.clock = time.monotonic
         self.pub_traj = session.declare_publisher(
@@ -253,6 +258,14 @@ class SafetyNode:
             except (DecodeError, ValidationError) as exc:
                 self._error(key, f"malformed person percept ignored: {exc}", len(payload))
                 return
+            why = self.person_order.problem(percept.stamp_ns, self.clock(), what="percept") or outside_workspace(
+                "PersonPercept",
+                {"head_center": percept.head_center, "mouth": percept.mouth, "hand_center": percept.hand_center},
+            )
+            if why is not None:
+                self._error(key, f"implausible person percept ignored: {why}", len(payload))
+                return
+            self.person_order.accept(percept.stamp_ns, self.clock())
             self.monitor.on_person(percept)
 
     # -- heartbeat timer thread
