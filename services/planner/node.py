@@ -38,7 +38,7 @@ from common.messages import (
     TrajectoryPoint,
 )
 from common.model import RobotModel
-from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter
+from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder
 from services.planner.collision import SceneChecker
 from services.planner.ik_client import ZenohIk
 from services.planner.path import PlanningError, tilt, waypoint_errors
@@ -133,6 +133,7 @@ class PlannerNode:
             robot.lower, robot.upper, velocity=joint_velocity, resync_after_s=JS_RESYNC_S
         )
         self._sim: SimStatus | None = None
+        self._sim_order = StampOrder(strict=False, resync_after_s=1.0)  # an old status must not read as the latest
         self._active: _Active | None = None
         self._progress = 0.0
         self.reached: list[Reached] = []
@@ -188,6 +189,13 @@ class PlannerNode:
             st = SimStatus.decode(payload)
         except (DecodeError, ValidationError) as exc:
             self._report(str(sample.key_expr), f"bad sim status ignored: {exc}", len(payload))
+            return
+        with self._lock:
+            why = self._sim_order.problem(st.stamp_ns, time.monotonic(), what="sim status")
+            if why is None:
+                self._sim_order.accept(st.stamp_ns, time.monotonic())
+        if why is not None:
+            self._report(str(sample.key_expr), f"implausible sim status ignored: {why}", len(payload))
             return
         with self._lock:
             self._sim = st

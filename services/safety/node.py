@@ -51,7 +51,7 @@ JS_MAX_AHEAD_S = 0.5
 runs at, a real gap that long has faulted it on staleness already)."""
 
 RESYNC_S = 1.0
-"""s of wall time with no percept taken: a new sequence of stamps is taken (a restarted sim)."""
+"""s of wall time with no sim/status (or percept) taken: a new sequence of stamps is taken (a restarted sim)."""
 
 
 class SafetyNode:
@@ -87,7 +87,9 @@ class SafetyNode:
             resync_after_s=scfg.stale_after_s,
             max_ahead_s=JS_MAX_AHEAD_S,
         )
-        # An old percept would run the person filter backwards (worker only).
+        # Worker only: an old sim status would move the mirror's hold back in time, an old percept would run the
+        # person filter backwards.
+        self.status_order = StampOrder(strict=False, resync_after_s=RESYNC_S)
         self.person_order = StampOrder(strict=True, resync_after_s=RESYNC_S)
         self.seq = 0
         self.clock = time.monotonic
@@ -247,6 +249,11 @@ class SafetyNode:
             except (DecodeError, ValidationError) as exc:
                 self._error(key, f"malformed sim status ignored: {exc}", len(payload))
                 return
+            why = self.status_order.problem(st.stamp_ns, self.clock(), what="sim status")
+            if why is not None:
+                self._error(key, f"implausible sim status ignored: {why}", len(payload))
+                return
+            self.status_order.accept(st.stamp_ns, self.clock())
             # When it began, not when this status was sent: the status of the change itself may be dropped
             # on a congested link (DROP), and a plan started one status late (up to 50 ms of sim time) would
             # read as millimetres of tracking error at speed.
