@@ -1,6 +1,6 @@
 """Fuzz the running stack: N seeded malformed cases on every subscribed key and queryable (issue 12, req. 5).
 
-Run:  .venv/bin/python bench/fuzz.py [--per-key 10000] [--seed 12] [--rate 1000] [--speed 2] [--target KEY ...]
+Run:  .venv/bin/python bench/fuzz.py [--per-key 10000] [--seed 12] [--rate 1000] [--speed 1] [--target KEY ...]
 
 Starts the whole stack as processes (sim, recorder, IK, perception, planner, safety) on a loopback
 hub, sends each target its cases (tests/fuzz/cases.py) over Zenoh, and prints per target: cases
@@ -40,7 +40,7 @@ def main() -> int:
     p.add_argument("--per-key", type=int, default=10_000, help="cases per target (default: 10000)")
     p.add_argument("--seed", type=int, default=12, help="seed of the case generators (default: 12)")
     p.add_argument("--rate", type=float, default=1000.0, help="cases sent per second (default: 1000)")
-    p.add_argument("--speed", default="2", help="the sim's --speed (default: 2; the monitor needs <= 2 here)")
+    p.add_argument("--speed", default="1", help="the sim's --speed (default: 1, as the demo's test with the monitor)")
     p.add_argument("--target", action="append", choices=[t.name for t in TARGETS], help="only this target (repeatable)")
     p.add_argument("--dir", type=Path, help="where logs and the recording go (default: a temporary directory)")
     args = p.parse_args()

@@ -36,6 +36,7 @@ from common.messages import (
     decode_any,
 )
 from common.model import build_robot_model
+from services.recorder.core import RecordingError
 from services.recorder.files import read_messages
 from tests.fuzz.cases import FUZZ_TAG, TARGETS, Case, Context, Target, stream
 from tests.support import ServiceProcess, free_port, open_test_session, wait_for
@@ -181,7 +182,7 @@ class FuzzStack:
 
     logdir: Path
     mcap: Path
-    speed: str = "2"
+    speed: str = "1"
     hub: str = ""
     procs: dict[str, ServiceProcess] = field(default_factory=dict)
     session: zenoh.Session | None = None
@@ -244,7 +245,8 @@ class FuzzStack:
         if self.session is not None:
             self.session.close()
         if "recorder" in self.procs:
-            codes["recorder"] = self.procs["recorder"].stop(timeout=30.0)  # SIGINT: it finishes the file
+            # SIGINT: it writes what it has queued and finishes the file (a backlog on a busy machine takes a while)
+            codes["recorder"] = self.procs["recorder"].stop(timeout=90.0)
         return codes
 
     # -- fuzzing
@@ -389,6 +391,7 @@ class Campaign:
     sim_states: Counter[str] = field(default_factory=Counter)  # the sim's own sim/status states during the fuzz
     safety_states: Counter[str] = field(default_factory=Counter)  # the monitor's own verdicts during the fuzz
     seconds: float = 0.0
+    recording_error: str = ""  # the recording could not be read (not finished: the recorder was killed)
 
     def problems(self) -> list[str]:
         """Every assertion of the requirement that failed, in words (empty: all held)."""
@@ -412,7 +415,9 @@ class Campaign:
         for name, n in self.missing_in_recording.items():
             if n:
                 out.append(f"{name}: {n} fuzz payloads are not in the recording")
-        if self.recorded_after == 0:
+        if self.recording_error:
+            out.append(f"the recording cannot be read: {self.recording_error}")
+        elif self.recorded_after == 0:
             out.append("the recording holds nothing from after the fuzz")
         return out
 
@@ -424,7 +429,7 @@ def run_campaign(
     per_key: int,
     seed: int,
     rate: float,
-    speed: str = "2",
+    speed: str = "1",
     names: list[str] | None = None,
     progress: Callable[[TargetResult], None] | None = None,
 ) -> Campaign:
@@ -432,6 +437,7 @@ def run_campaign(
     chosen = [t for t in TARGETS if not names or t.name in names]
     camp = Campaign()
     t0 = time.monotonic()
+    fuzz_end_ns = 0
     stack = FuzzStack(logdir, mcap, speed=speed)
     try:
         stack.start()
@@ -451,8 +457,12 @@ def run_campaign(
         camp.exit_codes = stack.stop()
     camp.seconds = time.monotonic() - t0
     put_targets = {r.target: r for r in camp.results if r.hashes}
-    recorded = recorded_digests(mcap, set(put_targets))
+    try:
+        recorded = recorded_digests(mcap, set(put_targets))
+        camp.recorded_after = sum(1 for m in read_messages(mcap) if m.log_time_ns > fuzz_end_ns)
+    except RecordingError as exc:
+        camp.recording_error = str(exc)
+        return camp
     for name, r in put_targets.items():
         camp.missing_in_recording[name] = sum(max(0, n - recorded[(name, h)]) for h, n in r.hashes.items())
-    camp.recorded_after = sum(1 for m in read_messages(mcap) if m.log_time_ns > fuzz_end_ns)
     return camp

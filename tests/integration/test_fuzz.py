@@ -1,6 +1,6 @@
 """Issue 12, requirement 5: a seeded fuzzer on every subscribed key and queryable of the running stack.
 
-The whole stack runs as processes (sim at --speed 2, recorder, IK, perception, planner, safety).
+The whole stack runs as processes (sim at real time, as the demo's test with the monitor; recorder, IK, perception, planner, safety).
 For each target, 500 malformed cases (tests/fuzz/cases.py) go out over Zenoh; then the bus and the
 recording must show that no service died, the arm did not move, every receiver published an
 ErrorReport for every case it must refuse, every query got reply_err (or the documented refusal),
