@@ -30,6 +30,7 @@ from common.messages import (
     PlannerCommand,
     PlannerReply,
     PlannerStatus,
+    RecorderStatus,
     SafetyResetReply,
     SafetyStatus,
     SimStatus,
@@ -71,6 +72,7 @@ class Observer:
         self.safety: SafetyStatus | None = None
         self.safety_states: Counter[str] = Counter()
         self.planner: PlannerStatus | None = None
+        self.recorder: tuple[float, RecorderStatus] | None = None  # the latest, with its arrival (monotonic s)
         self.untagged_errors: list[str] = []
         keys = KEYS
         self._subs = [
@@ -81,6 +83,7 @@ class Observer:
             session.declare_subscriber(keys.safety_status, self._on(self._safety, "safety/status")),
             session.declare_subscriber(keys.planner_status, self._on(self._planner, "planner/status")),
             session.declare_subscriber(keys.all_errors, self._on_error),
+            session.declare_subscriber(keys.recorder_status, self._on(self._recorder, "recorder/status")),
         ]
 
     def _on(self, handler: Callable[[Message], None] | None, name: str) -> Callable[[zenoh.Sample], None]:
@@ -121,6 +124,17 @@ class Observer:
     def _planner(self, msg: Message) -> None:
         if isinstance(msg, PlannerStatus):
             self.planner = msg
+
+    def _recorder(self, msg: Message) -> None:
+        if isinstance(msg, RecorderStatus):
+            self.recorder = (time.monotonic(), msg)
+
+    def recorder_caught_up(self, since: float) -> RecorderStatus | None:
+        """The recorder's status sent after monotonic time ``since`` if it has nothing queued, else None."""
+        with self._lock:
+            if self.recorder is None or self.recorder[0] <= since or self.recorder[1].queued:
+                return None
+            return self.recorder[1]
 
     def _on_error(self, sample: zenoh.Sample) -> None:
         try:
@@ -450,7 +464,13 @@ def run_campaign(
                 progress(result)
         camp.sim_states = Counter(stack.observer.sim_states)
         camp.safety_states = Counter(stack.observer.safety_states)
-        fuzz_end_ns = time.time_ns()
+        fuzz_end_ns, fuzz_end = time.time_ns(), time.monotonic()
+        # The recorder writes the fuzz's backlog (10 MB payloads among it) before the cycle competes for the CPU.
+        stack.wait(
+            lambda: stack.observer is not None and stack.observer.recorder_caught_up(fuzz_end),
+            120,
+            "the recorder to write its backlog",
+        )
         camp.safety_after = stack.reset_safety_if_needed()
         camp.cycle = stack.cycle()
     finally:
