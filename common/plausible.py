@@ -91,41 +91,36 @@ class JointStateFilter:
         resync_after_s: float,
         max_ahead_s: float | None = None,
     ) -> None:
-        self.lower = np.asarray(lower, dtype=np.float64) - LIMIT_MARGIN_RAD
-        self.upper = np.asarray(upper, dtype=np.float64) + LIMIT_MARGIN_RAD
-        self.velocity = np.broadcast_to(np.asarray(velocity, dtype=np.float64), (len(JOINT_NAMES),)).copy()
+        # Plain tuples: six joints at up to 2 kHz (the sim at --speed 8) are checked faster without numpy.
+        self.lower = tuple(float(x) - LIMIT_MARGIN_RAD for x in lower)
+        self.upper = tuple(float(x) + LIMIT_MARGIN_RAD for x in upper)
+        v = np.broadcast_to(np.asarray(velocity, dtype=np.float64), (len(JOINT_NAMES),))
+        self.speed = tuple(JUMP_SPEED_FACTOR * float(x) for x in v)  # rad/s, the fastest a measurement may move
         self.stamps = StampOrder(strict=True, resync_after_s=resync_after_s, max_ahead_s=max_ahead_s)
-        self.last_q: Array | None = None
+        self.last_q: tuple[float, ...] | None = None
 
     def check(self, js: JointState, wall: float) -> str | None:
         """None if ``js`` (received at wall time ``wall`` s) is plausible, and it becomes the last; else why not."""
         if js.name != JOINT_NAMES:
             return f"JointState.name: expected the UR order {list(JOINT_NAMES)}, got {list(js.name)}"
-        q = np.asarray(js.position, dtype=np.float64)
-        out = np.flatnonzero((q < self.lower) | (q > self.upper))
-        if out.size:
-            j = int(out[0])
-            return (
-                f"{JOINT_NAMES[j]} = {q[j]:.4f} rad is outside its limits "
-                f"[{self.lower[j]:.4f}, {self.upper[j]:.4f}] (margin included)"
-            )
-        resync = self.stamps.resyncing(wall) or self.last_q is None
-        if not resync:
+        q = js.position
+        for j, (x, lo, hi) in enumerate(zip(q, self.lower, self.upper, strict=True)):
+            if not lo <= x <= hi:
+                return f"{JOINT_NAMES[j]} = {x:.4f} rad is outside its limits [{lo:.4f}, {hi:.4f}] (margin included)"
+        if not (self.stamps.resyncing(wall) or self.last_q is None):
             why = self.stamps.problem(js.stamp_ns, wall, what="joint state")
             if why is not None:
                 return why
-            assert self.stamps.last_ns is not None and self.last_q is not None
+            assert self.stamps.last_ns is not None
             dt = (js.stamp_ns - self.stamps.last_ns) * 1e-9
-            allowed = JUMP_SPEED_FACTOR * self.velocity * dt + JUMP_MARGIN_RAD
-            jump = np.abs(q - self.last_q)
-            over = np.flatnonzero(jump > allowed)
-            if over.size:
-                j = int(over[0])
-                return (
-                    f"{JOINT_NAMES[j]} moved {jump[j]:.4f} rad in {dt:.4f} s since the last joint state, more than "
-                    f"{allowed[j]:.4f} rad ({JUMP_SPEED_FACTOR:g} x {self.velocity[j]:g} rad/s + {JUMP_MARGIN_RAD:g}): "
-                    "not a measurement of this arm"
-                )
+            for j, (x, x0, speed) in enumerate(zip(q, self.last_q, self.speed, strict=True)):
+                allowed = speed * dt + JUMP_MARGIN_RAD
+                if abs(x - x0) > allowed:
+                    return (
+                        f"{JOINT_NAMES[j]} moved {abs(x - x0):.4f} rad in {dt:.4f} s since the last joint state, "
+                        f"more than {allowed:.4f} rad ({speed:g} rad/s + {JUMP_MARGIN_RAD:g}): "
+                        "not a measurement of this arm"
+                    )
         self.stamps.accept(js.stamp_ns, wall)
         self.last_q = q
         return None
