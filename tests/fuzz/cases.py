@@ -132,9 +132,18 @@ TARGETS: tuple[Target, ...] = (
         {c: ("sim",) for c in ("out_of_limits", "far_from_current", "unknown_joint")},
     ),
     Target(
+        "safety/trajectory",
+        "safety_trajectory",
+        "put",
+        JointTrajectory,
+        ("sim", "safety"),
+        {c: ("sim",) for c in ("out_of_limits", "far_from_current", "unknown_joint")},
+    ),
+    Target(
         "sim/status", "sim_status", "put", SimStatus, ("safety", "planner"), {"backwards_time": ("safety", "planner")}
     ),
-    # Semantic cases (an old or replayed heartbeat) belong to the heartbeat-identity work; only malformed ones here.
+    # A well-formed heartbeat from a stranger or an old one is the trust gate's to judge (services/sim/watchdog.py,
+    # issue 12 req. 2: it holds on it); only malformed ones here.
     Target("safety/status", "safety_status", "put", SafetyStatus, ("sim", "planner"), {}),
     Target(
         "sim/scene",

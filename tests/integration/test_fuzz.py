@@ -1,6 +1,7 @@
 """Issue 12, requirement 5: a seeded fuzzer on every subscribed key and queryable of the running stack.
 
-The whole stack runs as processes (sim at real time, as the demo's test with the monitor; recorder, IK, perception, planner, safety).
+The whole stack runs as processes (sim at real time, as the demo's test with the monitor; recorder,
+IK, perception, planner, safety).
 For each target, 500 malformed cases (tests/fuzz/cases.py) go out over Zenoh; then the bus and the
 recording must show that no service died, the arm did not move, every receiver published an
 ErrorReport for every case it must refuse, every query got reply_err (or the documented refusal),
@@ -39,7 +40,7 @@ def result(camp: Campaign, name: str) -> TargetResult:
 
 
 def test_every_target_fuzzed(campaign: Campaign) -> None:
-    """Each of the eleven targets got its 500 cases."""
+    """Each of the twelve targets got its 500 cases."""
     assert [r.target for r in campaign.results] == [t.name for t in TARGETS]
     assert all(r.sent == PER_KEY for r in campaign.results)
 

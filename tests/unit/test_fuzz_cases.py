@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from common.errors import MessageError
 from common.keys import Keys
 from common.messages import JOINT_NAMES, decode_any
 from tests.fuzz.cases import FAR_JOINT_RAD, HUGE_BYTES, HUGE_EVERY, TARGETS, Case, Context, Target, categories, stream
+from tests.support import REPO
 
 CTX = Context(
     q=(-1.57, -1.9, 2.3, -1.9, -1.57, 0.0),
@@ -27,11 +30,12 @@ def cases(target: Target, n: int = 2 * HUGE_EVERY, seed: int = 0) -> list[Case]:
 
 
 def test_every_target_is_a_key_of_the_contract() -> None:
-    """Every target names a key common.keys builds, and the keys cover the services' inputs named in the brief."""
+    """Every target names a key common.keys builds, and together they are every input the services declare."""
     keys = Keys()
     assert {t.key(keys) for t in TARGETS} == {
         keys.joint_states,
         keys.trajectory,
+        keys.safety_trajectory,
         keys.sim_status,
         keys.safety_status,
         keys.scene_command,
@@ -43,6 +47,17 @@ def test_every_target_is_a_key_of_the_contract() -> None:
         keys.safety_reset,
     }
     assert all(t.key(keys) == t.name for t in TARGETS)
+
+
+def test_the_fuzzer_covers_every_key_a_service_declares() -> None:
+    """Every subscriber and queryable the five input-taking services declare is a fuzz target (a new one fails here)."""
+    declared = set()
+    for service in ("sim", "perception", "ik", "planner", "safety"):
+        text = (REPO / "services" / service / "node.py").read_text()
+        declared |= set(re.findall(r"declare_(?:subscriber|queryable)\(\s*keys\.(\w+)", text))
+    # The sim's liveliness subscriber: a token carries no payload to fuzz (the trust gate's tests cover strangers).
+    assert "safety_alive_any" in declared
+    assert declared - {"safety_alive_any"} == {t.attribute for t in TARGETS}
 
 
 @pytest.mark.parametrize("target", TARGETS, ids=lambda t: t.name)
