@@ -419,6 +419,8 @@ class Campaign:
                 out.append(f"{r.target}: ErrorReports published {dict(r.published)}, owed {dict(r.expected)}")
             if r.bad_answers:
                 out.append(f"{r.target}: wrong answers {dict(r.answers)}: {r.bad_answers[:3]}")
+        if self.safety_states.get("tripped"):
+            out.append(f"the fuzz tripped the safety monitor: {dict(self.safety_states)}")
         if self.sim_states.get("executing"):
             out.append(f"the sim executed a trajectory during the fuzz: {dict(self.sim_states)}")
         if self.cycle is None or self.cycle.state != "done":

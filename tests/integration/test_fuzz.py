@@ -60,6 +60,12 @@ def test_the_arm_does_not_move(campaign: Campaign) -> None:
     assert campaign.sim_states["rejected"] > 0  # the check can fail: the fuzz did reach the sim
 
 
+def test_bad_input_never_trips_the_monitor(campaign: Campaign) -> None:
+    """No fuzz case makes the safety monitor judge a contact or a threat (a stale fault on a busy host may hold)."""
+    assert campaign.safety_states["tripped"] == 0, dict(campaign.safety_states)
+    assert campaign.safety_states["ok"] > 0
+
+
 @pytest.mark.parametrize("name", [t.name for t in TARGETS])
 def test_each_rejection_is_published(campaign: Campaign, name: str) -> None:
     """Every receiver publishes exactly one ErrorReport on <service>/errors for each case it must refuse."""
