@@ -32,8 +32,9 @@ LIMIT_MARGIN_RAD = 0.05
 JUMP_MARGIN_RAD = 0.05
 """rad a joint may move beyond what its velocity limit allows between two states (noise, timing)."""
 
-JUMP_SPEED_FACTOR = 2.0
-"""The measured speed may exceed the limit while the servo catches up; twice the limit is not a measurement."""
+JUMP_SPEED_FACTOR = 1.25
+"""The sim never commands a joint faster than its limit and its servo tracks the reference with feed-forward;
+over any interval a measured joint moving a quarter faster than the limit (plus the margin) is not this arm."""
 
 WORKSPACE_RADIUS_M = 3.0
 """m from the robot's base: the arm (0.85 m reach and the spoon), the person, the table and the chair all lie

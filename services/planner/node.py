@@ -172,16 +172,16 @@ class PlannerNode:
         except (DecodeError, ValidationError) as exc:
             self._report(str(sample.key_expr), f"bad joint state ignored: {exc}", len(payload))
             return
+        now = time.monotonic()
         with self._lock:
-            why = self._js_filter.check(js, time.monotonic())
+            why = self._js_filter.check(js, now)
+            if why is None:
+                self._js, self._js_wall = js, now
+                if self._active is not None and self._active.mode == "lin":
+                    pose = self.robot.frame_pose(self._data, np.array(js.position))
+                    self._active.tilts.append(tilt(pose.rotation))
         if why is not None:
             self._report(str(sample.key_expr), f"implausible joint state ignored: {why}", len(payload))
-            return
-        with self._lock:
-            self._js, self._js_wall = js, time.monotonic()
-            if self._active is not None and self._active.mode == "lin":
-                pose = self.robot.frame_pose(self._data, np.array(js.position))
-                self._active.tilts.append(tilt(pose.rotation))
 
     def _on_sim_status(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
