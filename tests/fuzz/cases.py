@@ -58,12 +58,14 @@ HUGE_EVERY = 100
 FAR_M = 10_000.0
 """m: 'a pose 10 km away'."""
 
-BACK_MIN_NS = 500_000_000
-"""ns: a stamp that goes back goes back at least this far (0.5 s of sim time), more than any receiver lags."""
+BACK_MIN_NS = 2_000_000_000
+"""ns: a stamp that goes back goes back at least this far (2 s of sim time). A receiver judges a stamp against
+the last one *it* took; one lagging the fuzzer's view by more (a starved process) would see it as new."""
 
-FAR_JOINT_RAD = 3.3
-"""rad: a joint 'far from the current state' is at least this far from the arm's: more than twice the 3.14 rad/s
-limit covers in the 0.5 s a busy receiver may lag the fuzzer's view of the arm (a nearer one could be real)."""
+FAR_JOINT_RAD = 5.0
+"""rad: a joint 'far from the current state' is at least this far from the arm's, more than the arm could move
+(1.25 × 3.14 rad/s, common/plausible.py) in the 1.26 s a receiver may lag the fuzzer's view: a 3.3 rad jump was
+taken by a planner 0.8 s behind on a loaded host, rightly (the arm could have moved that far since its last)."""
 
 MOTION_PHASES = ("none", "transport", "approach", "contact", "retract")
 """Phases of the semantic trajectory cases: a 'hold' is a stop the sim always honours, whatever its points."""

@@ -9,7 +9,18 @@ import pytest
 from common.errors import MessageError
 from common.keys import Keys
 from common.messages import JOINT_NAMES, decode_any
-from tests.fuzz.cases import FAR_JOINT_RAD, HUGE_BYTES, HUGE_EVERY, TARGETS, Case, Context, Target, categories, stream
+from tests.fuzz.cases import (
+    BACK_MIN_NS,
+    FAR_JOINT_RAD,
+    HUGE_BYTES,
+    HUGE_EVERY,
+    TARGETS,
+    Case,
+    Context,
+    Target,
+    categories,
+    stream,
+)
 from tests.support import REPO
 
 CTX = Context(
@@ -103,7 +114,7 @@ def test_semantic_cases_decode_and_are_wrong(target: Target) -> None:
         d = msg.to_dict()
         stamp = CTX.stamps.get(target.name, 0)
         if case.category == "backwards_time":
-            assert d["stamp_ns"] <= stamp - 500_000_000
+            assert d["stamp_ns"] <= stamp - BACK_MIN_NS
         elif case.category == "far_away":
             flat = [abs(v) for v in _numbers(d)]
             assert max(flat) > 5000.0
@@ -125,7 +136,7 @@ def _numbers(value: object) -> list[float]:
 
 
 def test_joint_cases_are_out_of_limits_or_far() -> None:
-    """Out-of-limits joint states leave the limits by >= 0.1 rad; far ones stay inside but move a joint >= 3.3 rad."""
+    """Out-of-limits joint states leave the limits by >= 0.1 rad; far ones stay inside but move a joint >= 5 rad."""
     target = next(t for t in TARGETS if t.name == "robot/joint_states")
     seen = set()
     for case in cases(target, 400):
