@@ -51,6 +51,9 @@ ARM_TOLERANCE_RAD = 1e-3
 
 QUERY_TIMEOUT_S = 5.0
 
+WINDOW = 100
+"""Cases sent before the fuzzer waits for their ErrorReports (keeps every receiver within ~0.1 s of its input)."""
+
 
 def _tagged(sample: zenoh.Sample) -> bool:
     att = sample.attachment
@@ -265,38 +268,51 @@ class FuzzStack:
 
     # -- fuzzing
 
-    def fuzz(self, target: Target, n: int, *, seed: int, rate: float, settle_s: float = 30.0) -> TargetResult:
-        """Send ``n`` cases to ``target`` at ``rate`` per second, then wait for every ErrorReport they are owed."""
+    def fuzz(
+        self, target: Target, n: int, *, seed: int, rate: float, window: int = WINDOW, settle_s: float = 30.0
+    ) -> TargetResult:
+        """Send ``n`` cases to ``target`` at ``rate`` per second, ``window`` at a time: before the next window,
+        wait until every ErrorReport the cases so far are owed has arrived; at the end, wait for all of them.
+
+        The window keeps a receiver from falling far behind its inputs: one that lags the fuzzer's view of
+        the live stream by seconds judges a case built from that view against an older state of its own
+        (measured: a planner 0.8 s behind took a 3.3 rad jump as possible, rightly)."""
         assert self.session is not None and self.observer is not None
         obs, key = self.observer, target.key(KEYS)
         before = obs.error_counts()
         result = TargetResult(target.name, 0, Counter(), Counter())
-        t0 = time.monotonic()
-        for i, case in enumerate(stream(target, n, seed, lambda: obs.context(self.lower, self.upper))):
-            for service in case.rejected_by:
-                result.expected[service] += 1
-            if target.kind == "put":
-                self.session.put(
-                    key, case.payload, attachment=FUZZ_TAG, congestion_control=zenoh.CongestionControl.BLOCK
-                )
-                result.hashes[hashlib.blake2b(case.payload, digest_size=16).digest()] += 1
-            else:
-                self._ask(key, case, result)
-            result.sent += 1
-            ahead = t0 + (i + 1) / rate - time.monotonic()
-            if ahead > 0:
-                time.sleep(ahead)  # the send rate, not a synchronisation
 
         def owed() -> bool:
             now = obs.error_counts()
             return all(now[(s, key)] - before[(s, key)] >= k for s, k in result.expected.items())
 
+        def settle(timeout: float) -> None:
+            try:
+                self.wait(owed, timeout, f"the ErrorReports owed for {target.name}")
+            except AssertionError as exc:
+                if "timed out" not in str(exc):
+                    raise  # a service died: nothing more to learn
+                result.timed_out = True  # fewer reports than owed: the counts say which
+
+        t0 = time.monotonic()
         try:
-            self.wait(owed, settle_s, f"the ErrorReports owed for {target.name}")
-        except AssertionError as exc:
-            if "timed out" not in str(exc):
-                raise  # a service died: nothing more to learn
-            result.timed_out = True  # fewer reports than owed: the counts below say which
+            for i, case in enumerate(stream(target, n, seed, lambda: obs.context(self.lower, self.upper))):
+                for service in case.rejected_by:
+                    result.expected[service] += 1
+                if target.kind == "put":
+                    self.session.put(
+                        key, case.payload, attachment=FUZZ_TAG, congestion_control=zenoh.CongestionControl.BLOCK
+                    )
+                    result.hashes[hashlib.blake2b(case.payload, digest_size=16).digest()] += 1
+                else:
+                    self._ask(key, case, result)
+                result.sent += 1
+                if result.sent % window == 0 and not result.timed_out:
+                    settle(settle_s)
+                ahead = t0 + (i + 1) / rate - time.monotonic()
+                if ahead > 0:
+                    time.sleep(ahead)  # the send rate, not a synchronisation
+            settle(settle_s)
         finally:
             now = obs.error_counts()
             for (service, k), count in now.items():
