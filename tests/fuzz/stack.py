@@ -400,12 +400,16 @@ def _judge_reply(case: Case, replies: list[zenoh.Reply]) -> str:
     return f"accepted: {type(msg).__name__}"
 
 
-def recorded_digests(path: Path, topics: set[str]) -> Counter[tuple[str, bytes]]:
-    """(topic, digest) of every raw message on ``topics`` in a finished recording."""
-    out: Counter[tuple[str, bytes]] = Counter()
-    for m in read_messages(path, topics=topics):
-        out[(m.topic, hashlib.blake2b(m.data, digest_size=16).digest())] += 1
-    return out
+def read_recording(path: Path, topics: set[str], after_ns: int) -> tuple[Counter[tuple[str, bytes]], int]:
+    """One pass over a finished recording: (topic, digest) of every raw message on ``topics``, and how many
+    messages were logged after ``after_ns`` (ns since the epoch)."""
+    digests: Counter[tuple[str, bytes]] = Counter()
+    after = 0
+    for m in read_messages(path):
+        if m.topic in topics:
+            digests[(m.topic, hashlib.blake2b(m.data, digest_size=16).digest())] += 1
+        after += m.log_time_ns > after_ns
+    return digests, after
 
 
 @dataclass
@@ -496,8 +500,7 @@ def run_campaign(
     camp.seconds = time.monotonic() - t0
     put_targets = {r.target: r for r in camp.results if r.hashes}
     try:
-        recorded = recorded_digests(mcap, set(put_targets))
-        camp.recorded_after = sum(1 for m in read_messages(mcap) if m.log_time_ns > fuzz_end_ns)
+        recorded, camp.recorded_after = read_recording(mcap, set(put_targets), fuzz_end_ns)
     except RecordingError as exc:
         camp.recording_error = str(exc)
         return camp
