@@ -83,6 +83,11 @@ class ReferenceTracker:
         if state == "executing":
             if trajectory_id == self.active_id:
                 return
+            if self.awaiting is not None and self.awaiting[1] == trajectory_id:
+                # The sim started it at its first 'executing' status. A later one (the 20 Hz repeat, or two at
+                # once after the sim caught up with its pace) that finds the trajectory first must not move the
+                # start: the mirror would lag the arm by the difference (18 ms read 6 N of tracking force).
+                t = min(t, self.awaiting[0])
             traj = self.pending.get(trajectory_id)
             at = self._state_at(t)
             if traj is None or at is None:
@@ -100,6 +105,7 @@ class ReferenceTracker:
             self.plan, self.t_start, self.phase, self.active_id = plan, t, traj.phase, trajectory_id
             self.hold_from, self.unmirrored = None, ""
         elif state in ("holding", "rejected"):
+            self.awaiting = None  # the sim moved on: an awaited trajectory is no longer what it executes
             if self.active_id == trajectory_id and self.phase in ("hold", "none") and not self.plan.segments:
                 return
             # The sim holds where the arm is at t: the first joint state at or after t (it may
@@ -112,6 +118,7 @@ class ReferenceTracker:
             self.phase = "hold" if state == "holding" else "none"
             self.active_id, self.unmirrored = trajectory_id, ""
         elif state == "idle":
+            self.awaiting = None
             self.phase = "none"
             self.active_id = ""  # done: the same id executing again later is a new trajectory
             if self.unmirrored:  # it ended where we cannot say: the arm rests where it is now

@@ -61,3 +61,38 @@ def test_a_reused_id_arriving_before_its_status_is_planned_anew() -> None:
     ref.on_trajectory(_traj("cycle-0", new_goal, 1.0))
     ref.on_sim_status(6.0, "executing", "cycle-0", "")
     assert np.allclose(ref.goal(), new_goal) and np.allclose(ref.reference(7.0), new_goal)
+
+
+def test_a_repeated_executing_status_does_not_move_the_start() -> None:
+    """The trajectory arrives after two 'executing' statuses (the first at the sim's start, the 20 Hz repeat):
+    the reference starts at the first one's stamp, not the repeat's."""
+    goal = Q0 + 0.2
+    early = ReferenceTracker(LIMITS, Q0)  # the trajectory arrives before the repeat: the usual order
+    early.on_joint_state(1.0, Q0, np.zeros(6))
+    early.on_trajectory(_traj("a", goal, 2.0))
+    early.on_sim_status(1.0, "executing", "a", "")
+    late = ReferenceTracker(LIMITS, Q0)
+    late.on_joint_state(1.0, Q0, np.zeros(6))
+    late.on_sim_status(1.0, "executing", "a", "")  # the trajectory is not here yet
+    late.on_sim_status(1.018, "executing", "a", "")  # the repeat, still before it
+    late.on_trajectory(_traj("a", goal, 2.0))
+    for t in (1.3, 1.7, 2.5, 3.0):
+        assert np.allclose(late.reference(t), early.reference(t)), t
+    also = ReferenceTracker(LIMITS, Q0)  # the repeat finds the trajectory, before anything resolved the wait
+    also.on_joint_state(1.0, Q0, np.zeros(6))
+    also.on_sim_status(1.0, "executing", "a", "")
+    also.pending["a"] = _traj("a", goal, 2.0)  # arrived, not yet handed over (as if on another thread's turn)
+    also.on_sim_status(1.018, "executing", "a", "")
+    assert np.allclose(also.reference(1.7), early.reference(1.7))
+
+
+def test_an_awaited_trajectory_is_forgotten_when_the_sim_moves_on() -> None:
+    """A trajectory the sim executed and left before the mirror had it: a later run of the same id starts anew."""
+    ref = ReferenceTracker(LIMITS, Q0)
+    ref.on_joint_state(1.0, Q0, np.zeros(6))
+    ref.on_sim_status(1.0, "executing", "a", "")  # never arrives here
+    ref.on_sim_status(2.0, "holding", "hold-1", "")
+    ref.on_joint_state(9.0, Q0, np.zeros(6))
+    ref.on_trajectory(_traj("a", Q0 + 0.2, 2.0))
+    ref.on_sim_status(9.0, "executing", "a", "")
+    assert np.allclose(ref.reference(9.0), Q0) and np.allclose(ref.reference(11.0), Q0 + 0.2)
