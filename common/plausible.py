@@ -8,7 +8,8 @@ Each receiver runs its inputs through these checks and reports what they refuse.
 
 Stamps must go forward; a new sequence is taken only after ``resync_after_s`` of wall time in which
 nothing was accepted (a restarted sim starts again at 0, a replay from its own start), so a stream of
-old stamps cannot take over while the live one runs.
+old stamps cannot take over while the live one runs. A joint state that comes forward after such a
+silence is still judged against the last one (a far one is refused: it could be the first of a forgery).
 """
 
 from __future__ import annotations
@@ -108,12 +109,18 @@ class JointStateFilter:
         for j, (x, lo, hi) in enumerate(zip(q, self.lower, self.upper, strict=True)):
             if not lo <= x <= hi:
                 return f"{JOINT_NAMES[j]} = {x:.4f} rad is outside its limits [{lo:.4f}, {hi:.4f}] (margin included)"
-        if not (self.stamps.resyncing(wall) or self.last_q is None):
-            why = self.stamps.problem(js.stamp_ns, wall, what="joint state")
-            if why is not None:
-                return why
-            assert self.stamps.last_ns is not None
-            dt = (js.stamp_ns - self.stamps.last_ns) * 1e-9
+        last_ns = self.stamps.last_ns
+        # After a silence a stream that starts again from an earlier stamp (a restarted sim) is a new sequence;
+        # one that goes on forward is still judged against the last state, only not on how far ahead it is (a
+        # real gap): a state from nowhere that happens to come first after a stall is no new sequence.
+        restart = self.last_q is None or last_ns is None or (self.stamps.resyncing(wall) and js.stamp_ns <= last_ns)
+        if not restart:
+            assert last_ns is not None and self.last_q is not None
+            if not self.stamps.resyncing(wall):
+                why = self.stamps.problem(js.stamp_ns, wall, what="joint state")
+                if why is not None:
+                    return why
+            dt = (js.stamp_ns - last_ns) * 1e-9
             for j, (x, x0, speed) in enumerate(zip(q, self.last_q, self.speed, strict=True)):
                 allowed = speed * dt + JUMP_MARGIN_RAD
                 if abs(x - x0) > allowed:

@@ -39,7 +39,7 @@ from services.ik.stats import IkStats
 logger = logging.getLogger(__name__)
 
 SERVICE = "ik"
-JS_RESYNC_S = 0.5  # s of wall time without a plausible joint state: a new sequence is taken (a restarted sim)
+JS_RESYNC_S = 2.0  # s of wall time without a plausible joint state: a restarted sim is taken (the planner's staleness)
 
 
 class IkNode:

@@ -66,7 +66,7 @@ from services.planner.task import PhaseLimit, PlannerConfig
 logger = logging.getLogger(__name__)
 
 SERVICE = "planner"
-JS_RESYNC_S = 0.5  # s of wall time without a plausible joint state: a new sequence is taken (a restarted sim)
+JS_RESYNC_S = 2.0  # s of wall time without a plausible joint state: a restarted sim is taken (stale_joint_states)
 Array = npt.NDArray[np.float64]
 
 

@@ -121,3 +121,13 @@ def test_filter_does_not_change_the_message() -> None:
     state = js(0)
     make().check(state, wall=0.0)
     assert dataclasses.replace(state) == state
+
+
+def test_after_silence_a_forward_state_is_still_judged_against_the_last() -> None:
+    """A forged state that happens to come first after a stall is refused if the arm could not be there;
+    a real one after the same gap, where the arm could have moved, is taken."""
+    f = make()
+    assert f.check(js(1000), wall=0.0) is None
+    why = f.check(js(1040, moved(0, 5.0)), wall=0.3)  # 0.3 s of silence, 40 ms of sim time: 5 rad is no measurement
+    assert why is not None and why.startswith("shoulder_pan_joint moved 5.0000 rad in 0.0400 s")
+    assert f.check(js(2300, moved(0, 1.0)), wall=0.31) is None  # a real gap (1.3 s of sim time, 1 rad)
