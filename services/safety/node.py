@@ -134,9 +134,10 @@ class SafetyNode:
         self.pub_status.put(self.monitor.status(self.seq).encode())
         self.seq += 1
 
-    def _error(self, key: str, reason: str, size: int) -> ErrorReport:
+    def _error(self, key: str, reason: str, size: int, *, stamp_ns: int | None = None) -> ErrorReport:
+        """Log and publish a rejection; ``stamp_ns`` None: the monitor's latest (only on the worker thread)."""
         logger.warning("%s: %s", key, reason)
-        stamp = self.monitor.last_js.stamp_ns if self.monitor.last_js else 0
+        stamp = stamp_ns if stamp_ns is not None else (self.monitor.last_js.stamp_ns if self.monitor.last_js else 0)
         report = ErrorReport.about(stamp_ns=stamp, service="safety", key=key, reason=reason, received_bytes=size)
         self.pub_errors.put(report.encode())
         return report
@@ -160,7 +161,8 @@ class SafetyNode:
         if payload:
             # A reset has no parameters: a payload is someone else's request sent here, and must not clear a latch.
             reason = f"safety/reset takes an empty request, got {len(payload)} bytes: nothing was reset"
-            query.reply_err(self._error(self.keys.safety_reset, reason, len(payload)).encode())
+            # Refused here, on Zenoh's thread, without a look at the monitor (the worker's alone): stamp 0.
+            query.reply_err(self._error(self.keys.safety_reset, reason, len(payload), stamp_ns=0).encode())
             return
         done, cancelled = threading.Event(), threading.Event()
         answer: list[SafetyResetReply] = []
