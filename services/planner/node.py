@@ -15,6 +15,7 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +38,7 @@ from common.messages import (
     TrajectoryPoint,
 )
 from common.model import RobotModel
+from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder
 from services.planner.collision import SceneChecker
 from services.planner.ik_client import ZenohIk
 from services.planner.path import PlanningError, tilt, waypoint_errors
@@ -64,6 +66,7 @@ from services.planner.task import PhaseLimit, PlannerConfig
 logger = logging.getLogger(__name__)
 
 SERVICE = "planner"
+JS_RESYNC_S = 2.0  # s of wall time without a plausible joint state: a restarted sim is taken (stale_joint_states)
 Array = npt.NDArray[np.float64]
 
 
@@ -105,6 +108,7 @@ class PlannerNode:
         impact: ImpactModel | None,
         cycles: int,
         ik: IkClient | None = None,
+        joint_velocity: Sequence[float] | float = UR5E_JOINT_VELOCITY,
     ) -> None:
         self.session = session
         self.keys = keys
@@ -124,7 +128,12 @@ class PlannerNode:
         self._starts = 0  # accepted starts: trajectory ids stay unique when a new start repeats a cycle's ids
         self._js: JointState | None = None
         self._js_wall = 0.0
+        # A forged or replayed joint state would become the state a segment is planned from and judged on.
+        self._js_filter = JointStateFilter(
+            robot.lower, robot.upper, velocity=joint_velocity, resync_after_s=JS_RESYNC_S
+        )
         self._sim: SimStatus | None = None
+        self._sim_order = StampOrder(strict=False, resync_after_s=1.0)  # an old status must not read as the latest
         self._active: _Active | None = None
         self._progress = 0.0
         self.reached: list[Reached] = []
@@ -157,21 +166,36 @@ class PlannerNode:
     # -- inputs (Zenoh threads)
 
     def _on_joint_state(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
         try:
-            js = JointState.decode(sample.payload.to_bytes())
+            js = JointState.decode(payload)
         except (DecodeError, ValidationError) as exc:
-            self._report(str(sample.key_expr), f"bad joint state ignored: {exc}")
+            self._report(str(sample.key_expr), f"bad joint state ignored: {exc}", len(payload))
             return
+        now = time.monotonic()
         with self._lock:
-            self._js, self._js_wall = js, time.monotonic()
-            if self._active is not None and self._active.mode == "lin":
-                pose = self.robot.frame_pose(self._data, np.array(js.position))
-                self._active.tilts.append(tilt(pose.rotation))
+            why = self._js_filter.check(js, now)
+            if why is None:
+                self._js, self._js_wall = js, now
+                if self._active is not None and self._active.mode == "lin":
+                    pose = self.robot.frame_pose(self._data, np.array(js.position))
+                    self._active.tilts.append(tilt(pose.rotation))
+        if why is not None:
+            self._report(str(sample.key_expr), f"implausible joint state ignored: {why}", len(payload))
 
     def _on_sim_status(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
         try:
-            st = SimStatus.decode(sample.payload.to_bytes())
-        except (DecodeError, ValidationError):
+            st = SimStatus.decode(payload)
+        except (DecodeError, ValidationError) as exc:
+            self._report(str(sample.key_expr), f"bad sim status ignored: {exc}", len(payload))
+            return
+        with self._lock:
+            why = self._sim_order.problem(st.stamp_ns, time.monotonic(), what="sim status")
+            if why is None:
+                self._sim_order.accept(st.stamp_ns, time.monotonic())
+        if why is not None:
+            self._report(str(sample.key_expr), f"implausible sim status ignored: {why}", len(payload))
             return
         with self._lock:
             self._sim = st
@@ -180,10 +204,11 @@ class PlannerNode:
                 active.started_ns = st.stamp_ns
 
     def _on_safety(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
         try:
-            st = SafetyStatus.decode(sample.payload.to_bytes())
+            st = SafetyStatus.decode(payload)
         except (DecodeError, ValidationError) as exc:
-            self._report(str(sample.key_expr), f"bad safety status ignored: {exc}")
+            self._report(str(sample.key_expr), f"bad safety status ignored: {exc}", len(payload))
             return
         ok = st.state == "ok"
         if ok == self.seq.safety:

@@ -37,6 +37,7 @@ from common.messages import (
     SimStatus,
 )
 from common.model import build_robot_model
+from common.plausible import JointStateFilter, StampOrder, outside_workspace
 from services.safety.config import SafetyConfig
 from services.safety.core import Monitor, Outgoing
 from services.safety.proximity import person_guard
@@ -44,6 +45,13 @@ from services.safety.speed import speed_check
 from services.sim.trajectory import Limits
 
 logger = logging.getLogger(__name__)
+
+JS_MAX_AHEAD_S = 0.5
+"""s of sim time: a joint state further ahead of the last one is not the live stream (at the speeds the monitor
+runs at, a real gap that long has faulted it on staleness already)."""
+
+RESYNC_S = 1.0
+"""s of wall time with no sim/status (or percept) taken: a new sequence of stamps is taken (a restarted sim)."""
 
 
 class SafetyNode:
@@ -70,6 +78,19 @@ class SafetyNode:
         )
         # What arrived, in order: (kind, key, payload); kind js | traj | sim | person | tick | reset.
         self.inbox: queue.SimpleQueue[tuple[str, str, object]] = queue.SimpleQueue()
+        # Forged or replayed joint states never reach the monitor: they would trip it, or plan a retract from
+        # nowhere. Used by the worker only.
+        self.js_filter = JointStateFilter(
+            robot.lower,
+            robot.upper,
+            velocity=cfg.sim.velocity_limits,
+            resync_after_s=scfg.stale_after_s,
+            max_ahead_s=JS_MAX_AHEAD_S,
+        )
+        # Worker only: an old sim status would move the mirror's hold back in time, an old percept would run the
+        # person filter backwards.
+        self.status_order = StampOrder(strict=False, resync_after_s=RESYNC_S)
+        self.person_order = StampOrder(strict=True, resync_after_s=RESYNC_S)
         self.seq = 0
         self.clock = time.monotonic
         self.pub_traj = session.declare_publisher(
@@ -113,11 +134,13 @@ class SafetyNode:
         self.pub_status.put(self.monitor.status(self.seq).encode())
         self.seq += 1
 
-    def _error(self, key: str, reason: str, size: int) -> None:
+    def _error(self, key: str, reason: str, size: int, *, stamp_ns: int | None = None) -> ErrorReport:
+        """Log and publish a rejection; ``stamp_ns`` None: the monitor's latest (only on the worker thread)."""
         logger.warning("%s: %s", key, reason)
-        stamp = self.monitor.last_js.stamp_ns if self.monitor.last_js else 0
+        stamp = stamp_ns if stamp_ns is not None else (self.monitor.last_js.stamp_ns if self.monitor.last_js else 0)
         report = ErrorReport.about(stamp_ns=stamp, service="safety", key=key, reason=reason, received_bytes=size)
         self.pub_errors.put(report.encode())
+        return report
 
     # -- callbacks (Zenoh threads): enqueue only
 
@@ -134,6 +157,13 @@ class SafetyNode:
         self.inbox.put(("person", str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_reset(self, query: zenoh.Query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        if payload:
+            # A reset has no parameters: a payload is someone else's request sent here, and must not clear a latch.
+            reason = f"safety/reset takes an empty request, got {len(payload)} bytes: nothing was reset"
+            # Refused here, on Zenoh's thread, without a look at the monitor (the worker's alone): stamp 0.
+            query.reply_err(self._error(self.keys.safety_reset, reason, len(payload), stamp_ns=0).encode())
+            return
         done, cancelled = threading.Event(), threading.Event()
         answer: list[SafetyResetReply] = []
         self.inbox.put(("reset", str(query.key_expr), (answer, done, cancelled)))
@@ -157,11 +187,34 @@ class SafetyNode:
                     batch.append(self.inbox.get_nowait())
                 except queue.Empty:
                     break
-            newest_js = max((i for i, item in enumerate(batch) if item[0] == "js"), default=-1)
+            # Every joint state is decoded and checked, in order (each refusal reported, none dropped unseen);
+            # only the newest plausible one is judged, at its place among the other inputs.
+            states = {
+                i: self._joint_state(key, payload) for i, (kind, key, payload) in enumerate(batch) if kind == "js"
+            }
+            newest_js = max((i for i, js in states.items() if js is not None), default=-1)
             for i, (kind, key, payload) in enumerate(batch):
-                if kind == "js" and i != newest_js:
-                    continue  # an older joint state waiting behind a newer one: judge the newest only
-                self._handle(kind, key, payload)
+                if kind != "js":
+                    self._handle(kind, key, payload)
+                elif i == newest_js:
+                    js = states[i]
+                    assert js is not None
+                    self._send(self.monitor.on_joint_state(js, self.clock()))
+                # else: an older joint state waiting behind a newer one: judge the newest only
+
+    def _joint_state(self, key: str, payload: object) -> JointState | None:
+        """The joint state in ``payload`` if it decodes and can be a measurement of the arm; else report why."""
+        assert isinstance(payload, bytes)
+        try:
+            js = JointState.decode(payload)
+        except (DecodeError, ValidationError) as exc:
+            self._error(key, f"malformed joint state ignored: {exc}", len(payload))
+            return None
+        why = self.js_filter.check(js, self.clock())
+        if why is not None:
+            self._error(key, f"implausible joint state ignored: {why}", len(payload))
+            return None
+        return js
 
     def _handle(self, kind: str, key: str, payload: object) -> None:
         if kind == "tick":
@@ -184,24 +237,25 @@ class SafetyNode:
             self._handle_message(kind, key, payload)
 
     def _handle_message(self, kind: str, key: str, payload: bytes) -> None:
-        if kind == "js":
-            try:
-                js = JointState.decode(payload)
-            except (DecodeError, ValidationError) as exc:
-                self._error(key, f"malformed joint state ignored: {exc}", len(payload))
-                return
-            self._send(self.monitor.on_joint_state(js, self.clock()))
-        elif kind == "traj":
+        if kind == "traj":
             try:
                 traj = JointTrajectory.decode(payload)
-            except (DecodeError, ValidationError):
-                return  # the sim reports malformed trajectories; the mirror just ignores them
+            except (DecodeError, ValidationError) as exc:
+                # The sim refuses it too (and holds); the mirror says so for its own part: nothing mirrored.
+                self._error(key, f"malformed trajectory not mirrored: {exc}", len(payload))
+                return
             self.monitor.on_trajectory(traj)
         elif kind == "sim":
             try:
                 st = SimStatus.decode(payload)
-            except (DecodeError, ValidationError):
+            except (DecodeError, ValidationError) as exc:
+                self._error(key, f"malformed sim status ignored: {exc}", len(payload))
                 return
+            why = self.status_order.problem(st.stamp_ns, self.clock(), what="sim status")
+            if why is not None:
+                self._error(key, f"implausible sim status ignored: {why}", len(payload))
+                return
+            self.status_order.accept(st.stamp_ns, self.clock())
             # When it began, not when this status was sent: the status of the change itself may be dropped
             # on a congested link (DROP), and a plan started one status late (up to 50 ms of sim time) would
             # read as millimetres of tracking error at speed.
@@ -213,6 +267,14 @@ class SafetyNode:
             except (DecodeError, ValidationError) as exc:
                 self._error(key, f"malformed person percept ignored: {exc}", len(payload))
                 return
+            why = self.person_order.problem(percept.stamp_ns, self.clock(), what="percept") or outside_workspace(
+                "PersonPercept",
+                {"head_center": percept.head_center, "mouth": percept.mouth, "hand_center": percept.hand_center},
+            )
+            if why is not None:
+                self._error(key, f"implausible person percept ignored: {why}", len(payload))
+                return
+            self.person_order.accept(percept.stamp_ns, self.clock())
             self.monitor.on_person(percept)
 
     # -- heartbeat timer thread
