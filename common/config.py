@@ -18,6 +18,7 @@ from typing import Any, TypeVar
 
 from common.body import REGIONS
 from common.errors import ConfigError
+from common.messages import HEAD_MOTIONS
 
 COMPLIANT_OMEGA_DT = 1.2
 """Largest ω·dt of the compliant spoon on the stiffest region (stable below 2; ~20 % over-shoot at 1.2)."""
@@ -81,6 +82,7 @@ class Neck:
     yaw_stiffness: float  # N·m/rad of the head's turn about z
     yaw_damping: float  # N·m·s/rad
     yaw_range: float  # rad, +- turn
+    pitch_range: float = 0.5  # rad, +- nod (driven with the turn's stiffness and damping)
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,6 +188,8 @@ class Sim:
     nice: int = 0  # scheduling priority increment at start (negative: ahead of the other services), where permitted
     realtime_priority: int = 0  # SCHED_FIFO priority at 0 < --speed <= 1, where permitted; 0: nice only
     imperfections: Imperfections = Imperfections()
+    head_motion: str = ""  # a scripted head motion played from the start (services/sim/head_motion.py; '' none)
+    head_motion_seed: int = 0  # its parameters' seed
 
 
 @dataclass(frozen=True, slots=True)
@@ -268,6 +272,8 @@ def _check(cfg: FeedingConfig) -> None:
         raise ConfigError("sim.imperfections: noise, friction and damping must be >= 0")
     if s.start_tolerance <= 0 or s.sample_checks_per_segment < 1:
         raise ConfigError("sim.start_tolerance must be > 0 and sim.sample_checks_per_segment >= 1")
+    if s.head_motion and s.head_motion not in HEAD_MOTIONS:
+        raise ConfigError(f"sim.head_motion must be '' or one of {list(HEAD_MOTIONS)}, got {s.head_motion!r}")
     for name in ("head_radius", "safety_radius", "arm_radius"):
         if getattr(cfg.scene.person, name) <= 0:
             raise ConfigError(f"scene.person.{name} must be positive")

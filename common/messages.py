@@ -945,6 +945,9 @@ class PersonPercept(Message):
                 raise ValidationError(self.TYPE, "lost", "a reason when the face is lost", self.lost)
 
 
+HEAD_MOTIONS: tuple[str, ...] = ("still", "drift", "nod", "turn_away", "lean_in", "cough")
+"""Scripted head motions the sim can play (services/sim/head_motion.py, issue 13)."""
+
 HAND_SPEED = 0.3
 """m/s, the default speed of a raised hand's mount: a deliberate reach."""
 
@@ -970,6 +973,12 @@ class SceneCommand(Message):
         "speed of the raised hand's mount towards hand_center", unit="m/s", minimum=0.001, default=HAND_SPEED
     )
     park_hand: bool = f_bool("put the hand back on the lap", default=False)
+    head_motion: str = f_str(
+        "play a scripted head motion from now ('' none; a head_offset or head_yaw stops a playing one)",
+        choices=("", *HEAD_MOTIONS),
+        default="",
+    )
+    head_motion_seed: int = f_int("seed of the head motion's drawn parameters", default=0)
     hand_untracked: bool = f_bool(
         "the placed hand is hidden from the camera (perception misses it: a blind contact)", default=False
     )

@@ -38,6 +38,7 @@ SPOON_MOUNT_JOINT = "spoon_mount"
 HEAD_BODY = "head"
 NECK_JOINTS = ("neck_x", "neck_y", "neck_z")
 NECK_YAW_JOINT = "neck_yaw"  # the head turning about z (0: facing the robot, -x)
+NECK_PITCH_JOINT = "neck_pitch"  # the head nodding about its own y (positive: chin down), after the turn
 NECK_RADIUS = 0.05  # m, the neck capsule
 # The head sphere is the face where it is touched within 60° of its facing direction (its -x axis)
 # and below the brow (the outward normal rising less than asin(0.3) = 17°), the skull and
@@ -440,6 +441,17 @@ def _add_person(spec: mujoco.MjSpec, cfg: FeedingConfig) -> None:
         stiffness=n.yaw_stiffness,
         damping=n.yaw_damping,
     )
+    # The head nods on the neck (about its own y after the turn; positive: chin down), driven like the turn.
+    _driven_joint(
+        spec,
+        head,
+        NECK_PITCH_JOINT,
+        hinge,
+        (0, -1, 0),
+        travel=n.pitch_range,
+        stiffness=n.yaw_stiffness,
+        damping=n.yaw_damping,
+    )
     # One sphere for face and skull: services.sim.tissue tells them apart by where it is touched.
     _person_geom(head, "skull", name="head", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[p.head_radius, 0, 0], rgba=skin)
     # The neck moves with the head (ISO/TS 15066 body region 1, head and neck: the head's mass).
@@ -494,6 +506,7 @@ class SceneIndex:
     arm_actuators: npt.NDArray[np.int64]
     neck_actuators: npt.NDArray[np.int64]
     yaw_actuator: int  # the head's turn
+    pitch_actuator: int  # the head's nod
     tool_site: int
     flange_site: int
     head_body: int
@@ -553,6 +566,7 @@ def index_scene(model: mujoco.MjModel) -> SceneIndex:
         ),
         neck_actuators=np.array([model.actuator(n).id for n in NECK_JOINTS]),
         yaw_actuator=model.actuator(NECK_YAW_JOINT).id,
+        pitch_actuator=model.actuator(NECK_PITCH_JOINT).id,
         tool_site=model.site(TOOL_SITE).id,
         flange_site=model.site(FLANGE_SITE).id,
         head_body=model.body(HEAD_BODY).id,

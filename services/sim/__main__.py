@@ -10,6 +10,7 @@ import threading
 from common.cli import raise_priority, run_service, serve, service_parser
 from common.config import load_config, with_compliant_spoon
 from common.keys import Keys
+from common.messages import HEAD_MOTIONS
 from common.session import DEFAULT_HUB
 
 logger = logging.getLogger(__name__)
@@ -55,6 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the spoon slides back in a spring-loaded holder ([tool.compliance]; physics at its timestep)",
     )
+    p.add_argument(
+        "--head-motion",
+        choices=HEAD_MOTIONS,
+        default=None,
+        help="play a scripted head motion from the start (default: [sim] head_motion); docs/scene.md",
+    )
+    p.add_argument(
+        "--head-seed", type=int, default=None, help="seed of the head motion (default: [sim] head_motion_seed)"
+    )
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds (default: run)")
     return p
 
@@ -68,6 +78,10 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, imperfections=imp))
     if args.compliant_spoon:
         cfg = with_compliant_spoon(cfg)
+    if args.head_motion is not None or args.head_seed is not None:
+        motion = cfg.sim.head_motion if args.head_motion is None else args.head_motion
+        seed = cfg.sim.head_motion_seed if args.head_seed is None else args.head_seed
+        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, head_motion=motion, head_motion_seed=seed))
     # It stands in for the arm's real-time controller: late states read as stale. Real-time only when paced
     # at real time or slower: unpaced (--speed 0) its loop never sleeps, and faster than real time it needs
     # speed x ~15 % of a core (bench/sim.py), so at 4-8x a FIFO sim would take a core from everything else.

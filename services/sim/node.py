@@ -31,6 +31,7 @@ from common.messages import (
 )
 from services.sim import watchdog
 from services.sim.core import ExecState, Executor, is_hold
+from services.sim.head_motion import HeadMotion, draw
 from services.sim.physics import SimWorld
 from services.sim.scene_command import scene_command_problem
 from services.sim.trajectory import Limits
@@ -100,6 +101,10 @@ class SimNode:
         self.head_speed = 0.06
         self.yaw = self.yaw_target = 0.0  # rad, the head's turn and where it is turning to
         self.yaw_speed = 1.0
+        self.motion: HeadMotion | None = None  # a scripted head motion playing since motion_start (sim s)
+        self.motion_start = 0.0
+        if cfg.sim.head_motion:
+            self._play(draw(cfg.sim.head_motion, cfg.sim.head_motion_seed))
 
     # -- zenoh callbacks (other threads): enqueue only
 
@@ -129,17 +134,30 @@ class SimNode:
             if why is not None:
                 self._error(key, f"scene command refused, nothing changed: {why}", len(payload))
                 continue
+            if cmd.head_offset is not None or cmd.head_yaw is not None:
+                self._stop_motion()
             if cmd.head_offset is not None:
                 self.head_target = np.array(cmd.head_offset)
                 self.head_speed = cmd.head_speed
             if cmd.head_yaw is not None:
                 self.yaw_target = float(cmd.head_yaw)
                 self.yaw_speed = cmd.head_yaw_speed
+            if cmd.head_motion:
+                self._play(draw(cmd.head_motion, cmd.head_motion_seed))
             if cmd.park_hand:
                 self.world.set_hand(None)
             elif cmd.hand_center is not None:
                 self.world.set_hand(np.array(cmd.hand_center), tracked=not cmd.hand_untracked, speed=cmd.hand_speed)
             logger.info("scene command: %s", cmd)
+        if self.motion is not None:
+            target = self.motion.target(self.world.time - self.motion_start)
+            neck = self.cfg.scene.neck
+            self.head_offset = self.head_target = np.clip(target.offset, -neck.range, neck.range)
+            self.yaw = self.yaw_target = float(np.clip(target.yaw, -neck.yaw_range, neck.yaw_range))
+            self.world.set_head_offset(self.head_offset)
+            self.world.set_head_yaw(self.yaw)
+            self.world.set_head_pitch(float(np.clip(target.pitch, -neck.pitch_range, neck.pitch_range)))
+            return
         turn = self.yaw_target - self.yaw
         if turn != 0.0:
             self.yaw += float(np.clip(turn, -self.yaw_speed * dt, self.yaw_speed * dt))
@@ -150,6 +168,22 @@ class SimNode:
             step = min(dist, self.head_speed * dt)
             self.head_offset = self.head_offset + delta * (step / dist)
             self.world.set_head_offset(self.head_offset)
+
+    def _play(self, motion: HeadMotion) -> None:
+        self.motion, self.motion_start = motion, self.world.time
+        logger.info(
+            "head motion %s (seed %d) from sim time %.3f s: %s",
+            motion.profile,
+            motion.seed,
+            self.motion_start,
+            ", ".join(f"{k} {v:.4g}" for k, v in motion.params),
+        )
+
+    def _stop_motion(self) -> None:
+        """A commanded head pose replaces a playing motion, from where the head is driven now."""
+        if self.motion is not None:
+            self.motion = None
+            self.world.set_head_pitch(0.0)
 
     def _on_safety_alive(self, sample: zenoh.Sample) -> None:
         instance = str(sample.key_expr).rsplit("/", 1)[-1]

@@ -194,6 +194,10 @@ class SimWorld:
         """Drive the head's turn about z, rad: 0 faces the robot (-x); positive turns the face towards -y."""
         self.data.ctrl[self.idx.yaw_actuator] = angle
 
+    def set_head_pitch(self, angle: float) -> None:
+        """Drive the head's nod about its own y, rad: positive tips the chin down."""
+        self.data.ctrl[self.idx.pitch_actuator] = angle
+
     def head_pose(self) -> tuple[Array, Array]:
         """World position (3,) and rotation matrix (3, 3) of the head; it faces along its -x axis."""
         return self.head_center(), self.data.xmat[self.idx.head_body].reshape(3, 3).copy()
