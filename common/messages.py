@@ -1029,6 +1029,17 @@ class PlannerStatus(Message):
         minimum=0.0,
     )
     reason: str = f_str("why it stopped or aborted ('' if none); 'safety: ...' after a trip", max_len=1024)
+    waiting: str = f_str(
+        "what the planner waits for before the spoon goes on, e.g. the person to face the spoon ('' if it does not)",
+        max_len=1024,
+        default="",
+    )
+    mouth_target: tuple[float, ...] | None = f_floats(
+        "where the spoon tip is going now, carried along with the perceived mouth (absent: not a mouth segment)",
+        unit="m",
+        length=3,
+        optional=True,
+    )
 
 
 @message

@@ -40,6 +40,7 @@ NECK_JOINTS = ("neck_x", "neck_y", "neck_z")
 NECK_YAW_JOINT = "neck_yaw"  # the head turning about z (0: facing the robot, -x)
 NECK_PITCH_JOINT = "neck_pitch"  # the head nodding about its own y (positive: chin down), after the turn
 NECK_RADIUS = 0.05  # m, the neck capsule
+MOUTH_BELOW_CENTER = 0.05  # m, the lips below the head sphere's centre, on its face (-x) side
 # The head sphere is the face where it is touched within 60° of its facing direction (its -x axis)
 # and below the brow (the outward normal rising less than asin(0.3) = 17°), the skull and
 # forehead elsewhere: the sim's tissue springs and the speed limits share this rule.
@@ -470,12 +471,12 @@ def _add_person(spec: mujoco.MjSpec, cfg: FeedingConfig) -> None:
         name="mouth",
         type=mujoco.mjtGeom.mjGEOM_ELLIPSOID,
         size=[0.005, 0.025, 0.008],
-        pos=[-p.head_radius * 0.97, 0, -0.05],
+        pos=[-p.head_radius * 0.97, 0, -MOUTH_BELOW_CENTER],
         rgba=[0.6, 0.2, 0.2, 1],
     )
     mouth.contype = mouth.conaffinity = 0
     mouth.mass = 0.0
-    head.add_site(name="mouth", pos=[-p.head_radius, 0, -0.05], size=[0.004, 0, 0])
+    head.add_site(name="mouth", pos=[-p.head_radius, 0, -MOUTH_BELOW_CENTER], size=[0.004, 0, 0])
     # Safety sphere (paper §2.7), visual only, group 4 so it is hidden by default.
     halo = head.add_geom(
         name="safety_sphere",
@@ -486,6 +487,12 @@ def _add_person(spec: mujoco.MjSpec, cfg: FeedingConfig) -> None:
     )
     halo.contype = halo.conaffinity = 0
     halo.mass = 0.0
+
+
+def mouth_rest(cfg: FeedingConfig) -> tuple[Vec, Vec]:
+    """The mouth point (the lips, m, world) and its facing direction for the person at rest."""
+    hc, r = cfg.scene.head_center, cfg.scene.person.head_radius
+    return (hc[0] - r, hc[1], hc[2] - MOUTH_BELOW_CENTER), (-1.0, 0.0, 0.0)
 
 
 def hand_rest(cfg: FeedingConfig, side: str) -> Vec:

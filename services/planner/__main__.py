@@ -14,6 +14,7 @@ from common.errors import ServiceError
 from common.impact import impact_model, load_speed_limits
 from common.keys import Keys
 from common.model import build_robot_model
+from common.scene import mouth_rest
 from common.session import open_session, options_from_args
 from services.planner.collision import SceneChecker
 from services.planner.node import PlannerNode
@@ -78,6 +79,8 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
             impact=impact,
             cycles=args.cycles,
             joint_velocity=feeding.sim.velocity_limits,
+            mouth_rest=mouth_rest(feeding),
+            head_rest=feeding.scene.head_center,
         )
         try:
             if args.auto:

@@ -30,6 +30,7 @@ from common.messages import (
     ErrorReport,
     JointState,
     JointTrajectory,
+    PersonPercept,
     PlannerCommand,
     PlannerReply,
     PlannerStatus,
@@ -40,7 +41,9 @@ from common.messages import (
 from common.model import RobotModel
 from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder
 from services.planner.collision import SceneChecker
+from services.planner.follow import run_mouth_segment
 from services.planner.ik_client import ZenohIk
+from services.planner.mouth import MouthEstimate, MouthFrame, MouthTracker
 from services.planner.path import PlanningError, tilt, waypoint_errors
 from services.planner.segments import IkClient, plan_segment, to_trajectory, waypoint_pose
 from services.planner.sequencer import (
@@ -109,6 +112,8 @@ class PlannerNode:
         cycles: int,
         ik: IkClient | None = None,
         joint_velocity: Sequence[float] | float = UR5E_JOINT_VELOCITY,
+        mouth_rest: tuple[Sequence[float], Sequence[float]] = ((0.57, 0.0, 0.26), (-1.0, 0.0, 0.0)),
+        head_rest: Sequence[float] = (0.72, 0.0, 0.31),
     ) -> None:
         self.session = session
         self.keys = keys
@@ -139,6 +144,15 @@ class PlannerNode:
         self.reached: list[Reached] = []
         self._reached_error = (0.0, 0.0)  # m, rad: the last waypoint reached, on the actual pose
         self._jobs: queue.Queue[tuple[int, Command] | None] = queue.Queue()
+        # The perceived mouth (perception/person only): the mouth-frame waypoints follow it (issue 13).
+        self.mouth_rest = MouthFrame(
+            np.array(mouth_rest[0], dtype=np.float64), np.array(mouth_rest[1], dtype=np.float64)
+        )
+        self.head_rest = np.array(head_rest, dtype=np.float64)
+        self._mouth = MouthTracker(cfg.mouth)
+        self._person_order = StampOrder(strict=False, resync_after_s=1.0)
+        self.waiting = ""  # what the planner waits for before the spoon goes on ('' none): planner/status
+        self.mouth_target: tuple[float, ...] | None = None  # where a mouth-frame segment takes the spoon now
 
         self.pub_traj = session.declare_publisher(
             keys.trajectory,
@@ -154,6 +168,7 @@ class PlannerNode:
             session.declare_subscriber(keys.joint_states, self._on_joint_state),
             session.declare_subscriber(keys.sim_status, self._on_sim_status),
             session.declare_subscriber(keys.safety_status, self._on_safety),
+            session.declare_subscriber(keys.person, self._on_person),
         ]
         self._control = session.declare_queryable(keys.planner_control, self._on_control)
         logger.info(
@@ -202,6 +217,31 @@ class PlannerNode:
             active = self._active
             if active is not None and active.started_ns is None and st.trajectory_id == active.trajectory_id:
                 active.started_ns = st.stamp_ns
+
+    def _on_person(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        try:
+            p = PersonPercept.decode(payload)
+        except (DecodeError, ValidationError) as exc:
+            self._report(str(sample.key_expr), f"bad person percept ignored: {exc}", len(payload))
+            return
+        with self._lock:
+            why = self._person_order.problem(p.stamp_ns, time.monotonic(), what="person percept")
+            if why is None:
+                self._person_order.accept(p.stamp_ns, time.monotonic())
+                self._mouth.on_percept(p)
+        if why is not None:
+            self._report(str(sample.key_expr), f"implausible person percept ignored: {why}", len(payload))
+
+    def mouth_estimate(self, t: float | None = None) -> MouthEstimate:
+        """The perceived mouth at sim time ``t`` s (default: the latest joint state's)."""
+        with self._lock:
+            if t is None:
+                t = self._js.stamp_ns * 1e-9 if self._js is not None else 0.0
+            return self._mouth.estimate(t)
+
+    def _new_active(self, tid: str, index: int, mode: str, phase: str, duration: float) -> _Active:
+        return _Active(tid, index, mode, phase, time.monotonic(), duration)
 
     def _on_safety(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
@@ -307,6 +347,10 @@ class PlannerNode:
         self.apply(SegmentFailed(reason), epoch)
 
     def _run_segment(self, epoch: int, index: int, *, returning: bool) -> None:
+        if not returning and self.cfg.follows_mouth(index):
+            run_mouth_segment(self, epoch, index)
+            return
+        self.waiting, self.mouth_target = "", None
         w = self.cfg.waypoints[index]
         mode = "ptp" if returning else self.cfg.mode_of(index)
         with self._lock:
@@ -444,6 +488,8 @@ class PlannerNode:
             reached_position_error=self._reached_error[0],
             reached_orientation_error=self._reached_error[1],
             reason=seq.reason,
+            waiting=self.waiting if seq.state is State.RUNNING else "",
+            mouth_target=self.mouth_target if seq.state is State.RUNNING else None,
         )
         self.pub_status.put(status.encode())
 

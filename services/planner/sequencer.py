@@ -66,7 +66,12 @@ class Safety:
     reason: str = ""  # its reason when not ok
 
 
-Event = Start | Pause | Resume | Abort | SegmentDone | SegmentFailed | Safety
+@dataclass(frozen=True, slots=True)
+class GiveUp:
+    reason: str  # why the cycle cannot go on (the person did not come back in time): the spoon goes home
+
+
+Event = Start | Pause | Resume | Abort | SegmentDone | SegmentFailed | Safety | GiveUp
 
 
 # -- commands
@@ -163,9 +168,15 @@ def transition(seq: Sequencer, event: Event) -> Transition:  # noqa: C901 - one 
             return _refuse(seq, f"nothing to abort: the planner is {s.value}")
         nxt = replace(seq, state=State.RETURNING, reason="abort requested")
         return Transition(nxt, (Cancel(), Hold("abort"), ReturnHome()), True, "aborting: returning home slowly")
+    if isinstance(event, GiveUp):
+        if s is not State.RUNNING:
+            return Transition(seq)  # a late report of a cancelled segment
+        nxt = replace(seq, state=State.RETURNING, reason=event.reason)
+        return Transition(nxt, (Cancel(), Hold(event.reason), ReturnHome()), True, f"{event.reason}: returning home")
     if isinstance(event, SegmentDone):
         if s is State.RETURNING:
-            return Transition(replace(seq, state=State.ABORTED, reason="aborted on request; the arm is home"))
+            home = "aborted on request" if seq.reason == "abort requested" else seq.reason
+            return Transition(replace(seq, state=State.ABORTED, reason=f"{home}; the arm is home"))
         if s is not State.RUNNING:
             return Transition(seq)  # a late report of a cancelled segment
         reached = seq.reached + 1

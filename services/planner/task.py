@@ -15,6 +15,7 @@ from pathlib import Path
 from common.config import Vec3, load_section
 from common.errors import ConfigError
 from common.messages import PHASES
+from services.planner.mouth import MouthConfig
 
 MODES: tuple[str, ...] = ("ptp", "lin")
 """Motion modes: ptp (joint space, paper §2.4.1) and lin (Cartesian line, paper §2.4.2)."""
@@ -28,6 +29,9 @@ TASK_PHASES: tuple[str, ...] = ("transport", "approach", "contact", "retract")
 SEED_NAMES: tuple[str, ...] = ("home", "plate", "mouth")
 """The IK service's [ik.seeds] names (paper §2.3 semantic seeding)."""
 
+FRAMES: tuple[str, ...] = ("base", "mouth")
+"""Where a waypoint is fixed: the robot's base frame, or the perceived mouth's (issue 13)."""
+
 
 @dataclass(frozen=True, slots=True)
 class Waypoint:
@@ -39,6 +43,8 @@ class Waypoint:
     phase: str  # paper Table 1 phase: transport, approach, contact or retract
     mode: str  # ptp or lin (hybrid strategy)
     seed: str  # [ik.seeds] name for a ptp target (paper §2.3)
+    frame: str = "base"  # base: fixed in the robot's frame; mouth: the pose for the person at rest, carried along
+    # with the perceived mouth at run time (services/planner/mouth.py; issue 13)
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +93,7 @@ class PlannerConfig:
     status_rate_hz: float  # Hz, planner/status heartbeat
     startup_timeout: float  # s of wall time --auto waits for joint_states and the IK service
     limits: PhaseLimits  # [planner.limits.<phase>]
+    mouth: MouthConfig  # [planner.mouth]: following, waiting for and giving up on the perceived mouth
     waypoints: tuple[Waypoint, ...]  # [[planner.waypoints]], in order (paper §2.6)
 
     def check(self) -> None:
@@ -138,6 +145,16 @@ class PlannerConfig:
                 raise ConfigError(f"{where}.mode must be one of {list(MODES)}, got {w.mode!r}")
             if w.seed not in SEED_NAMES:
                 raise ConfigError(f"{where}.seed must be one of {list(SEED_NAMES)}, got {w.seed!r}")
+            if w.frame not in FRAMES:
+                raise ConfigError(f"{where}.frame must be one of {list(FRAMES)}, got {w.frame!r}")
+            if w.frame == "mouth" and w.mode != "lin":
+                raise ConfigError(f"{where}: a waypoint in the mouth frame is reached along a line (mode lin)")
+        for problem in self.mouth.check():
+            raise ConfigError(f"planner.mouth.{problem}")
+
+    def follows_mouth(self, index: int) -> bool:
+        """Waypoint ``index`` moves with the perceived mouth (in the fixed-duration paper setup it does not)."""
+        return self.waypoints[index].frame == "mouth" and self.fixed_duration == 0.0
 
     def mode_of(self, index: int, strategy: str | None = None) -> str:
         """Motion mode of waypoint ``index`` under ``strategy`` (default: the configured one)."""

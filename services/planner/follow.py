@@ -1,0 +1,273 @@
+"""Running one mouth-relative segment (near_person, at_mouth, retract): follow the perceived mouth (issue 13).
+
+The node's worker thread calls :func:`run_mouth_segment` instead of planning the segment once.
+Every servo tick (joint states, sim time) it asks :class:`services.planner.mouth.Approach`
+whether to go on, wait at the standoff or give up, carries the waypoint along with the
+perceived mouth, and when the target has moved (or the decision changed) plans a new
+jerk-limited motion (services/planner/online.py) from the state the arm is commanded to have
+``lead_s`` from now, and sends it just before that moment: the sim takes it over from exactly
+that state. The retract is planned once, from the mouth as last perceived, and not followed.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from common.errors import TrajectoryRejected
+from services.planner.mouth import Approach, GiveUp, Go, MouthFrame, Wait
+from services.planner.online import JointMotion, TipState, plan_motion, rz, to_trajectory, tool_yaw
+from services.planner.path import PlanningError, pose_from_rpy, tilt, waypoint_errors
+from services.planner.sequencer import GiveUp as GiveUpEvent
+from services.planner.sequencer import SegmentDone
+from services.sim.trajectory import Limits, Plan, plan_trajectory
+
+if TYPE_CHECKING:
+    from services.planner.node import PlannerNode
+
+logger = logging.getLogger(__name__)
+
+Array = npt.NDArray[np.float64]
+
+_POLL_S = 0.005  # s of wall time between looks at the shared state
+_ON_TIME_S = 0.004  # s of sim time: a trajectory is sent when the sim is this close to its hand-over
+_LATE_S = 0.012  # s of sim time past its hand-over: a trajectory is no longer sent (its start is too far behind)
+
+
+@dataclass(slots=True)
+class _Sent:
+    trajectory_id: str
+    motion: JointMotion
+    plan: Plan  # the joint trajectory as the sim interpolates it
+    handover: float  # s of sim time the motion was planned to start
+    started: float | None = None  # s of sim time the sim took it (sim/status)
+
+    @property
+    def start(self) -> float:
+        return self.handover if self.started is None else self.started
+
+
+def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noqa: C901 - one supervised loop
+    cfg, mcfg = node.cfg, node.cfg.mouth
+    w = cfg.waypoints[index]
+    limit = cfg.limits.of(w.phase)
+    follow = w.phase != "retract"
+    r_wp = pose_from_rpy(w.position, w.rpy).rotation
+    p_wp = np.array(w.position, dtype=np.float64)
+    tilt_part = rz(-tool_yaw(r_wp)) @ r_wp  # the spoon's configured tilt; its heading turns with the face
+    limits = Limits(node.robot.lower, node.robot.upper, np.full(6, 10.0), math.inf, 4)  # interpolation only
+    approach = Approach(mcfg, node.mouth_rest)
+    data = node.robot.new_data()
+    with node._lock:
+        js, js_wall = node._js, node._js_wall
+    if js is None or time.monotonic() - js_wall > cfg.stale_joint_states:
+        node._fail(epoch, node.keys.joint_states, f"{w.name}: no recent robot/joint_states: is the sim running?")
+        return
+    q_start = np.array(js.position)
+    pose0 = node.robot.frame_pose(data, q_start)
+    rest_state = TipState.at_rest(pose0.translation.copy(), tool_yaw(pose0.rotation))
+    node._progress = 0.0
+    node.publish_status(index=index, mode="lin")
+    frozen: MouthFrame | None = None if follow else (node.mouth_estimate().frame or node.mouth_rest)
+    sent: _Sent | None = None
+    ours: set[str] = set()
+    count = 0
+    last_target: tuple[Array, float] | None = None
+    last_plan_t = -math.inf
+    arrived_at: float | None = None
+    arrived_once: float | None = None  # the first arrival: from then on the spoon follows at follow_speed
+    waiting_logged = ""
+    smooth: tuple[Array, float, float] | None = None  # the low-passed target: position, yaw, sim time
+    lead = mcfg.lead_s  # grows when planning takes longer (a loaded machine, a faster sim)
+    base = f"planner-s{node._starts}-c{node.seq.cycle}-{index}-{w.name}"
+    while True:
+        with node._lock:
+            if epoch != node._epoch:
+                return
+            js, js_wall, st = node._js, node._js_wall, node._sim
+        assert js is not None
+        if time.monotonic() - js_wall > cfg.stale_joint_states:
+            node._fail(epoch, node.keys.joint_states, f"no robot/joint_states for {cfg.stale_joint_states:g} s")
+            return
+        now = js.stamp_ns * 1e-9
+        if st is not None and sent is not None:
+            if st.trajectory_id == sent.trajectory_id:
+                if st.state == "rejected":
+                    node._fail(epoch, node.keys.trajectory, f"the sim rejected {sent.trajectory_id}: {st.reason}")
+                    return
+                if sent.started is None and st.state == "executing" and st.started_ns > 0:
+                    sent.started = st.started_ns * 1e-9
+            elif st.trajectory_id not in ours and st.state in ("executing", "holding"):
+                reason = f"preempted by {st.trajectory_id or 'another sender'} ({st.reason or st.state})"
+                node._fail(epoch, node.keys.trajectory, reason)
+                return
+        # -- decide
+        if frozen is not None:
+            decision: Go | Wait | GiveUp = Go(frozen)
+        else:
+            decision = approach.step(now, node.mouth_estimate(now))
+        if isinstance(decision, GiveUp):
+            logger.warning("%s: %s", w.name, decision.why)
+            node.waiting = ""
+            node.apply(GiveUpEvent(decision.why), epoch)
+            return
+        if isinstance(decision, Wait):
+            target, rot = decision.standoff, decision.frame.carry(node.mouth_rest, p_wp, r_wp)[1]
+            frame = decision.frame
+            node.waiting = decision.why
+            if waiting_logged != decision.why.split(":")[0]:
+                waiting_logged = decision.why.split(":")[0]
+                logger.info("%s: %s", w.name, decision.why)
+            arrived_at = None
+        else:
+            frame = decision.frame
+            target, rot = frame.carry(node.mouth_rest, p_wp, r_wp)
+            node.waiting = ""
+            waiting_logged = ""
+        # The target through a low-pass (target_tau_s): a camera's noise must not shake the spoon.
+        raw_yaw = tool_yaw(rot)
+        if smooth is None:
+            smooth = (target.copy(), raw_yaw, now)
+        else:
+            k = 1.0 - math.exp(-max(now - smooth[2], 0.0) / mcfg.target_tau_s)
+            yaw_s = smooth[1] + k * math.remainder(raw_yaw - smooth[1], 2 * math.pi)
+            smooth = (smooth[0] + k * (target - smooth[0]), yaw_s, now)
+        target, target_yaw = smooth[0].copy(), smooth[1]
+        rot = rz(target_yaw) @ tilt_part
+        node.mouth_target = tuple(float(x) for x in target)
+        # -- re-target
+        moved = last_target is None or (
+            float(np.linalg.norm(target - last_target[0])) > mcfg.retarget_distance
+            or abs(math.degrees(math.remainder(target_yaw - last_target[1], 2 * math.pi))) > mcfg.retarget_angle_deg
+        )
+        if moved and now - last_plan_t >= mcfg.replan_period_s and (sent is None or sent.started is not None):
+            handover = now + lead
+            if sent is None:
+                start, joints = rest_state, (q_start, np.zeros(6), np.zeros(6))
+            else:
+                tau = handover - sent.start
+                start = sent.motion.tip.at(tau)
+                joints = sent.plan.reference(tau)
+            head = frame.carry(node.mouth_rest, node.head_rest, np.eye(3))[0]
+            try:
+                motion = plan_motion(
+                    start,
+                    target,
+                    target_yaw,
+                    speed=limit.tool_speed if arrived_once is None else min(limit.tool_speed, mcfg.follow_speed),
+                    cfg=mcfg,
+                    tilt=tilt_part,
+                    handover=joints,
+                    ik=node.ik,
+                    impact=node.impact,
+                    joint_velocity=limit.joint_velocity,
+                    joint_acceleration=limit.joint_acceleration,
+                    head_center=head,
+                    jump_threshold=cfg.jump_threshold,
+                )
+            except PlanningError as exc:
+                node._fail(epoch, node.keys.ik_query, f"{w.name} (following the mouth): {exc}")
+                return
+            count += 1
+            tid = f"{base}-r{count}"
+            traj = to_trajectory(motion, trajectory_id=tid, stamp_ns=js.stamp_ns, phase=w.phase, waypoint=w.name)
+            try:
+                plan = plan_trajectory(traj, motion.positions[0], motion.velocities[0], limits)
+            except TrajectoryRejected as exc:
+                node._fail(epoch, node.keys.trajectory, f"{w.name}: the motion planned is not valid: {exc}")
+                return
+            # Send it just before its hand-over: the sim then continues from the very state it starts with.
+            # Planned too slowly, it is dropped: sent late, it would start the arm from where it was.
+            with node._lock:
+                latest = node._js
+            assert latest is not None
+            took = latest.stamp_ns * 1e-9 - now
+            if latest.stamp_ns * 1e-9 > handover - _ON_TIME_S:
+                lead = min(1.0, max(lead, 2.0 * took))
+                logger.info(
+                    "%s: planning took %.0f ms of sim time, past its hand-over: dropped, lead now %.0f ms",
+                    w.name,
+                    took * 1e3,
+                    lead * 1e3,
+                )
+                time.sleep(_POLL_S)
+                continue
+            while True:
+                with node._lock:
+                    if epoch != node._epoch:
+                        return
+                    latest = node._js
+                assert latest is not None
+                if latest.stamp_ns * 1e-9 >= handover - _ON_TIME_S or time.monotonic() - js_wall > 1.0:
+                    break
+                time.sleep(_POLL_S / 5)
+            with node._lock:
+                if epoch != node._epoch:
+                    return
+                late = node._js.stamp_ns * 1e-9 - handover if node._js is not None else 0.0
+                if late > _LATE_S:  # this thread woke too late (a loaded machine): the sim would refuse it
+                    lead = min(1.0, lead * 1.5)
+                    logger.info(
+                        "%s: woke %.0f ms after the hand-over: dropped, lead now %.0f ms",
+                        w.name,
+                        late * 1e3,
+                        lead * 1e3,
+                    )
+                    continue
+                node.pub_traj.put(traj.encode())
+                node._active = node._new_active(tid, index, "lin", w.phase, motion.times[-1])
+            ours.add(tid)
+            sent = _Sent(tid, motion, plan, handover)
+            last_target, last_plan_t = (target.copy(), target_yaw), now
+            logger.debug(
+                "sent %s: %d points, %.2f s, tip %.3f m/s, body model %.2f",
+                tid,
+                len(traj.points),
+                motion.times[-1],
+                motion.peak_tip_speed,
+                motion.peak_approach_use,
+            )
+        # -- arrived?
+        if sent is not None and isinstance(decision, Go):
+            tau = now - sent.start
+            node._progress = min(max(tau / max(sent.motion.times[-1], 1e-6), 0.0), 1.0)
+            tip = node.robot.frame_pose(data, np.array(js.position)).translation
+            if tau >= sent.motion.times[-1] and float(np.linalg.norm(tip - target)) <= mcfg.arrive_tolerance:
+                arrived_at = now if arrived_at is None else arrived_at
+                arrived_once = arrived_once or now
+                dwell = mcfg.dwell_s if w.phase == "contact" else 0.0
+                if now - arrived_at >= dwell:
+                    _finish(node, epoch, index, np.array(js.position), target, rot)
+                    return
+        time.sleep(_POLL_S)
+
+
+def _finish(node: PlannerNode, epoch: int, index: int, q: Array, target: Array, rot: Array) -> None:
+    import pinocchio as pin
+
+    from services.planner.node import Reached
+
+    w = node.cfg.waypoints[index]
+    pose = node.robot.frame_pose(node.robot.new_data(), q)
+    perr, rerr = waypoint_errors(pose, pin.SE3(rot, target))
+    with node._lock:
+        if epoch != node._epoch:
+            return
+        active = node._active
+        max_tilt = max(active.tilts, default=tilt(pose.rotation)) if active is not None else tilt(pose.rotation)
+        node._active = None
+        node.reached.append(Reached(w.name, "lin", 0.0, perr, rerr, max_tilt))
+        node._reached_error = (perr, rerr)
+    logger.info(
+        "reached %s (following the mouth): position error %.2f mm, orientation error %.3f deg",
+        w.name,
+        perr * 1e3,
+        math.degrees(rerr),
+    )
+    node.apply(SegmentDone(), epoch)
