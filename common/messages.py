@@ -408,6 +408,12 @@ class JointTrajectory(Message):
     phase: str = f_str("task phase the motion belongs to", choices=PHASES)
     waypoint: str = f_str("name of the waypoint this segment goes to", max_len=64, default="")
     stamp_ns: int = f_int("sender's sim time when sent (0 if unknown)", unit="ns", default=0)
+    start_ns: int = f_int(
+        "sim time its first point (time_from_start 0) applies at: it takes over then, from that state, "
+        "checked against the commanded one (0: on arrival, from the current state)",
+        unit="ns",
+        default=0,
+    )
     joint_names: tuple[str, ...] = f_strs("joint order of the points", length=N_JOINTS)
     points: tuple[TrajectoryPoint, ...] = f_msgs("points, strictly increasing in time", "TrajectoryPoint", min_len=1)
 

@@ -36,8 +36,7 @@ logger = logging.getLogger(__name__)
 Array = npt.NDArray[np.float64]
 
 _POLL_S = 0.005  # s of wall time between looks at the shared state
-_ON_TIME_S = 0.004  # s of sim time: a trajectory is sent when the sim is this close to its hand-over
-_LATE_S = 0.012  # s of sim time past its hand-over: a trajectory is no longer sent (its start is too far behind)
+_LATE_S = 0.1  # s of sim time past its hand-over: a trajectory is dropped (the sim would start it far behind)
 
 
 @dataclass(slots=True)
@@ -176,50 +175,39 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                 return
             count += 1
             tid = f"{base}-r{count}"
-            traj = to_trajectory(motion, trajectory_id=tid, stamp_ns=js.stamp_ns, phase=w.phase, waypoint=w.name)
+            traj = to_trajectory(
+                motion,
+                trajectory_id=tid,
+                stamp_ns=js.stamp_ns,
+                start_ns=round(handover * 1e9),
+                phase=w.phase,
+                waypoint=w.name,
+            )
             try:
                 plan = plan_trajectory(traj, motion.positions[0], motion.velocities[0], limits)
             except TrajectoryRejected as exc:
                 node._fail(epoch, node.keys.trajectory, f"{w.name}: the motion planned is not valid: {exc}")
                 return
-            # Send it just before its hand-over: the sim then continues from the very state it starts with.
-            # Planned too slowly, it is dropped: sent late, it would start the arm from where it was.
-            with node._lock:
-                latest = node._js
-            assert latest is not None
-            took = latest.stamp_ns * 1e-9 - now
-            if latest.stamp_ns * 1e-9 > handover - _ON_TIME_S:
-                lead = min(1.0, max(lead, 2.0 * took))
-                logger.info(
-                    "%s: planning took %.0f ms of sim time, past its hand-over: dropped, lead now %.0f ms",
-                    w.name,
-                    took * 1e3,
-                    lead * 1e3,
-                )
-                time.sleep(_POLL_S)
-                continue
-            while True:
-                with node._lock:
-                    if epoch != node._epoch:
-                        return
-                    latest = node._js
-                assert latest is not None
-                if latest.stamp_ns * 1e-9 >= handover - _ON_TIME_S or time.monotonic() - js_wall > 1.0:
-                    break
-                time.sleep(_POLL_S / 5)
+            # The sim takes it over at its start_ns from the state it was planned from, queued if it comes
+            # early; late, it starts where it would be by now (up to MAX_LATE_S). Planning slower than the lead
+            # makes the lead longer.
             with node._lock:
                 if epoch != node._epoch:
                     return
-                late = node._js.stamp_ns * 1e-9 - handover if node._js is not None else 0.0
-                if late > _LATE_S:  # this thread woke too late (a loaded machine): the sim would refuse it
-                    lead = min(1.0, lead * 1.5)
+                latest = node._js
+                assert latest is not None
+                took, late = latest.stamp_ns * 1e-9 - now, latest.stamp_ns * 1e-9 - handover
+                if took > 0.8 * lead:
                     logger.info(
-                        "%s: woke %.0f ms after the hand-over: dropped, lead now %.0f ms",
+                        "%s: planning took %.0f ms of sim time, the lead was %.0f ms: it is now %.0f ms",
                         w.name,
-                        late * 1e3,
+                        took * 1e3,
                         lead * 1e3,
+                        min(1.0, max(lead * 1.5, 2.0 * took)) * 1e3,
                     )
-                    continue
+                    lead = min(1.0, max(lead * 1.5, 2.0 * took))
+                if late > _LATE_S:
+                    continue  # too late even for the sim's catching up: plan again from a later state
                 node.pub_traj.put(traj.encode())
                 node._active = node._new_active(tid, index, "lin", w.phase, motion.times[-1])
             ours.add(tid)

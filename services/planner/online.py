@@ -234,9 +234,9 @@ def plan_motion(
 
 
 def to_trajectory(
-    motion: JointMotion, *, trajectory_id: str, stamp_ns: int, phase: str, waypoint: str
+    motion: JointMotion, *, trajectory_id: str, stamp_ns: int, start_ns: int, phase: str, waypoint: str
 ) -> JointTrajectory:
-    """Every sample, the first (the hand-over state) at time_from_start 0."""
+    """Every sample, the first (the hand-over state) at time_from_start 0, taking over at sim time ``start_ns``."""
     points = tuple(
         TrajectoryPoint(
             positions=tuple(float(x) for x in motion.positions[i]),
@@ -252,6 +252,7 @@ def to_trajectory(
         phase=phase,
         waypoint=waypoint,
         stamp_ns=stamp_ns,
+        start_ns=start_ns,
         joint_names=JOINT_NAMES,
         points=points,
     )

@@ -5,6 +5,12 @@ States: ``idle`` (no trajectory, or the last one finished: holding its end),
 had when the hold came) and ``rejected`` (the last trajectory was refused: the
 arm holds where it was). A new trajectory replaces the active one from the
 current state (preemption). A hold wins over everything and is never refused.
+
+A trajectory with ``start_ns`` (its first point at ``time_from_start`` 0) takes over at that
+sim time from the state it gives, as ROS's JTC does with a header stamp: sent ahead, it waits
+(queued) while the active one runs on; arrived late (at most ``MAX_LATE_S``), it starts where
+it would be by now. The first point is checked against the *commanded* state at its start, so
+an online generator can hand a moving arm over from one motion to the next without a jump.
 """
 
 from __future__ import annotations
@@ -51,6 +57,10 @@ def is_hold(traj: JointTrajectory, q_now: Array, tolerance: float) -> bool:
     return bool(np.max(np.abs(pos - q_now)) <= tolerance)
 
 
+MAX_AHEAD_S = 2.0  # s of sim time: a start further ahead is refused (nothing plans that far ahead)
+MAX_LATE_S = 0.25  # s of sim time: a start further behind is refused (the motion has moved on)
+
+
 class Executor:
     """Holds the active plan and answers 'where should the arm be at time t'."""
 
@@ -63,31 +73,75 @@ class Executor:
         self.phase = "none"
         self.waypoint = ""
         self.reason = ""
+        self.queued: tuple[JointTrajectory, Plan, float] | None = None  # waits for its start (sim s)
 
     def command(self, traj: JointTrajectory, t: float, q_now: Array, v_now: Array) -> Outcome:
         """Apply a trajectory received at sim time ``t`` s with the arm at ``q_now``/``v_now``."""
         if is_hold(traj, q_now, self.limits.start_tolerance):
+            self.queued = None
             self.hold(t, q_now, reason=f"hold commanded by {traj.source or 'unknown'}")
             self.trajectory_id, self.phase, self.waypoint = traj.id, "hold", traj.waypoint
             return Outcome(True, self.state, self.reason)
+        if traj.start_ns > 0:
+            return self._command_at(traj, t, q_now)
         try:
             plan = plan_trajectory(traj, q_now, start_velocity(v_now), self.limits)  # as the monitor's mirror
         except TrajectoryRejected as exc:
             self.reject(t, q_now, str(exc), traj.id)
             return Outcome(False, self.state, self.reason)
-        self.plan, self.t_start = plan, t
+        self.queued = None
+        self._start(traj, plan, t)
+        return Outcome(True, self.state)
+
+    def _start(self, traj: JointTrajectory, plan: Plan, t_start: float) -> None:
+        self.plan, self.t_start = plan, t_start
         self.state = ExecState.EXECUTING
         self.trajectory_id, self.phase, self.waypoint, self.reason = traj.id, traj.phase, traj.waypoint, ""
-        return Outcome(True, self.state)
+
+    def _command_at(self, traj: JointTrajectory, t: float, q_now: Array) -> Outcome:
+        """A trajectory that takes over at its ``start_ns`` from the state its first point gives."""
+        start = traj.start_ns * 1e-9
+        why = ""
+        if traj.points[0].time_from_start != 0.0:
+            why = "a trajectory with start_ns must give its first point at time_from_start 0 (the hand-over state)"
+        elif start - t > MAX_AHEAD_S:
+            why = f"start_ns is {start - t:.3f} s ahead of the sim (at most {MAX_AHEAD_S:g} s)"
+        elif t - start > MAX_LATE_S:
+            why = f"start_ns is {t - start:.3f} s behind the sim (at most {MAX_LATE_S:g} s): the arm has moved on"
+        if why:
+            self.reject(t, q_now, why, traj.id)
+            return Outcome(False, self.state, self.reason)
+        q_then, v_then, _ = self.plan.reference(max(start, t) - self.t_start) if start > t else (q_now, None, None)
+        try:
+            plan = plan_trajectory(traj, q_then, np.zeros(6) if v_then is None else v_then, self.limits)
+            if start <= t:  # late: where it would be by now must be where the arm is
+                q_late = plan.reference(t - start)[0]
+                dev = float(np.max(np.abs(q_late - q_now)))
+                if dev > self.limits.start_tolerance:
+                    raise TrajectoryRejected(
+                        f"started {t - start:.3f} s late it would be {dev:.4f} rad from the arm "
+                        f"(tolerance {self.limits.start_tolerance} rad)"
+                    )
+        except TrajectoryRejected as exc:
+            self.reject(t, q_now, str(exc), traj.id)
+            return Outcome(False, self.state, self.reason)
+        if start <= t:
+            self.queued = None
+            self._start(traj, plan, start)
+            return Outcome(True, self.state)
+        self.queued = (traj, plan, start)
+        return Outcome(True, self.state, f"queued until {start:.3f} s")
 
     def hold(self, t: float, q_now: Array, *, reason: str) -> None:
         """Stop at once: hold the current position."""
+        self.queued = None
         self.plan, self.t_start = hold_plan(q_now), t
         self.state = ExecState.HOLDING
         self.reason = reason
 
     def reject(self, t: float, q_now: Array, reason: str, trajectory_id: str = "") -> None:
         """Refuse an input: the arm holds where it is, and says why."""
+        self.queued = None
         self.plan, self.t_start = hold_plan(q_now), t
         self.state = ExecState.REJECTED
         self.trajectory_id, self.phase, self.waypoint = trajectory_id, "none", ""
@@ -95,6 +149,10 @@ class Executor:
 
     def reference(self, t: float) -> tuple[Array, Array, Array]:
         """Reference (q rad, qd rad/s, qdd rad/s²) at sim time t; ends executing when done."""
+        if self.queued is not None and t >= self.queued[2] - 1e-9:
+            traj, plan, start = self.queued
+            self.queued = None
+            self._start(traj, plan, start)
         tau = t - self.t_start
         if self.state is ExecState.EXECUTING and tau >= self.plan.duration:
             self.state = ExecState.IDLE

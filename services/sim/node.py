@@ -267,8 +267,8 @@ class SimNode:
                     traj.source,
                     traj.phase,
                     len(traj.points),
-                    ex.plan.duration,
-                    outcome.state.value,
+                    ex.plan.duration if ex.queued is None else ex.queued[1].duration,
+                    outcome.reason or outcome.state.value,
                 )
             else:
                 self._error(

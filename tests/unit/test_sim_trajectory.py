@@ -117,3 +117,66 @@ def test_rejection_holds_the_arm() -> None:
     assert not out.accepted and ex.state is ExecState.REJECTED
     assert "rad/s" in ex.reason
     assert ex.reference(2.0)[0] == pytest.approx(q_now)
+
+
+def _handover(first: JointTrajectory, ex: Executor, t_hand: float, goal: np.ndarray, start_ns: int) -> JointTrajectory:
+    """A trajectory from the executor's commanded state at ``t_hand`` to ``goal`` (what an online planner sends)."""
+    q, v, a = ex.plan.reference(t_hand - ex.t_start)
+    return JointTrajectory(
+        id="next",
+        source="test",
+        phase="approach",
+        joint_names=JOINT_NAMES,
+        start_ns=start_ns,
+        points=(pt(q, 0.0, v, a), pt(goal, 2.0, np.zeros(6), np.zeros(6))),
+    )
+
+
+def test_a_trajectory_with_start_ns_waits_for_its_start_and_takes_over_without_a_jump() -> None:
+    """Sent early, it is queued while the active one runs on; at its start the reference continues smoothly."""
+    ex = Executor(LIMITS, Q0)
+    first = traj([pt(Q0 + 0.4, 2.0, np.zeros(6), np.zeros(6))])
+    assert ex.command(first, 0.0, Q0, V0).accepted
+    nxt = _handover(first, ex, 1.0, Q0 + np.array([0.4, 0.1, 0, 0, 0, 0]), start_ns=1_000_000_000)
+    out = ex.command(nxt, 0.9, ex.reference(0.9)[0], ex.reference(0.9)[1])
+    assert out.accepted and out.reason.startswith("queued until 1.000") and ex.trajectory_id == "t"
+    before = ex.reference(0.999)
+    after = ex.reference(1.001)
+    assert ex.trajectory_id == "next" and ex.t_start == pytest.approx(1.0)
+    assert np.abs(after[0] - before[0]).max() < 1e-3 and np.abs(after[1] - before[1]).max() < 1e-3  # no jump
+
+
+def test_a_late_start_ns_starts_where_it_would_be_and_a_stale_one_is_refused() -> None:
+    ex = Executor(LIMITS, Q0)
+    first = traj([pt(Q0 + 0.4, 2.0, np.zeros(6), np.zeros(6))])
+    ex.command(first, 0.0, Q0, V0)
+    nxt = _handover(first, ex, 1.0, Q0 + 0.5, start_ns=1_000_000_000)
+    q_now, v_now, _ = ex.reference(1.02)
+    assert ex.command(nxt, 1.02, q_now, v_now).accepted  # 20 ms late: it runs from its start, 20 ms in
+    assert ex.trajectory_id == "next" and ex.t_start == pytest.approx(1.0)
+    ex2 = Executor(LIMITS, Q0)
+    ex2.command(first, 0.0, Q0, V0)
+    out = ex2.command(_handover(first, ex2, 1.0, Q0 + 0.5, start_ns=1_000_000_000), 1.3, Q0, V0)
+    assert not out.accepted and "behind the sim" in out.reason and ex2.state is ExecState.REJECTED
+
+
+def test_a_start_ns_whose_first_point_is_not_the_commanded_state_is_refused() -> None:
+    ex = Executor(LIMITS, Q0)
+    ex.command(traj([pt(Q0 + 0.4, 2.0, np.zeros(6), np.zeros(6))]), 0.0, Q0, V0)
+    bad = JointTrajectory(
+        id="bad",
+        source="test",
+        phase="approach",
+        joint_names=JOINT_NAMES,
+        start_ns=1_000_000_000,
+        points=(pt(Q0 + 0.35, 0.0, np.zeros(6), np.zeros(6)), pt(Q0 + 0.5, 2.0)),
+    )
+    out = ex.command(bad, 0.9, ex.reference(0.9)[0], V0)
+    assert not out.accepted and "first point at t=0" in out.reason
+    hold_after_queue = Executor(LIMITS, Q0)
+    hold_after_queue.command(traj([pt(Q0 + 0.4, 2.0)]), 0.0, Q0, V0)
+    queued = _handover(traj([pt(Q0 + 0.4, 2.0)]), hold_after_queue, 1.0, Q0 + 0.5, start_ns=1_000_000_000)
+    hold_after_queue.command(queued, 0.5, Q0, V0)
+    hold_after_queue.hold(0.6, Q0 + 0.1, reason="test")
+    hold_after_queue.reference(1.5)
+    assert hold_after_queue.state is ExecState.HOLDING and hold_after_queue.queued is None  # a hold drops it
