@@ -15,6 +15,7 @@ import numpy as np
 from common.cli import install_stop_handlers, setup_logging
 from common.config import DEFAULT_CONFIG, load_config
 from common.errors import ConfigError, FeedingError
+from common.messages import HEAD_MOTIONS
 from common.session import add_session_args
 
 if TYPE_CHECKING:
@@ -49,6 +50,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument(
         "--paper-safety", action="store_true", help="the paper's safety monitor exactly (feeding-safety --paper)"
     )
+    d.add_argument(
+        "--head-motion",
+        choices=HEAD_MOTIONS,
+        help="the person moves: a scripted head motion from the start (feeding-sim --head-motion; docs/scene.md)",
+    )
+    d.add_argument("--head-seed", type=int, default=0, help="seed of the head motion's parameters (default: 0)")
 
     rep = sub.add_parser(
         "replicate",

@@ -220,6 +220,8 @@ class Demo:
         sim_args = [*self._common("sim"), "--speed", speed]
         if self.args.no_safety:
             sim_args.append("--no-require-safety")  # a bare sim: the gate arms only if a monitor appears
+        if getattr(self.args, "head_motion", None):
+            sim_args += ["--head-motion", self.args.head_motion, "--head-seed", str(self.args.head_seed)]
         self.children.append(Child("sim", "services.sim", sim_args, self.log_dir))
         self.recorder = Child(
             "recorder", "services.recorder", [*self._common("recorder"), "--output", str(self.mcap)], self.log_dir

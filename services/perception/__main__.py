@@ -23,6 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, help="Hz of sim time, camera frames (default: config)")
     p.add_argument("--latency", type=float, help="s from capture to publication (default: config)")
     p.add_argument("--noise", type=float, help="m, position noise std per axis (default: config)")
+    p.add_argument(
+        "--orientation-noise", type=float, help="deg, head pose and facing rotation noise std (default: config)"
+    )
     p.add_argument("--dropout", type=float, help="probability a frame is lost (default: config)")
     p.add_argument("--min-range", type=float, help="m, face lost when the camera is nearer (default: config)")
     p.add_argument("--seed", type=int, help="noise and dropout seed (default: config)")
@@ -37,6 +40,7 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
         "rate_hz": args.rate,
         "latency_s": args.latency,
         "position_noise": args.noise,
+        "orientation_noise_deg": args.orientation_noise,
         "dropout": args.dropout,
         "min_range": args.min_range,
         "seed": args.seed,

@@ -5,8 +5,9 @@ Every servo tick (joint states, sim time) it asks :class:`services.planner.mouth
 whether to go on, wait at the standoff or give up, carries the waypoint along with the
 perceived mouth, and when the target has moved (or the decision changed) plans a new
 jerk-limited motion (services/planner/online.py) from the state the arm is commanded to have
-``lead_s`` from now, and sends it just before that moment: the sim takes it over from exactly
-that state. The retract is planned once, from the mouth as last perceived, and not followed.
+``lead_s`` of wall time from now (in sim time at the sim's measured pace, and longer when planning
+takes longer), stamped with that moment (``start_ns``): the sim takes it over from exactly that
+state, queued if it arrives early. The retract is planned once, from the mouth as last perceived, and not followed.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -22,7 +24,16 @@ import numpy.typing as npt
 
 from common.errors import TrajectoryRejected
 from services.planner.mouth import Approach, GiveUp, Go, MouthFrame, Wait
-from services.planner.online import JointMotion, TipState, plan_motion, rz, to_trajectory, tool_yaw
+from services.planner.online import (
+    JointMotion,
+    TipState,
+    plan_motion,
+    rz,
+    solve_motion,
+    stopping,
+    to_trajectory,
+    tool_yaw,
+)
 from services.planner.path import PlanningError, pose_from_rpy, tilt, waypoint_errors
 from services.planner.sequencer import GiveUp as GiveUpEvent
 from services.planner.sequencer import SegmentDone
@@ -36,7 +47,10 @@ logger = logging.getLogger(__name__)
 Array = npt.NDArray[np.float64]
 
 _POLL_S = 0.005  # s of wall time between looks at the shared state
-_LATE_S = 0.1  # s of sim time past its hand-over: a trajectory is dropped (the sim would start it far behind)
+_MAX_LEAD_S = 1.8  # s of sim time: the sim queues a start at most MAX_AHEAD_S (2 s) ahead
+_REFUSED_AFTER_S = 0.3  # s of sim time (x the pace above real time) after its start, a trajectory not taken is refused
+_LATE_DROP_S = 1.0  # s of sim time past its start: dropped unsent (the sim takes one up to 2 s late, if it fits)
+_MAX_DROPS = 5  # trajectories dropped in a row: the planner cannot keep up with the sim, the segment fails
 
 
 @dataclass(slots=True)
@@ -52,6 +66,26 @@ class _Sent:
         return self.handover if self.started is None else self.started
 
 
+class Pace:
+    """The sim's pace (sim s per wall s) from joint-state arrivals, and the sim's time now from it."""
+
+    def __init__(self) -> None:
+        self.samples: deque[tuple[float, float]] = deque(maxlen=50)
+        self.speed = 1.0
+
+    def add(self, wall: float, stamp: float) -> None:
+        """One joint state's arrival; kept every 20 ms of wall time, over about a second."""
+        if not self.samples or (stamp > self.samples[-1][1] and wall - self.samples[-1][0] >= 0.02):
+            self.samples.append((wall, stamp))
+        (w0, s0), (w1, s1) = self.samples[0], self.samples[-1]
+        if w1 - w0 > 0.2:
+            self.speed = min(max((s1 - s0) / (w1 - w0), 0.05), 100.0)
+
+    def now(self, wall: float, stamp: float, stamp_wall: float) -> float:
+        """Sim time now: the newest joint state's stamp, advanced at the pace since it arrived."""
+        return stamp + max(wall - stamp_wall, 0.0) * self.speed
+
+
 def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noqa: C901 - one supervised loop
     cfg, mcfg = node.cfg, node.cfg.mouth
     w = cfg.waypoints[index]
@@ -63,8 +97,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
     limits = Limits(node.robot.lower, node.robot.upper, np.full(6, 10.0), math.inf, 4)  # interpolation only
     approach = Approach(mcfg, node.mouth_rest)
     data = node.robot.new_data()
-    with node._lock:
-        js, js_wall = node._js, node._js_wall
+    js, js_wall = node.recent_joint_state()
     if js is None or time.monotonic() - js_wall > cfg.stale_joint_states:
         node._fail(epoch, node.keys.joint_states, f"{w.name}: no recent robot/joint_states: is the sim running?")
         return
@@ -74,16 +107,20 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
     node._progress = 0.0
     node.publish_status(index=index, mode="lin")
     frozen: MouthFrame | None = None if follow else (node.mouth_estimate().frame or node.mouth_rest)
-    sent: _Sent | None = None
+    sent: _Sent | None = None  # the last trajectory sent
+    running: _Sent | None = None  # the last one the sim took (what it executes, unless it finished)
     ours: set[str] = set()
     count = 0
     last_target: tuple[Array, float] | None = None
+    last_kind = ""
     last_plan_t = -math.inf
     arrived_at: float | None = None
     arrived_once: float | None = None  # the first arrival: from then on the spoon follows at follow_speed
     waiting_logged = ""
     smooth: tuple[Array, float, float] | None = None  # the low-passed target: position, yaw, sim time
-    lead = mcfg.lead_s  # grows when planning takes longer (a loaded machine, a faster sim)
+    drops = 0
+    lead_wall = mcfg.lead_s  # s of wall time; grows when planning takes longer (a loaded machine)
+    pace = node.pace
     base = f"planner-s{node._starts}-c{node.seq.cycle}-{index}-{w.name}"
     while True:
         with node._lock:
@@ -94,7 +131,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
         if time.monotonic() - js_wall > cfg.stale_joint_states:
             node._fail(epoch, node.keys.joint_states, f"no robot/joint_states for {cfg.stale_joint_states:g} s")
             return
-        now = js.stamp_ns * 1e-9
+        now = pace.now(time.monotonic(), js.stamp_ns * 1e-9, js_wall)
         if st is not None and sent is not None:
             if st.trajectory_id == sent.trajectory_id:
                 if st.state == "rejected":
@@ -102,22 +139,41 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                     return
                 if sent.started is None and st.state == "executing" and st.started_ns > 0:
                     sent.started = st.started_ns * 1e-9
+                    running = sent
             elif st.trajectory_id not in ours and st.state in ("executing", "holding"):
                 reason = f"preempted by {st.trajectory_id or 'another sender'} ({st.reason or st.state})"
                 node._fail(epoch, node.keys.trajectory, reason)
                 return
+        if sent is not None and sent.started is None and now > sent.handover + _REFUSED_AFTER_S * max(pace.speed, 1.0):
+            # Not taken at its start: the sim refused the hand-over (its reason is on sim/errors) and goes on with
+            # the motion it had. Plan the next one from that.
+            logger.info(
+                "%s: %s was not taken over (refused by the sim): planning from %s",
+                w.name,
+                sent.trajectory_id,
+                running.trajectory_id if running else "rest",
+            )
+            sent, last_target = running, None
         # -- decide
         if frozen is not None:
             decision: Go | Wait | GiveUp = Go(frozen)
         else:
-            decision = approach.step(now, node.mouth_estimate(now))
+            # Judged at the newest joint state's stamp, not the extrapolated now: when this thread or the
+            # callbacks fall behind (planning holds the interpreter), joint states and camera frames lag alike.
+            seen = js.stamp_ns * 1e-9
+            decision = approach.step(seen, node.mouth_estimate(seen))
         if isinstance(decision, GiveUp):
             logger.warning("%s: %s", w.name, decision.why)
             node.waiting = ""
             node.apply(GiveUpEvent(decision.why), epoch)
             return
+        stop_here = isinstance(decision, Wait) and decision.standoff is None
         if isinstance(decision, Wait):
-            target, rot = decision.standoff, decision.frame.carry(node.mouth_rest, p_wp, r_wp)[1]
+            rot = decision.frame.carry(node.mouth_rest, p_wp, r_wp)[1]
+            if decision.standoff is not None:
+                target = decision.standoff
+            else:  # the spoon stops where it is (planned below); the target is where the stop ends
+                target = sent.motion.tip.target if sent is not None else rest_state.position
             frame = decision.frame
             node.waiting = decision.why
             if waiting_logged != decision.why.split(":")[0]:
@@ -141,12 +197,20 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
         rot = rz(target_yaw) @ tilt_part
         node.mouth_target = tuple(float(x) for x in target)
         # -- re-target
-        moved = last_target is None or (
-            float(np.linalg.norm(target - last_target[0])) > mcfg.retarget_distance
-            or abs(math.degrees(math.remainder(target_yaw - last_target[1], 2 * math.pi))) > mcfg.retarget_angle_deg
+        kind = "stop" if stop_here else "go"
+        moved = (
+            last_target is None
+            or kind != last_kind
+            or (
+                float(np.linalg.norm(target - last_target[0])) > mcfg.retarget_distance
+                or abs(math.degrees(math.remainder(target_yaw - last_target[1], 2 * math.pi))) > mcfg.retarget_angle_deg
+            )
         )
+        if stop_here and kind == last_kind:
+            moved = False  # stopped (or stopping) already: nothing new to plan until the face is seen again
         if moved and now - last_plan_t >= mcfg.replan_period_s and (sent is None or sent.started is not None):
-            handover = now + lead
+            t_wall = time.monotonic()
+            handover = now + min(_MAX_LEAD_S, lead_wall * pace.speed)
             if sent is None:
                 start, joints = rest_state, (q_start, np.zeros(6), np.zeros(6))
             else:
@@ -154,22 +218,38 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                 start = sent.motion.tip.at(tau)
                 joints = sent.plan.reference(tau)
             head = frame.carry(node.mouth_rest, node.head_rest, np.eye(3))[0]
+            if stop_here and float(np.linalg.norm(start.velocity)) < 1e-4 and abs(start.yaw_rate) < 1e-4:
+                last_kind = kind  # at rest already (or about to be, at the hand-over): it waits where it is
+                time.sleep(_POLL_S)
+                continue
             try:
-                motion = plan_motion(
-                    start,
-                    target,
-                    target_yaw,
-                    speed=limit.tool_speed if arrived_once is None else min(limit.tool_speed, mcfg.follow_speed),
-                    cfg=mcfg,
-                    tilt=tilt_part,
-                    handover=joints,
-                    ik=node.ik,
-                    impact=node.impact,
-                    joint_velocity=limit.joint_velocity,
-                    joint_acceleration=limit.joint_acceleration,
-                    head_center=head,
-                    jump_threshold=cfg.jump_threshold,
-                )
+                if stop_here:
+                    motion = solve_motion(
+                        stopping(start, cfg=mcfg),
+                        tilt=tilt_part,
+                        handover=joints,
+                        ik=node.ik,
+                        impact=node.impact,
+                        sample_dt=0.08,
+                        jump_threshold=cfg.jump_threshold,
+                        head_center=head,
+                    )
+                else:
+                    motion = plan_motion(
+                        start,
+                        target,
+                        target_yaw,
+                        speed=limit.tool_speed if arrived_once is None else min(limit.tool_speed, mcfg.follow_speed),
+                        cfg=mcfg,
+                        tilt=tilt_part,
+                        handover=joints,
+                        ik=node.ik,
+                        impact=node.impact,
+                        joint_velocity=limit.joint_velocity,
+                        joint_acceleration=limit.joint_acceleration,
+                        head_center=head,
+                        jump_threshold=cfg.jump_threshold,
+                    )
             except PlanningError as exc:
                 node._fail(epoch, node.keys.ik_query, f"{w.name} (following the mouth): {exc}")
                 return
@@ -194,25 +274,38 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
             with node._lock:
                 if epoch != node._epoch:
                     return
-                latest = node._js
+                latest, latest_wall = node._js, node._js_wall
                 assert latest is not None
-                took, late = latest.stamp_ns * 1e-9 - now, latest.stamp_ns * 1e-9 - handover
-                if took > 0.8 * lead:
+                took = time.monotonic() - t_wall  # s of wall time planning took
+                late = pace.now(time.monotonic(), latest.stamp_ns * 1e-9, latest_wall) - handover
+                if took > 0.7 * lead_wall:
+                    grown = min(1.0, max(lead_wall * 1.5, 1.5 * took))
                     logger.info(
-                        "%s: planning took %.0f ms of sim time, the lead was %.0f ms: it is now %.0f ms",
+                        "%s: planning took %.0f ms, the lead was %.0f ms: it is now %.0f ms (sim at %.1fx)",
                         w.name,
                         took * 1e3,
-                        lead * 1e3,
-                        min(1.0, max(lead * 1.5, 2.0 * took)) * 1e3,
+                        lead_wall * 1e3,
+                        grown * 1e3,
+                        pace.speed,
                     )
-                    lead = min(1.0, max(lead * 1.5, 2.0 * took))
-                if late > _LATE_S:
-                    continue  # too late even for the sim's catching up: plan again from a later state
+                    lead_wall = grown
+                if late > _LATE_DROP_S:
+                    drops += 1
+                    if drops >= _MAX_DROPS:
+                        why = (
+                            f"{w.name}: planning a motion takes {took * 1e3:.0f} ms, {took * pace.speed:.2f} s of sim "
+                            f"time at the sim's {pace.speed:.1f}x, more than it queues ({_MAX_LEAD_S:g} s): the "
+                            "planner cannot follow the mouth at this sim speed"
+                        )
+                        node._fail(epoch, node.keys.trajectory, why)
+                        return
+                    continue  # it would start behind the arm: plan again from a later state
+                drops = 0
                 node.pub_traj.put(traj.encode())
                 node._active = node._new_active(tid, index, "lin", w.phase, motion.times[-1])
             ours.add(tid)
             sent = _Sent(tid, motion, plan, handover)
-            last_target, last_plan_t = (target.copy(), target_yaw), now
+            last_target, last_plan_t, last_kind = (target.copy(), target_yaw), now, kind
             logger.debug(
                 "sent %s: %d points, %.2f s, tip %.3f m/s, body model %.2f",
                 tid,

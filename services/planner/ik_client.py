@@ -7,6 +7,8 @@ reply carries an error), a malformed-request error, or no solution.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
@@ -19,6 +21,9 @@ from services.ik.solver import se3_to_quaternion
 from services.planner.path import PlanningError
 
 Array = npt.NDArray[np.float64]
+
+
+_RETRY_S = 0.1  # s between asks while no IK service is routed
 
 
 class ZenohIk:
@@ -36,7 +41,12 @@ class ZenohIk:
 
     def _ask(self, request: IkRequest) -> IkReply:
         wait = self.timeout + self.margin
+        deadline = time.monotonic() + wait
         replies = list(self.session.get(self.key, payload=request.encode(), timeout=wait))
+        while not replies and time.monotonic() < deadline - _RETRY_S:
+            # No queryable matched (none answers at once): a peer that joined a moment ago may not be routed yet.
+            time.sleep(_RETRY_S)
+            replies = list(self.session.get(self.key, payload=request.encode(), timeout=deadline - time.monotonic()))
         if not replies:
             raise PlanningError(f"no IK service answers on {self.key}: start feeding-ik; the segment was not executed")
         reply = replies[0]

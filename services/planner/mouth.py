@@ -53,7 +53,7 @@ class MouthConfig:
     retarget_distance: float  # m, the target moved this far since the last trajectory: plan a new one
     retarget_angle_deg: float  # deg, or turned this far
     replan_period_s: float  # s of sim time, shortest time between two trajectories
-    lead_s: float  # s of sim time: a new trajectory takes over this long after the state it was planned from
+    lead_s: float  # s of wall time (x the sim's pace): a new trajectory takes over this long after its planning state
     dwell_s: float  # s the spoon stays at the mouth, following it, before the retract
     arrive_tolerance: float  # m, the measured tip this close to a reached target counts as arrived
     max_acceleration: float  # m/s², spoon tip, each axis (Ruckig)
@@ -203,9 +203,10 @@ class Go:
 
 @dataclass(frozen=True, slots=True)
 class Wait:
-    """Hold at the standoff (m, base frame) in front of the last good mouth; ``why`` says what the planner waits for."""
+    """Wait, at the standoff (m, base frame) in front of the last good mouth, or where the spoon stops (standoff None:
+    the face is not seen, so nothing says where backing off leads); ``why`` says what the planner waits for."""
 
-    standoff: Array
+    standoff: Array | None
     frame: MouthFrame  # the last good mouth frame (the spoon faces it while waiting)
     why: str
 
@@ -271,4 +272,5 @@ class Approach:
                 self.good = est.frame
                 return Go(est.frame)
         last = self.good or self.rest
-        return Wait(last.standoff(cfg.standoff), last, self.why)
+        unseen = self.why.startswith("waiting for the face")
+        return Wait(None if unseen else last.standoff(cfg.standoff), last, self.why)

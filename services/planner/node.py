@@ -41,7 +41,7 @@ from common.messages import (
 from common.model import RobotModel
 from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder
 from services.planner.collision import SceneChecker
-from services.planner.follow import run_mouth_segment
+from services.planner.follow import Pace, run_mouth_segment
 from services.planner.ik_client import ZenohIk
 from services.planner.mouth import MouthEstimate, MouthFrame, MouthTracker
 from services.planner.path import PlanningError, tilt, waypoint_errors
@@ -69,6 +69,7 @@ from services.planner.task import PhaseLimit, PlannerConfig
 logger = logging.getLogger(__name__)
 
 SERVICE = "planner"
+_TILT_EVERY_S = 0.004  # s of wall time between two spoon-tilt samples of a LIN segment
 JS_RESYNC_S = 2.0  # s of wall time without a plausible joint state: a restarted sim is taken (stale_joint_states)
 Array = npt.NDArray[np.float64]
 
@@ -133,6 +134,7 @@ class PlannerNode:
         self._starts = 0  # accepted starts: trajectory ids stay unique when a new start repeats a cycle's ids
         self._js: JointState | None = None
         self._js_wall = 0.0
+        self._tilt_wall = 0.0  # monotonic s of the last tilt sample
         # A forged or replayed joint state would become the state a segment is planned from and judged on.
         self._js_filter = JointStateFilter(
             robot.lower, robot.upper, velocity=joint_velocity, resync_after_s=JS_RESYNC_S
@@ -151,6 +153,7 @@ class PlannerNode:
         self.head_rest = np.array(head_rest, dtype=np.float64)
         self._mouth = MouthTracker(cfg.mouth)
         self._person_order = StampOrder(strict=False, resync_after_s=1.0)
+        self.pace = Pace()  # the sim's pace, from joint-state arrivals (the mouth follower's hand-over times)
         self.waiting = ""  # what the planner waits for before the spoon goes on ('' none): planner/status
         self.mouth_target: tuple[float, ...] | None = None  # where a mouth-frame segment takes the spoon now
 
@@ -192,7 +195,11 @@ class PlannerNode:
             why = self._js_filter.check(js, now)
             if why is None:
                 self._js, self._js_wall = js, now
-                if self._active is not None and self._active.mode == "lin":
+                self.pace.add(now, js.stamp_ns * 1e-9)
+                if self._active is not None and self._active.mode == "lin" and now - self._tilt_wall >= _TILT_EVERY_S:
+                    # Sampled, not every state: at a sim speed of 8 the states come at 2 kHz, and the worker
+                    # thread that plans the mouth follower's motions needs the interpreter more.
+                    self._tilt_wall = now
                     pose = self.robot.frame_pose(self._data, np.array(js.position))
                     self._active.tilts.append(tilt(pose.rotation))
         if why is not None:
@@ -334,6 +341,17 @@ class PlannerNode:
             elif isinstance(cmd, ReturnHome):
                 self._run_segment(epoch, len(self.cfg.waypoints) - 1, returning=True)
 
+    def recent_joint_state(self) -> tuple[JointState | None, float]:
+        """The latest joint state and its arrival (monotonic s), waiting up to stale_joint_states for a first one
+        (a start right after this planner joined the bus may come before any state has)."""
+        deadline = time.monotonic() + self.cfg.stale_joint_states
+        while True:
+            with self._lock:
+                js, js_wall = self._js, self._js_wall
+            if js is not None or time.monotonic() > deadline:
+                return js, js_wall
+            time.sleep(0.01)
+
     def _limit(self, phase: str, returning: bool) -> PhaseLimit:
         if not returning:
             return self.cfg.limits.of(phase)
@@ -353,8 +371,7 @@ class PlannerNode:
         self.waiting, self.mouth_target = "", None
         w = self.cfg.waypoints[index]
         mode = "ptp" if returning else self.cfg.mode_of(index)
-        with self._lock:
-            js, js_wall = self._js, self._js_wall
+        js, js_wall = self.recent_joint_state()
         if js is None or time.monotonic() - js_wall > self.cfg.stale_joint_states:
             self._fail(epoch, self.keys.joint_states, f"{w.name}: no recent robot/joint_states: is the sim running?")
             return

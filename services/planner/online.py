@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
-from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
 from common.impact import ImpactModel
 from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint
@@ -34,6 +34,7 @@ from services.planner.segments import IkClient
 Array = npt.NDArray[np.float64]
 
 _DOF = 4  # x, y, z, yaw
+_MAX_SAMPLES = 40  # IK poses per motion: the joint interpolation between them keeps the tip on the line
 
 
 def tool_yaw(rotation: Array) -> float:
@@ -117,6 +118,26 @@ def generate(
     return TipMotion(traj, target, yaw, speed)
 
 
+def stopping(start: TipState, *, cfg: MouthConfig) -> TipMotion:
+    """The jerk-limited stop from ``start`` (velocity to zero, where it ends is where the spoon waits)."""
+    inp = InputParameter(_DOF)
+    inp.control_interface = ControlInterface.Velocity
+    inp.current_position = [*start.position, start.yaw]
+    inp.current_velocity = [*start.velocity, start.yaw_rate]
+    inp.current_acceleration = [*start.acceleration, start.yaw_acceleration]
+    inp.target_velocity = [0.0] * _DOF
+    inp.target_acceleration = [0.0] * _DOF
+    inp.max_velocity = [1.0] * _DOF
+    inp.max_acceleration = [cfg.max_acceleration] * 3 + [cfg.yaw_acceleration]
+    inp.max_jerk = [cfg.max_jerk] * 3 + [cfg.yaw_jerk]
+    traj = Trajectory(_DOF)
+    result = Ruckig(_DOF).calculate(inp, traj)
+    if result not in (Result.Working, Result.Finished):
+        raise PlanningError(f"Ruckig found no stop ({result})")
+    end, _, _ = traj.at_time(traj.duration)
+    return TipMotion(traj, np.array(end[:3]), float(end[3]), 0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class JointMotion:
     """A tip motion as joint samples: times from 0 (s), positions, velocities, accelerations (n, 6)."""
@@ -151,14 +172,14 @@ def solve_motion(
     jump_threshold: float,
     head_center: Array | None = None,
 ) -> JointMotion:
-    """Joint samples of ``tip`` every ``sample_dt`` s (at most 60), the orientation Rz(yaw)·``tilt`` at each.
+    """Joint samples of ``tip`` every ``sample_dt`` s (at most 40), the orientation Rz(yaw)·``tilt`` at each.
 
     ``handover`` (q, q̇, q̈) is the arm's commanded joint state at the motion's start: the first sample.
     ``head_center``: the perceived head the body-model limit is judged against (None: the head at rest).
     The body-model use is judged from the second sample on: the first is the hand-over state, given.
     """
     q0, qd0, qdd0 = (np.asarray(x, dtype=np.float64) for x in handover)
-    n = max(2, min(60, math.ceil(tip.duration / sample_dt)))
+    n = max(2, min(_MAX_SAMPLES, math.ceil(tip.duration / sample_dt)))
     times = np.linspace(0.0, tip.duration, n + 1)
     states = [tip.at(float(t)) for t in times[1:]]
     poses = [pin.SE3(rz(s.yaw) @ tilt, s.position) for s in states]
@@ -200,12 +221,12 @@ def plan_motion(
     impact: ImpactModel | None,
     joint_velocity: float = math.inf,
     joint_acceleration: float = math.inf,
-    sample_dt: float = 0.05,
+    sample_dt: float = 0.08,
     jump_threshold: float = 0.2,
     head_center: Array | None = None,
 ) -> JointMotion:
     """:func:`generate` and :func:`solve_motion`, slowed until the body-model limit and the phase's joint
-    velocity and acceleration limits hold (at most 5 tries).
+    velocity and acceleration limits hold (at most 5 tries: the speeds scale with the limit).
 
     Never below a tenth of ``speed``: what the hand-over state's own speed does cannot be slowed.
     """
@@ -229,7 +250,7 @@ def plan_motion(
         )
         if use <= 1.0 or speed * scale <= floor:
             return motion
-        scale = max(floor / speed, scale / use * 0.9)
+        scale = max(floor / speed, scale / use * 0.95)
     return motion
 
 

@@ -153,8 +153,9 @@ class PlannerConfig:
             raise ConfigError(f"planner.mouth.{problem}")
 
     def follows_mouth(self, index: int) -> bool:
-        """Waypoint ``index`` moves with the perceived mouth (in the fixed-duration paper setup it does not)."""
-        return self.waypoints[index].frame == "mouth" and self.fixed_duration == 0.0
+        """Waypoint ``index`` moves with the perceived mouth: in the mouth frame, reached along a line (not the joint
+        strategy), and not in the paper's fixed-duration setup, where it stays where it is for the person at rest."""
+        return self.waypoints[index].frame == "mouth" and self.fixed_duration == 0.0 and self.mode_of(index) == "lin"
 
     def mode_of(self, index: int, strategy: str | None = None) -> str:
         """Motion mode of waypoint ``index`` under ``strategy`` (default: the configured one)."""

@@ -9,8 +9,10 @@ current state (preemption). A hold wins over everything and is never refused.
 A trajectory with ``start_ns`` (its first point at ``time_from_start`` 0) takes over at that
 sim time from the state it gives, as ROS's JTC does with a header stamp: sent ahead, it waits
 (queued) while the active one runs on; arrived late (at most ``MAX_LATE_S``), it starts where
-it would be by now. The first point is checked against the *commanded* state at its start, so
-an online generator can hand a moving arm over from one motion to the next without a jump.
+it would be by now. It must not move the commanded reference where it takes over (within
+``HANDOVER_POSITION`` and ``HANDOVER_VELOCITY``): an online generator hands a moving arm over from
+one motion to the next without a jump, and a hand-over that would jump is refused while the arm
+goes on with the motion it has.
 """
 
 from __future__ import annotations
@@ -58,7 +60,9 @@ def is_hold(traj: JointTrajectory, q_now: Array, tolerance: float) -> bool:
 
 
 MAX_AHEAD_S = 2.0  # s of sim time: a start further ahead is refused (nothing plans that far ahead)
-MAX_LATE_S = 0.25  # s of sim time: a start further behind is refused (the motion has moved on)
+MAX_LATE_S = 2.0  # s of sim time: a start further behind is refused
+HANDOVER_POSITION = 0.003  # rad, largest step of the commanded reference a hand-over may make, any joint
+HANDOVER_VELOCITY = 0.1  # rad/s, and of its velocity (late from rest: 0.5 rad/s² for 0.1 s is 0.05)
 
 
 class Executor:
@@ -99,31 +103,39 @@ class Executor:
         self.trajectory_id, self.phase, self.waypoint, self.reason = traj.id, traj.phase, traj.waypoint, ""
 
     def _command_at(self, traj: JointTrajectory, t: float, q_now: Array) -> Outcome:
-        """A trajectory that takes over at its ``start_ns`` from the state its first point gives."""
+        """A trajectory that takes over at its ``start_ns`` from the state its first point gives.
+
+        Refused (it would jump the reference, or it is too far ahead or behind), the arm goes on with
+        what it does: stopping a moving arm dead because a hand-over came wrong is no safer.
+        """
         start = traj.start_ns * 1e-9
         why = ""
+        plan: Plan | None = None
         if traj.points[0].time_from_start != 0.0:
             why = "a trajectory with start_ns must give its first point at time_from_start 0 (the hand-over state)"
         elif start - t > MAX_AHEAD_S:
             why = f"start_ns is {start - t:.3f} s ahead of the sim (at most {MAX_AHEAD_S:g} s)"
         elif t - start > MAX_LATE_S:
-            why = f"start_ns is {t - start:.3f} s behind the sim (at most {MAX_LATE_S:g} s): the arm has moved on"
-        if why:
-            self.reject(t, q_now, why, traj.id)
-            return Outcome(False, self.state, self.reason)
-        q_then, v_then, _ = self.plan.reference(max(start, t) - self.t_start) if start > t else (q_now, None, None)
-        try:
-            plan = plan_trajectory(traj, q_then, np.zeros(6) if v_then is None else v_then, self.limits)
-            if start <= t:  # late: where it would be by now must be where the arm is
-                q_late = plan.reference(t - start)[0]
-                dev = float(np.max(np.abs(q_late - q_now)))
-                if dev > self.limits.start_tolerance:
-                    raise TrajectoryRejected(
-                        f"started {t - start:.3f} s late it would be {dev:.4f} rad from the arm "
-                        f"(tolerance {self.limits.start_tolerance} rad)"
+            why = f"start_ns is {t - start:.3f} s behind the sim (at most {MAX_LATE_S:g} s)"
+        else:
+            at = max(start, t)  # the step it takes over at: its start, or now when it is late
+            q_old, v_old, _ = self.plan.reference(at - self.t_start)
+            first = np.array(traj.points[0].positions)[[list(traj.joint_names).index(n) for n in JOINT_NAMES]]
+            try:
+                plan = plan_trajectory(traj, first, np.zeros(6), self.limits)  # limits; the jump is checked below
+            except TrajectoryRejected as exc:
+                why = str(exc)
+            else:
+                q_new, v_new, _ = plan.reference(at - start)
+                dq, dv = float(np.max(np.abs(q_new - q_old))), float(np.max(np.abs(v_new - v_old)))
+                if dq > HANDOVER_POSITION or dv > HANDOVER_VELOCITY:
+                    why = (
+                        f"taking over at {at:.3f} s ({max(t - start, 0.0):.3f} s late) it would move the commanded "
+                        f"reference by {dq:.4f} rad and {dv:.3f} rad/s (at most {HANDOVER_POSITION:g} rad, "
+                        f"{HANDOVER_VELOCITY:g} rad/s)"
                     )
-        except TrajectoryRejected as exc:
-            self.reject(t, q_now, str(exc), traj.id)
+        if why or plan is None:
+            self.reason = f"hand-over of {traj.id!r} refused, the arm goes on with {self.trajectory_id!r}: {why}"
             return Outcome(False, self.state, self.reason)
         if start <= t:
             self.queued = None

@@ -1,4 +1,4 @@
-"""The planner as a process with the real sim (--speed 8) and IK service: the cycle, the strategies, safety, IK loss.
+"""The planner as a process with the real sim (--speed 2) and IK service: the cycle, the strategies, safety, IK loss.
 
 Everything asserted is seen on the bus: planner/status, robot/trajectory,
 robot/joint_states (the *actual* poses, by FK), sim/status, sim/truth/contacts.
@@ -115,8 +115,18 @@ class Stack:
 
 @pytest.fixture(scope="module")
 def stack(hub: str, logdir: Path, bus: zenoh.Session) -> Iterator[Stack]:
-    sim = ServiceProcess("services.sim", ["--listen", hub, "--speed", "8", "--no-require-safety"], logdir, name="sim")
+    # At 2x: the mouth follower plans its motions as the sim goes (issue 13), and at 8x on two cores the planner
+    # and the camera stand-in fell behind the sim (a motion took up to 2 s of sim time to plan).
+    sim = ServiceProcess("services.sim", ["--listen", hub, "--speed", "2", "--no-require-safety"], logdir, name="sim")
     ik = ServiceProcess("services.ik", ["--connect", hub], logdir, name="ik")
+    # The mouth-frame waypoints follow the perceived mouth: a perfect camera on a still head keeps them where
+    # they are configured, which is what these tests measure against (issue 13's following: test_delivery.py).
+    perception = ServiceProcess(
+        "services.perception",
+        ["--connect", hub, "--noise", "0", "--orientation-noise", "0", "--dropout", "0"],
+        logdir,
+        name="perception",
+    )
     st = Stack(
         hub,
         logdir,
@@ -138,6 +148,7 @@ def stack(hub: str, logdir: Path, bus: zenoh.Session) -> Iterator[Stack]:
             c.close()
         ik.stop()
         st.ik.stop()  # the one restarted after the killed-IK test, if any
+        perception.stop()
         sim.stop()
 
 

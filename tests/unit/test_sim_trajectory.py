@@ -146,18 +146,23 @@ def test_a_trajectory_with_start_ns_waits_for_its_start_and_takes_over_without_a
     assert np.abs(after[0] - before[0]).max() < 1e-3 and np.abs(after[1] - before[1]).max() < 1e-3  # no jump
 
 
-def test_a_late_start_ns_starts_where_it_would_be_and_a_stale_one_is_refused() -> None:
+def test_a_late_start_ns_starts_where_it_would_be_and_a_stale_or_jumping_one_is_refused() -> None:
+    """Late, it takes over where it would be by now; refused, the arm goes on with what it does (no dead stop)."""
     ex = Executor(LIMITS, Q0)
     first = traj([pt(Q0 + 0.4, 2.0, np.zeros(6), np.zeros(6))])
     ex.command(first, 0.0, Q0, V0)
-    nxt = _handover(first, ex, 1.0, Q0 + 0.5, start_ns=1_000_000_000)
+    same_goal = _handover(first, ex, 1.0, Q0 + 0.4, start_ns=1_000_000_000)
     q_now, v_now, _ = ex.reference(1.02)
-    assert ex.command(nxt, 1.02, q_now, v_now).accepted  # 20 ms late: it runs from its start, 20 ms in
+    assert ex.command(same_goal, 1.02, q_now, v_now).accepted  # 20 ms late: it runs from its start, 20 ms in
     assert ex.trajectory_id == "next" and ex.t_start == pytest.approx(1.0)
     ex2 = Executor(LIMITS, Q0)
     ex2.command(first, 0.0, Q0, V0)
-    out = ex2.command(_handover(first, ex2, 1.0, Q0 + 0.5, start_ns=1_000_000_000), 1.3, Q0, V0)
-    assert not out.accepted and "behind the sim" in out.reason and ex2.state is ExecState.REJECTED
+    stale = ex2.command(_handover(first, ex2, 1.0, Q0 + 0.5, start_ns=1_000_000_000), 3.5, Q0, V0)
+    assert not stale.accepted and "behind the sim" in stale.reason and ex2.trajectory_id == "t"
+    elsewhere = _handover(first, ex2, 1.0, Q0 + np.array([0.9, 0, 0, 0, 0, 0]), start_ns=1_000_000_000)
+    jump = ex2.command(elsewhere, 1.4, ex2.reference(1.4)[0], V0)  # 0.4 s late towards another goal: it would jump
+    assert not jump.accepted and "move the commanded reference" in jump.reason
+    assert ex2.state is ExecState.EXECUTING and ex2.trajectory_id == "t"  # going on with what it had
 
 
 def test_a_start_ns_whose_first_point_is_not_the_commanded_state_is_refused() -> None:
@@ -172,11 +177,11 @@ def test_a_start_ns_whose_first_point_is_not_the_commanded_state_is_refused() ->
         points=(pt(Q0 + 0.35, 0.0, np.zeros(6), np.zeros(6)), pt(Q0 + 0.5, 2.0)),
     )
     out = ex.command(bad, 0.9, ex.reference(0.9)[0], V0)
-    assert not out.accepted and "first point at t=0" in out.reason
+    assert not out.accepted and "move the commanded reference" in out.reason and ex.trajectory_id == "t"
     hold_after_queue = Executor(LIMITS, Q0)
     hold_after_queue.command(traj([pt(Q0 + 0.4, 2.0)]), 0.0, Q0, V0)
     queued = _handover(traj([pt(Q0 + 0.4, 2.0)]), hold_after_queue, 1.0, Q0 + 0.5, start_ns=1_000_000_000)
-    hold_after_queue.command(queued, 0.5, Q0, V0)
+    assert hold_after_queue.command(queued, 0.5, Q0, V0).accepted
     hold_after_queue.hold(0.6, Q0 + 0.1, reason="test")
     hold_after_queue.reference(1.5)
     assert hold_after_queue.state is ExecState.HOLDING and hold_after_queue.queued is None  # a hold drops it
