@@ -8,7 +8,7 @@ import logging
 import threading
 import time
 
-from common.cli import run_service, service_parser
+from common.cli import raise_priority, run_service, service_parser
 from common.config import load_config
 from common.errors import ServiceError
 from common.impact import impact_model, load_speed_limits
@@ -65,6 +65,7 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
         cfg.check()
     if args.require_safety is not None:
         cfg = dataclasses.replace(cfg, require_safety=args.require_safety)
+    raise_priority(0, realtime=cfg.realtime_priority)  # the mouth follower's hand-overs are timed (docs/planner.md)
     robot = build_robot_model(feeding)
     checker = None if args.no_collision_check else SceneChecker(feeding)
     impact = impact_model(feeding, robot, load_speed_limits(args.config))

@@ -95,6 +95,7 @@ class PlannerConfig:
     limits: PhaseLimits  # [planner.limits.<phase>]
     mouth: MouthConfig  # [planner.mouth]: following, waiting for and giving up on the perceived mouth
     waypoints: tuple[Waypoint, ...]  # [[planner.waypoints]], in order (paper §2.6)
+    realtime_priority: int = 0  # SCHED_FIFO priority at start where permitted (common.cli.raise_priority); 0: none
 
     def check(self) -> None:
         """Raise ConfigError naming the first bad value."""
@@ -119,6 +120,8 @@ class PlannerConfig:
                 raise ConfigError(f"planner.{name} must be positive, got {getattr(self, name)!r}")
         if self.fixed_duration < 0 or self.time_margin < 0:
             raise ConfigError("planner.fixed_duration and planner.time_margin must be >= 0")
+        if not 0 <= self.realtime_priority <= 99:
+            raise ConfigError(f"planner.realtime_priority {self.realtime_priority} must be in 0..99 (0: none)")
         if self.ptp_points < 2:
             raise ConfigError(f"planner.ptp_points must be at least 2, got {self.ptp_points}")
         if self.ik_timeout > 10.0:

@@ -81,6 +81,8 @@ def write_report(
         contacts=rec.get("contacts"),
         safety_status=rec.get("safety_status"),
         segments=rep.segments,
+        planner_status=rec.get("planner_status"),
+        head=rec.get("head"),
         title=f"Feeding run: {mcap.name}" + ("" if rec.finished else " (cut recording)"),
     )
     (out / "metrics.json").write_text(json.dumps({"source": str(mcap), **rep.to_json()}, indent=2) + "\n")

@@ -14,10 +14,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common.messages import JOINT_NAMES, Contacts, Message, SafetyStatus  # noqa: E402
+from common.messages import JOINT_NAMES, Contacts, HeadPose, Message, PlannerStatus, SafetyStatus  # noqa: E402
 from services.report.metrics import Segment, jerk_10hz, joint_arrays, trip_times  # noqa: E402
 
-WIDTH_PX, HEIGHT_PX, DPI = 1600, 2000, 100
+WIDTH_PX, HEIGHT_PX, DPI = 1600, 2300, 100
 PHASE_COLOURS = {"transport": "#dde8f7", "approach": "#fdebd0", "contact": "#f9d5d3", "retract": "#e3f4e1"}
 THRESHOLD_N = 25.0  # paper §2.5
 
@@ -59,6 +59,35 @@ def _plot_joints(
     ax.set_ylabel(ylabel)
 
 
+def _plot_mouth(ax: plt.Axes, planner_status: list[Message], head: list[Message]) -> None:
+    """The true mouth (sim/truth/head) and where the planner took the spoon (planner/status mouth_target), y and z,
+    with the planner's waits shaded (issue 13)."""
+    hs = [m for m in head if isinstance(m, HeadPose) and m.mouth is not None]
+    ps = [m for m in planner_status if isinstance(m, PlannerStatus)]
+    targets = [m for m in ps if m.mouth_target is not None]
+    if not hs and not targets:
+        ax.text(0.5, 0.5, "no mouth data in this recording", transform=ax.transAxes, ha="center", color="grey")
+        ax.set_ylabel("mouth [cm]")
+        return
+    if hs:
+        th = np.array([m.stamp_ns for m in hs]) * 1e-9
+        mouth = np.array([m.mouth for m in hs]) * 100
+        ax.plot(th, mouth[:, 1], color="tab:blue", lw=1.2, label="true mouth y")
+        ax.plot(th, mouth[:, 2], color="tab:orange", lw=1.2, label="true mouth z")
+    if targets:
+        tt = np.array([m.stamp_ns for m in targets]) * 1e-9
+        tgt = np.array([m.mouth_target for m in targets]) * 100
+        ax.plot(tt, tgt[:, 1], color="tab:blue", lw=1.0, ls="--", label="spoon target y (planner)")
+        ax.plot(tt, tgt[:, 2], color="tab:orange", lw=1.0, ls="--", label="spoon target z (planner)")
+    waiting = [m.stamp_ns * 1e-9 for m in ps if m.waiting]
+    for t0 in waiting:
+        ax.axvspan(t0, t0 + 0.1, color="gold", alpha=0.25, lw=0)
+    if waiting:
+        ax.plot([], [], color="gold", alpha=0.5, lw=6, label="planner waiting")
+    ax.legend(loc="upper right", fontsize=8, ncol=3)
+    ax.set_ylabel("mouth [cm]")
+
+
 def draw(
     path: Path,
     *,
@@ -67,13 +96,15 @@ def draw(
     safety_status: list[Message],
     segments: list[Segment],
     title: str,
+    planner_status: list[Message] | None = None,
+    head: list[Message] | None = None,
 ) -> Path:
     """Write the dashboard to ``path`` (PNG, WIDTH_PX × HEIGHT_PX)."""
     t, q, v = joint_arrays(joint_states)
     tj, jerk = jerk_10hz(t, v)
     ss = [m for m in safety_status if isinstance(m, SafetyStatus)]
     cs = [m for m in contacts if isinstance(m, Contacts)]
-    fig, axes = plt.subplots(5, 1, figsize=(WIDTH_PX / DPI, HEIGHT_PX / DPI), dpi=DPI, sharex=True)
+    fig, axes = plt.subplots(6, 1, figsize=(WIDTH_PX / DPI, HEIGHT_PX / DPI), dpi=DPI, sharex=True)
     fig.suptitle(title, fontsize=14)
     for i, ax in enumerate(axes):
         _shade(ax, segments, label=i == 0)
@@ -113,9 +144,10 @@ def draw(
         ax.text(0.5, 0.5, "no contact data in this recording", transform=ax.transAxes, ha="center", color="grey")
     ax.axhline(THRESHOLD_N, color="red", ls="--", lw=1)
     ax.set_ylabel("force [N]")
-    ax.set_xlabel("sim time [s]")
     if cs or ss:
         ax.legend(loc="upper right", fontsize=8)
+    _plot_mouth(axes[5], planner_status or [], head or [])
+    axes[5].set_xlabel("sim time [s]")
 
     fig.tight_layout(rect=(0, 0, 1, 0.98))
     fig.savefig(path, dpi=DPI)

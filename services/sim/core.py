@@ -62,7 +62,7 @@ def is_hold(traj: JointTrajectory, q_now: Array, tolerance: float) -> bool:
 MAX_AHEAD_S = 2.0  # s of sim time: a start further ahead is refused (nothing plans that far ahead)
 MAX_LATE_S = 2.0  # s of sim time: a start further behind is refused
 HANDOVER_POSITION = 0.003  # rad, largest step of the commanded reference a hand-over may make, any joint
-HANDOVER_VELOCITY = 0.1  # rad/s, and of its velocity (late from rest: 0.5 rad/s² for 0.1 s is 0.05)
+HANDOVER_VELOCITY = 0.06  # rad/s, and of its velocity (late from rest: 0.5 rad/s² for 0.1 s is 0.05)
 
 
 class Executor:
