@@ -119,7 +119,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
     waiting_logged = ""
     smooth: tuple[Array, float, float] | None = None  # the low-passed target: position, yaw, sim time
     drops = 0
-    lead_wall = mcfg.lead_s  # s of wall time; grows when planning takes longer (a loaded machine)
+    lead_wall = node.lead_wall  # s of wall time; grows when planning takes longer (a loaded machine), kept across
     pace = node.pace
     base = f"planner-s{node._starts}-c{node.seq.cycle}-{index}-{w.name}"
     while True:
@@ -288,7 +288,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                         grown * 1e3,
                         pace.speed,
                     )
-                    lead_wall = grown
+                    lead_wall = node.lead_wall = grown
                 if late > _LATE_DROP_S:
                     drops += 1
                     if drops >= _MAX_DROPS:
@@ -315,7 +315,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                 motion.peak_approach_use,
             )
         # -- arrived?
-        if sent is not None and isinstance(decision, Go):
+        if sent is not None and sent.started is not None and isinstance(decision, Go):
             tau = now - sent.start
             node._progress = min(max(tau / max(sent.motion.times[-1], 1e-6), 0.0), 1.0)
             tip = node.robot.frame_pose(data, np.array(js.position)).translation

@@ -153,6 +153,7 @@ class PlannerNode:
         self.head_rest = np.array(head_rest, dtype=np.float64)
         self._mouth = MouthTracker(cfg.mouth)
         self._person_order = StampOrder(strict=False, resync_after_s=1.0)
+        self.lead_wall = cfg.mouth.lead_s  # s of wall time the follower plans ahead; grows with slow planning
         self.pace = Pace()  # the sim's pace, from joint-state arrivals (the mouth follower's hand-over times)
         self.waiting = ""  # what the planner waits for before the spoon goes on ('' none): planner/status
         self.mouth_target: tuple[float, ...] | None = None  # where a mouth-frame segment takes the spoon now

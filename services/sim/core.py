@@ -61,8 +61,11 @@ def is_hold(traj: JointTrajectory, q_now: Array, tolerance: float) -> bool:
 
 MAX_AHEAD_S = 2.0  # s of sim time: a start further ahead is refused (nothing plans that far ahead)
 MAX_LATE_S = 2.0  # s of sim time: a start further behind is refused
-HANDOVER_POSITION = 0.003  # rad, largest step of the commanded reference a hand-over may make, any joint
-HANDOVER_VELOCITY = 0.06  # rad/s, and of its velocity (late from rest: 0.5 rad/s² for 0.1 s is 0.05)
+# A hand-over may step the commanded reference by at most this, any joint: near the face the monitor's tracking
+# estimator reads a 2 mrad step (a motion taken over 130 ms late from rest) as 12 N (measured), so in effect only
+# a start a few tens of ms late is caught up; a later one is refused and the arm goes on with its motion.
+HANDOVER_POSITION = 0.001  # rad
+HANDOVER_VELOCITY = 0.03  # rad/s
 
 
 class Executor:
