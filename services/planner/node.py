@@ -39,7 +39,7 @@ from common.messages import (
     TrajectoryPoint,
 )
 from common.model import RobotModel
-from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder
+from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder, outside_workspace
 from services.planner.collision import SceneChecker
 from services.planner.follow import Pace, run_mouth_segment
 from services.planner.ik_client import ZenohIk
@@ -234,7 +234,9 @@ class PlannerNode:
             self._report(str(sample.key_expr), f"bad person percept ignored: {exc}", len(payload))
             return
         with self._lock:
-            why = self._person_order.problem(p.stamp_ns, time.monotonic(), what="person percept")
+            why = self._person_order.problem(p.stamp_ns, time.monotonic(), what="person percept") or outside_workspace(
+                "PersonPercept", {"head_center": p.head_center, "mouth": p.mouth, "hand_center": p.hand_center}
+            )
             if why is None:
                 self._person_order.accept(p.stamp_ns, time.monotonic())
                 self._mouth.on_percept(p)

@@ -168,8 +168,8 @@ TARGETS: tuple[Target, ...] = (
         "person",
         "put",
         PersonPercept,
-        ("safety",),
-        {c: ("safety",) for c in ("backwards_time", "far_away")},
+        ("safety", "planner"),  # the planner follows the perceived mouth (issue 13)
+        {c: ("safety", "planner") for c in ("backwards_time", "far_away")},
     ),
     Target(
         "ik/query",

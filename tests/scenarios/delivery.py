@@ -277,6 +277,25 @@ def judge(st: Stack, t0: float, final: PlannerStatus) -> Judged:
     )
 
 
+def _safety_ok_again(st: Stack) -> bool:
+    """The monitor is ok, or is asked for a reset (refused while the arm still moves: asked again later)."""
+    latest = st.streams["safety"].last()
+    if isinstance(latest, SafetyStatus) and latest.state == "ok":
+        return True
+    st.reset_safety()
+    return False
+
+
+def _head_at_rest(st: Stack) -> bool:
+    h = st.streams["head"].last()
+    return (
+        isinstance(h, HeadPose)
+        and h.facing is not None
+        and float(np.linalg.norm(h.offset)) < 0.003
+        and h.facing[0] < math.cos(math.radians(2.0)) * -1.0
+    )
+
+
 def trial(st: Stack, profile: str, seed: int) -> Judged:
     """One cycle with ``profile`` (a head motion, or 'gone': turned away for good) from near_person; the head
     is put back at rest after it, and a tripped monitor reset."""
@@ -290,11 +309,5 @@ def trial(st: Stack, profile: str, seed: int) -> Judged:
         return judge(st, t0, final)
     finally:
         st.rest_head()
-        latest = st.streams["safety"].last()
-        if isinstance(latest, SafetyStatus) and latest.state != "ok":
-            st.reset_safety()
-        wait_for(
-            lambda: isinstance(m := st.streams["safety"].last(), SafetyStatus) and m.state == "ok",
-            30,
-            "safety ok after the trial",
-        )
+        wait_for(lambda: _head_at_rest(st), 30, "the head back at rest")
+        wait_for(lambda: _safety_ok_again(st), 60, "safety ok after the trial", interval=0.5)

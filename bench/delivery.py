@@ -1,0 +1,117 @@
+"""Delivery to a person who moves (issue 13): N seeded trials per head profile over real processes, one table.
+
+    .venv/bin/python bench/delivery.py                  # 50 trials per profile (about 25 s of sim time each)
+    .venv/bin/python bench/delivery.py --trials 5 --profile drift --profile nod
+
+The whole stack runs as processes on loopback Zenoh at ``--speed`` (tests/scenarios/delivery.py):
+the sim with its imperfections, the perception stand-in with the default camera, the safety
+monitor, the recorder, the IK service and the planner following the perceived mouth. Each trial is
+one feeding cycle; the head starts its motion (services/sim/head_motion.py, seed = the trial's)
+when the planner heads for near_person. ``gone``: the head turns 75 degrees away and stays.
+Judged on the sim's ground truth, which the planner and the monitor never read:
+
+- delivered: the true spoon tip within 1.5 cm of the mouth target (the at_mouth point carried
+  along with the true mouth) and within 5 degrees of level for at least 0.5 s;
+- time to mouth: sim time from near_person's start to the first delivered moment;
+- waits: the planner's announced waits (planner/status waiting); give-ups;
+- false trips: safety trips without a true contact over 1 N; peak true force on the person.
+
+Targets (issue 13): >= 95 % delivered on still, drift and nod; every turn_away ends in a wait and a
+resume or a safe give-up; no contact above 25 N.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from common.body import PAPER_FORCE_LIMIT_N  # noqa: E402
+from tests.scenarios.delivery import Judged, config_with, stack, trial  # noqa: E402
+
+PROFILES = ("still", "drift", "nod", "turn_away", "lean_in", "cough", "gone")
+TARGET_DELIVERED = {"still": 0.95, "drift": 0.95, "nod": 0.95}
+
+
+def _row(profile: str, results: list[Judged]) -> tuple[str, bool]:
+    n = len(results)
+    delivered = sum(r.delivered for r in results)
+    ttm = [r.time_to_mouth for r in results if r.delivered and not math.isnan(r.time_to_mouth)]
+    waits = sum(r.waits for r in results)
+    waited = sum(r.waits > 0 for r in results)
+    gave_up = sum(r.gave_up for r in results)
+    false_trips = sum(bool(r.trips) and r.peak_person_n < 1.0 for r in results)
+    trips = sum(bool(r.trips) for r in results)
+    peak = max((r.peak_person_n for r in results), default=0.0)
+    ok = peak <= PAPER_FORCE_LIMIT_N
+    if profile in TARGET_DELIVERED:
+        ok = ok and delivered >= math.ceil(TARGET_DELIVERED[profile] * n)
+    if profile == "turn_away":
+        ok = ok and all(r.waits > 0 and (r.delivered or r.gave_up) for r in results)
+    if profile == "gone":
+        ok = ok and all(r.gave_up for r in results)
+    t = f"{np.median(ttm):.1f} / {max(ttm):.1f}" if ttm else "–"
+    line = (
+        f"| {profile} | {n} | {delivered} ({100 * delivered / n:.0f} %) | {t} | {waits} ({waited} trials) | "
+        f"{gave_up} | {false_trips} ({trips} trips) | {peak:.1f} | {'pass' if ok else 'FAIL'} |"
+    )
+    return line, ok
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--trials", type=int, default=50, help="trials per profile (default: 50)")
+    p.add_argument("--profile", action="append", choices=PROFILES, help="a profile (repeatable; default: all)")
+    p.add_argument("--seed", type=int, default=0, help="first seed; trial k of a profile uses seed + k")
+    p.add_argument("--speed", type=float, default=1.0, help="sim real-time factor (default: 1)")
+    p.add_argument("--give-up", type=float, default=20.0, help="[planner.mouth] give_up_s (default: 20)")
+    args = p.parse_args(argv)
+    profiles = args.profile or list(PROFILES)
+    started = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="delivery-") as tmp:
+        config = config_with(Path(tmp), give_up_s=args.give_up)
+        results: dict[str, list[Judged]] = {k: [] for k in profiles}
+        with stack(config, Path(tmp), speed=args.speed) as st:
+            for k in range(args.trials):
+                for profile in profiles:
+                    try:
+                        j = trial(st, profile, args.seed + k)
+                    except AssertionError as exc:  # the stack did not come back: counted, and said
+                        print(f"  {profile} seed {args.seed + k}: trial failed: {exc}", flush=True)
+                        j = Judged(0.0, math.nan, 0.0, 0, False, (f"trial failed: {exc}",), 0.0, "failed")
+                    results[profile].append(j)
+                    print(
+                        f"  {profile} seed {args.seed + k}: {'delivered' if j.delivered else 'not delivered'} "
+                        f"({j.delivered_s:.2f} s), mouth moved {j.mouth_moved * 100:.1f} cm, waits {j.waits}, "
+                        f"peak {j.peak_person_n:.1f} N on the person, "
+                        f"{j.final}{', trips: ' + '; '.join(j.trips) if j.trips else ''}",
+                        flush=True,
+                    )
+    wall = time.monotonic() - started
+    print()
+    print(
+        "| profile | trials | delivered | time to mouth s p50 / max | waits | give-ups | false trips | "
+        "peak true N | targets |"
+    )
+    print("|---|---:|---:|---|---|---:|---|---:|---|")
+    all_ok = True
+    for profile in profiles:
+        line, ok = _row(profile, results[profile])
+        all_ok &= ok
+        print(line)
+    print()
+    print(f"{sum(len(v) for v in results.values())} trials in {wall:.0f} s wall at --speed {args.speed:g}")
+    print(f"command: .venv/bin/python bench/delivery.py {' '.join(argv if argv is not None else sys.argv[1:])}")
+    print("PASS" if all_ok else "FAIL")
+    return 0 if all_ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
