@@ -23,6 +23,7 @@ resume or a safe give-up; no contact above 25 N.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import tempfile
@@ -78,14 +79,21 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="delivery-") as tmp:
         config = config_with(Path(tmp), give_up_s=args.give_up)
         results: dict[str, list[Judged]] = {k: [] for k in profiles}
-        with stack(config, Path(tmp), speed=args.speed) as st:
+        restarts = 0
+        with contextlib.ExitStack() as scope:
+            st = scope.enter_context(stack(config, Path(tmp), speed=args.speed))
             for k in range(args.trials):
                 for profile in profiles:
                     try:
                         j = trial(st, profile, args.seed + k)
-                    except AssertionError as exc:  # the stack did not come back: counted, and said
-                        print(f"  {profile} seed {args.seed + k}: trial failed: {exc}", flush=True)
+                    except AssertionError as exc:  # the stack did not come back: counted, said, and restarted
+                        print(
+                            f"  {profile} seed {args.seed + k}: trial failed: {exc}; restarting the stack", flush=True
+                        )
                         j = Judged(0.0, math.nan, 0.0, 0, False, (f"trial failed: {exc}",), 0.0, "failed")
+                        scope.close()
+                        restarts += 1
+                        st = scope.enter_context(stack(config, Path(tmp) / f"restart{restarts}", speed=args.speed))
                     results[profile].append(j)
                     print(
                         f"  {profile} seed {args.seed + k}: {'delivered' if j.delivered else 'not delivered'} "
@@ -107,7 +115,10 @@ def main(argv: list[str] | None = None) -> int:
         all_ok &= ok
         print(line)
     print()
-    print(f"{sum(len(v) for v in results.values())} trials in {wall:.0f} s wall at --speed {args.speed:g}")
+    print(
+        f"{sum(len(v) for v in results.values())} trials in {wall:.0f} s wall at --speed {args.speed:g}, "
+        f"{restarts} stack restart(s) after a trial the stack did not come back from"
+    )
     print(f"command: .venv/bin/python bench/delivery.py {' '.join(argv if argv is not None else sys.argv[1:])}")
     print("PASS" if all_ok else "FAIL")
     return 0 if all_ok else 1

@@ -157,6 +157,7 @@ class Stack:
 def stack(config: Path, logdir: Path, *, speed: float = 1.0) -> Iterator[Stack]:
     """The whole stack as processes on a fresh loopback hub, ready (safety ok, planner and IK answering)."""
     hub = f"tcp/127.0.0.1:{free_port()}"
+    logdir.mkdir(parents=True, exist_ok=True)
     mcap = logdir / "delivery.mcap"
     common = ["--config", str(config), "--connect", hub]
     procs: dict[str, ServiceProcess] = {}
