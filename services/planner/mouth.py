@@ -135,8 +135,8 @@ class MouthEstimate:
 
     frame: MouthFrame | None
     speed: float  # m/s, the filtered mouth point's speed
-    age: float  # s since the last frame with a face (inf before any)
-    lost: str  # why the latest frame has no face ('' when it has one, 'none' before any frame)
+    age: float  # s of frame time from the last frame with a face to the latest frame (inf before any face)
+    lost: str  # why the latest frame has no face ('' when it has one, 'none' before any frame, 'silent': no frames)
 
 
 class MouthTracker:
@@ -149,10 +149,15 @@ class MouthTracker:
         self.v = np.zeros(3)
         self.facing = np.array([-1.0, 0.0, 0.0])
         self.lost = "none"
+        self.latest: float | None = None  # capture time of the latest frame, with a face or not
+        self.latest_wall = -math.inf  # when it arrived (the caller's clock, s)
         self.period = 1.0 / 30.0  # s, the frame period the filter's gains are per (learned from the frames)
 
-    def on_percept(self, p: PersonPercept) -> None:
+    def on_percept(self, p: PersonPercept, wall: float = 0.0) -> None:
+        """One frame, arrived at ``wall`` (s, the caller's monotonic clock)."""
         t = p.stamp_ns * 1e-9
+        if self.latest is None or t > self.latest:
+            self.latest, self.latest_wall = t, wall
         if not p.face_visible or p.mouth is None or p.facing is None:
             self.lost = p.lost or "no_face"
             return
@@ -176,13 +181,24 @@ class MouthTracker:
         self.facing = g / np.linalg.norm(g)
         self.t = t
 
-    def estimate(self, t: float) -> MouthEstimate:
+    def estimate(self, t: float, wall: float | None = None) -> MouthEstimate:
+        """The estimate at sim time ``t``; ``wall`` (the caller's clock) to notice a camera gone silent.
+
+        How long the face has been unseen is counted in the frames' own time (from the last face to the
+        latest frame): a pipeline running late, or a sim far faster than real time, delays the frames and
+        the joint states alike and must not read as a lost face. Frames that stop coming at all, for
+        ``lost_after_s`` of wall time, do.
+        """
         if self.t is None:
             return MouthEstimate(None, 0.0, math.inf, self.lost)
-        age = max(t - self.t, 0.0)
-        horizon = min(age, self.cfg.lost_after_s)  # predict over the frame's latency, never far
+        assert self.latest is not None
+        age = max(self.latest - self.t, 0.0)
+        lost = self.lost
+        if wall is not None and wall - self.latest_wall > self.cfg.lost_after_s:
+            age, lost = max(age, wall - self.latest_wall), "silent"
+        horizon = min(max(t - self.t, 0.0), self.cfg.lost_after_s)  # predict over the frame's latency, never far
         frame = MouthFrame(self.x + self.v * horizon, self.facing.copy())
-        return MouthEstimate(frame, float(np.linalg.norm(self.v)), age, self.lost)
+        return MouthEstimate(frame, float(np.linalg.norm(self.v)), age, lost)
 
 
 def facing_error_deg(facing: Array, rest: Array) -> float:
@@ -238,9 +254,12 @@ class Approach:
         if est.frame is None:
             return "waiting for the face: perception has not seen it yet"
         if est.age > cfg.lost_after_s:
-            why = {"too_close": "too close to the camera", "no_face": "not found", "none": "not seen"}.get(
-                est.lost, est.lost or "not seen"
-            )
+            why = {
+                "too_close": "too close to the camera",
+                "no_face": "not found",
+                "none": "not seen",
+                "silent": "no camera frames",
+            }.get(est.lost, est.lost or "not seen")
             return f"waiting for the face: {why} for {est.age:.1f} s"
         turned = facing_error_deg(est.frame.facing, self.rest.facing)
         if turned > (cfg.resume_turn_deg if waiting else cfg.turn_limit_deg):

@@ -239,7 +239,7 @@ class PlannerNode:
             )
             if why is None:
                 self._person_order.accept(p.stamp_ns, time.monotonic())
-                self._mouth.on_percept(p)
+                self._mouth.on_percept(p, time.monotonic())
         if why is not None:
             self._report(str(sample.key_expr), f"implausible person percept ignored: {why}", len(payload))
 
@@ -248,7 +248,7 @@ class PlannerNode:
         with self._lock:
             if t is None:
                 t = self._js.stamp_ns * 1e-9 if self._js is not None else 0.0
-            return self._mouth.estimate(t)
+            return self._mouth.estimate(t, time.monotonic())
 
     def _new_active(self, tid: str, index: int, mode: str, phase: str, duration: float) -> _Active:
         return _Active(tid, index, mode, phase, time.monotonic(), duration)

@@ -124,9 +124,9 @@ def test_a_lost_face_or_a_fast_head_makes_it_wait() -> None:
     assert isinstance(ap.step(0.0, tr.estimate(0.0)), Wait)  # nothing seen yet
     for k in range(30):
         tr.on_percept(_percept(k / 30, REST.point, seq=k))
-    for k in range(30, 45):
+    for k in range(30, 50):  # 0.67 s of frames without the face
         tr.on_percept(_lost(k / 30, "too_close"))
-    d = ap.step(1.5, tr.estimate(1.5))
+    d = ap.step(1.7, tr.estimate(1.7))
     assert isinstance(d, Wait) and "too close to the camera" in d.why
     fast = MouthTracker(MC)
     ap = Approach(MC, REST)
