@@ -822,6 +822,11 @@ class SafetyStatus(Message):
     resets: int = f_int(
         "resets this instance has granted: the sim's gate reopens after a block only as it grows", default=0
     )
+    judged: int = f_int(
+        "joint states this instance has judged since it started; the node judges the newest of those waiting, so "
+        "below the rate they arrive at when it falls behind (bench/load.py compares it with the sim's sequence)",
+        default=0,
+    )
 
     def check(self) -> None:
         if len(self.estimator_filtered_n) != len(self.estimator_names):

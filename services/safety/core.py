@@ -162,6 +162,7 @@ class Monitor:
         self.cfg = cfg
         self.instance = instance  # this monitor's id in its heartbeats (its liveliness token's last chunk)
         self.resets = 0  # resets granted: the sim's gate reopens after a block only when this grows
+        self.judged = 0  # joint states given to on_joint_state: the heartbeat reports it (the rate judged)
         self.guard = guard  # None: no person tracking (contact estimators only)
         self.scene = scene  # the way back of a retract is checked in it (None: every line counts as clear)
         self.joint_velocity = joint_velocity  # rad/s, the arm's joint speed limit a retract stays under
@@ -229,6 +230,7 @@ class Monitor:
 
     def on_joint_state(self, js: JointState, wall: float) -> Outgoing:
         """Run every estimator on one joint state received at wall time ``wall`` s."""
+        self.judged += 1
         previous = self.last_js
         self.last_js, self.last_js_wall = js, wall
         if previous is not None and js.stamp_ns < previous.stamp_ns:
@@ -565,4 +567,5 @@ class Monitor:
             estimator_filtered_n=tuple(x.filtered_n for x in self.estimates.values()),
             instance=self.instance,
             resets=self.resets,
+            judged=self.judged,
         )

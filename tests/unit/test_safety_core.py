@@ -379,6 +379,15 @@ def test_a_granted_reset_counts_in_the_heartbeat_and_names_the_instance() -> Non
     assert beat.state == "ok" and beat.resets == 1 and beat.instance == "123-abcdef01"
 
 
+def test_the_heartbeat_counts_the_joint_states_judged() -> None:
+    """Every joint state given to the monitor counts in its heartbeat's judged (what bench/load.py reads)."""
+    m = _monitor(estimators=("tracking",))
+    assert m.status(0).judged == 0
+    for k in range(5):
+        m.on_joint_state(_js(k * 0.004, Q0, seq=k), wall=k * 0.004)
+    assert m.status(1).judged == 5
+
+
 def test_head_estimate_is_the_guards_filtered_head_or_none() -> None:
     """Monitor.head_estimate(t): the guard's filtered head predicted to t; None without a guard or before a frame."""
     assert _monitor().head_estimate(0.0) is None  # no guard

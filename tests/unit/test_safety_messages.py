@@ -36,6 +36,9 @@ SAMPLES: list[Message] = [
         reason="",
         estimator_names=("tracking", "momentum"),
         estimator_filtered_n=(1.0, 2.5),
+        instance="1234-abcd",
+        resets=2,
+        judged=917,
     ),
 ]
 
