@@ -200,6 +200,8 @@ class FuzzStack:
     logdir: Path
     mcap: Path
     speed: str = "1"
+    config: Path | None = None  # every service's --config (None: config/feeding.toml); bench/load.py's 1 kHz sim
+    sim_args: tuple[str, ...] = ()  # more options for the sim (e.g. --imperfect)
     hub: str = ""
     procs: dict[str, ServiceProcess] = field(default_factory=dict)
     session: zenoh.Session | None = None
@@ -207,11 +209,13 @@ class FuzzStack:
 
     def __post_init__(self) -> None:
         self.hub = f"tcp/127.0.0.1:{free_port()}"
-        robot = build_robot_model(load_config())
+        robot = build_robot_model(load_config() if self.config is None else load_config(self.config))
         self.lower = tuple(float(x) for x in robot.lower)
         self.upper = tuple(float(x) for x in robot.upper)
 
     def _start(self, name: str, args: list[str]) -> ServiceProcess:
+        if self.config is not None:
+            args = [*args, "--config", str(self.config)]
         proc = ServiceProcess(f"services.{name}", args, self.logdir, name=name)
         self.procs[name] = proc
         return proc
@@ -230,7 +234,7 @@ class FuzzStack:
     def start(self) -> None:
         self.session = open_test_session(self.hub)
         connect = ["--connect", self.hub]
-        self._start("sim", ["--listen", self.hub, "--speed", self.speed])
+        self._start("sim", ["--listen", self.hub, "--speed", self.speed, *self.sim_args])
         obs = self.observer = Observer(self.session)
         self.wait(lambda: obs.q is not None, 60, "the sim's joint states")
         self._start("recorder", [*connect, "--output", str(self.mcap)])
