@@ -173,7 +173,7 @@ class Imperfections:
 @dataclass(frozen=True, slots=True)
 class Sim:
     timestep: float  # s, physics step
-    publish_rate_hz: float  # Hz, joint_states and contacts
+    publish_rate_hz: float  # Hz, robot/joint_states: a divisor of the physics rate 1/timestep
     status_rate_hz: float  # Hz, sim/status
     initial_positions: tuple[float, ...]  # rad, six joints
     velocity_limits: tuple[float, ...]  # rad/s, six joints
@@ -185,6 +185,7 @@ class Sim:
     require_safety: bool = True  # refuse motion until the trusted monitor says ok (CLI: --no-require-safety)
     nice: int = 0  # scheduling priority increment at start (negative: ahead of the other services), where permitted
     realtime_priority: int = 0  # SCHED_FIFO priority at 0 < --speed <= 1, where permitted; 0: nice only
+    truth_rate_hz: float = 0.0  # Hz, sim/truth/* (contacts, head): a divisor of publish_rate_hz; 0: the same
     imperfections: Imperfections = Imperfections()
 
 
@@ -249,6 +250,12 @@ def _build(cls: type[T], data: dict[str, Any], where: str) -> T:
     return cls(**kwargs)
 
 
+def _divides(rate: float, base: float) -> bool:
+    """``base`` / ``rate`` is a whole number >= 1 (to 1e-6)."""
+    n = base / rate
+    return n >= 1 - 1e-9 and abs(n - round(n)) < 1e-6
+
+
 def _check(cfg: FeedingConfig) -> None:
     s = cfg.sim
     if len(s.initial_positions) != 6 or len(s.velocity_limits) != 6:
@@ -257,6 +264,18 @@ def _check(cfg: FeedingConfig) -> None:
         raise ConfigError(f"sim.timestep {s.timestep} s is outside 0.1..10 ms")
     if s.publish_rate_hz <= 0 or s.publish_rate_hz > 1.0 / s.timestep:
         raise ConfigError(f"sim.publish_rate_hz must be in (0, {1.0 / s.timestep:g}] (one per physics step at most)")
+    # The sim publishes on whole steps: a rate that does not divide the physics rate was rounded, silently, to
+    # one that does (1000 Hz at 2 ms steps came out as 500 Hz).
+    if not _divides(s.publish_rate_hz, 1.0 / s.timestep):
+        raise ConfigError(
+            f"sim.publish_rate_hz {s.publish_rate_hz:g} does not divide the physics rate {1.0 / s.timestep:g} Hz "
+            "(1/timestep): the sim publishes every N steps; choose such a rate, or a smaller timestep"
+        )
+    if s.truth_rate_hz < 0 or (s.truth_rate_hz and not _divides(s.truth_rate_hz, s.publish_rate_hz)):
+        raise ConfigError(
+            f"sim.truth_rate_hz {s.truth_rate_hz:g} must divide publish_rate_hz {s.publish_rate_hz:g} "
+            "(ground truth goes with every N-th joint state), or be 0 (with every one)"
+        )
     if any(v <= 0 for v in s.velocity_limits):
         raise ConfigError("sim.velocity_limits must be positive")
     if not 0 <= s.realtime_priority <= 99:

@@ -66,6 +66,8 @@ class SimNode:
         self.inbox: queue.SimpleQueue[tuple[str, bytes, bool]] = queue.SimpleQueue()  # key, payload, from the monitor
         steps_per_s = 1.0 / cfg.sim.timestep
         self.publish_every = max(1, round(steps_per_s / cfg.sim.publish_rate_hz))
+        truth_hz = cfg.sim.truth_rate_hz or cfg.sim.publish_rate_hz
+        self.truth_every = self.publish_every * max(1, round(cfg.sim.publish_rate_hz / truth_hz))  # steps
         self.status_every = max(1, round(steps_per_s / cfg.sim.status_rate_hz))
         self.seq = 0
         self.rtf = 0.0
@@ -249,7 +251,8 @@ class SimNode:
         )
         self.pub_errors.put(report.encode())
 
-    def _publish_state(self) -> None:
+    def _publish_state(self, *, truth: bool = True) -> None:
+        """robot/joint_states; with ``truth``, sim/truth/contacts and sim/truth/head of the same step too."""
         w = self.world
         stamp = w.stamp_ns
         q, qd, tau = w.measured()
@@ -261,11 +264,15 @@ class SimNode:
             velocity=tuple(qd),
             effort=tuple(tau),
         )
+        self.pub_js.put(js.encode())
+        self.seq += 1
+        if not truth:
+            return
         head = head_truth(w)
         c = w.contacts()
         contacts = Contacts(
             stamp_ns=stamp,
-            seq=self.seq,
+            seq=js.seq,  # the joint state of the same step
             person_n=c.person_n,
             head_n=c.head_n,
             torso_n=c.torso_n,
@@ -279,10 +286,8 @@ class SimNode:
             region_names=tuple(c.regions),
             region_n=tuple(c.regions.values()),
         )
-        self.pub_js.put(js.encode())
         self.pub_contacts.put(contacts.encode())
         self.pub_head.put(head.encode())
-        self.seq += 1
 
     def _publish_status(self) -> None:
         ex, w = self.executor, self.world
@@ -324,7 +329,7 @@ class SimNode:
             q, qd, qdd = ex.reference(w.time + dt)  # the state after this step is at t + dt
             w.step(q, qd, qdd)
             if w.steps % self.publish_every == 0:
-                self._publish_state()
+                self._publish_state(truth=w.steps % self.truth_every == 0)
             if w.steps % self.status_every == 0 or (ex.state.value, ex.trajectory_id) != self._last_status:
                 self._publish_status()
             now = time.perf_counter()

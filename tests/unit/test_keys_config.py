@@ -146,3 +146,24 @@ def test_a_service_space_is_everything_under_its_prefix() -> None:
     assert Keys("bed3").space("safety") == "bed3/safety/**"
     with pytest.raises(ConfigError, match="unknown service 'simulator'"):
         Keys().space("simulator")
+
+
+def test_publish_rates_must_fall_on_whole_physics_steps(tmp_path: Path) -> None:
+    """1 kHz joint states need a 1 ms step (at 2 ms they were rounded to 500 Hz); truth rates divide theirs."""
+    src = DEFAULT_CONFIG.read_text()
+    khz = src.replace("publish_rate_hz = 250.0", "publish_rate_hz = 1000.0")
+    with pytest.raises(ConfigError, match="publish_rate_hz must be in"):
+        load_config(_write(tmp_path, khz))
+    with pytest.raises(ConfigError, match=r"publish_rate_hz 300 does not divide the physics rate 500 Hz"):
+        load_config(_write(tmp_path, src.replace("publish_rate_hz = 250.0", "publish_rate_hz = 300.0")))
+    fine = load_config(_write(tmp_path, khz.replace("timestep = 0.002", "timestep = 0.001")))
+    assert fine.sim.publish_rate_hz == 1000.0 and fine.sim.truth_rate_hz == 250.0
+    with pytest.raises(ConfigError, match=r"truth_rate_hz 300 must divide publish_rate_hz 1000"):
+        load_config(
+            _write(
+                tmp_path,
+                khz.replace("timestep = 0.002", "timestep = 0.001").replace(
+                    "truth_rate_hz = 250.0", "truth_rate_hz = 300.0"
+                ),
+            )
+        )
