@@ -1,0 +1,50 @@
+"""tests/soak/measure.py: the load and soak benches' figures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.soak.measure import coverage, gaps_ms, parse_cpu, parse_status, slope, spread
+
+STATUS = """Name:\tpython
+VmPeak:\t 1253788 kB
+VmHWM:\t  230000 kB
+VmRSS:\t  218212 kB
+Threads:\t23
+"""
+
+
+def test_coverage_counts_missing_duplicates_and_reordering_inside_the_window_only() -> None:
+    """Numbers outside first..last are ignored; a gap is missing, a repeat a duplicate, a step back out of order."""
+    c = coverage([1, 2, 3, 5, 5, 4, 7, 99], first=2, last=7)
+    assert (c.expected, c.received, c.missing, c.duplicates, c.out_of_order) == (6, 5, 1, 1, 1)
+    assert coverage([], 0, 9).missing == 10
+
+
+def test_gaps_and_spread() -> None:
+    """Arrival gaps are in ms; the spread of nothing says none."""
+    assert np.allclose(gaps_ms([0, 1_000_000, 4_000_000]), [1.0, 3.0])
+    s = spread([1.0, 2.0, 3.0, 4.0])
+    assert (s.n, s.min, s.max, s.median) == (4, 1.0, 4.0, 2.5)
+    assert spread([]).describe("ms") == "none"
+
+
+def test_parse_status_reads_rss_and_peak_and_refuses_a_process_without_memory() -> None:
+    """VmRSS and VmHWM in kB from /proc/PID/status; a zombie (no Vm lines) is an error that says so."""
+    m = parse_status(STATUS)
+    assert (m.rss_kb, m.peak_kb) == (218212, 230000)
+    with pytest.raises(ValueError, match="no VmRSS/VmHWM"):
+        parse_status("Name:\tpython\nState:\tZ (zombie)\n")
+
+
+def test_parse_cpu_skips_a_command_name_with_spaces() -> None:
+    """utime + stime (fields 14, 15) in ticks, after a command name that holds spaces and parentheses."""
+    line = "42 (a (b) c) S 1 42 42 0 -1 4194560 100 0 0 0 250 50 0 0 20 0 3 0 100 0 0"
+    assert parse_cpu(line, ticks_per_s=100.0) == pytest.approx(3.0)
+
+
+def test_slope_is_the_least_squares_fit() -> None:
+    """MB per cycle of a straight line, and 0 where nothing can be fitted."""
+    assert slope([1, 2, 3, 4], [10.0, 10.5, 11.0, 11.5]) == pytest.approx(0.5)
+    assert slope([3], [1.0]) == 0.0
