@@ -71,14 +71,16 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
         probe = Probe(stack.session, KEYS, keep_joint_states=False)
         pids = {name: stack.procs[name].pid for name in SERVICES}
         for i in range(1, args.cycles + 1):
+            entries = sum(probe.safety_entries.values())
             r = run_cycle(stack, probe, timeout=args.cycle_timeout)
             results.append(r)
             memory.append({name: read_memory(pid) for name, pid in pids.items()})
             if r.state != "done":
                 print(f"cycle {i}: {r.state} after {r.reached}/8 waypoints: {r.reason}", flush=True)
-                stack.wait(lambda: probe is not None and probe.safety_state() != "", 20, "a safety status")
-                if probe.safety_state() != "ok":
-                    resets.append(stack.reset_safety_if_needed())
+            if sum(probe.safety_entries.values()) > entries or probe.safety_state() != "ok":
+                # Latched until reset; the planner's abort may arrive here before the verdict behind it.
+                stack.wait(lambda: probe is not None and probe.safety_state() not in ("", "ok"), 5, "the verdict")
+                resets.append(stack.reset_safety_if_needed())
             if i % 10 == 0 or i == args.cycles:
                 done = sum(x.state == "done" for x in results)
                 rss = ", ".join(f"{n} {_mb(m.rss_kb):.0f}" for n, m in memory[-1].items())
