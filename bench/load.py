@@ -39,7 +39,7 @@ from services.recorder.files import read_messages  # noqa: E402
 from services.safety.config import load_safety_config  # noqa: E402
 from tests.fuzz.stack import KEYS, FuzzStack  # noqa: E402
 from tests.soak.measure import coverage, cpu_seconds, gaps_ms, spread  # noqa: E402
-from tests.soak.probe import Probe, run_cycle  # noqa: E402
+from tests.soak.probe import Probe, interruptible, run_cycle  # noqa: E402
 from tests.support import ServiceProcess  # noqa: E402
 
 RATE_FLOOR = 0.98
@@ -134,6 +134,7 @@ def main() -> int:  # noqa: C901 - one linear script: start, measure, stop, repo
     p.add_argument("--imperfect", action="store_true", help="the sim's --imperfect (noise, friction, payload)")
     p.add_argument("--dir", type=Path, help="logs, config and recording (default: a temporary directory)")
     args = p.parse_args()
+    interruptible()
     root = args.dir or Path(tempfile.mkdtemp(prefix="load-"))
     (root / "logs").mkdir(parents=True, exist_ok=True)
     cfg_path, step, truth = config_at_rate(args.rate, root / "feeding.toml")

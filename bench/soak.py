@@ -33,7 +33,7 @@ from services.recorder.core import RecordingError  # noqa: E402
 from services.recorder.files import is_finished, read_messages  # noqa: E402
 from tests.fuzz.stack import KEYS, SERVICES, FuzzStack  # noqa: E402
 from tests.soak.measure import Memory, read_memory, slope, spread  # noqa: E402
-from tests.soak.probe import CycleResult, Probe, run_cycle  # noqa: E402
+from tests.soak.probe import CycleResult, Probe, grant_reset, interruptible, run_cycle  # noqa: E402
 
 
 def _mb(kb: float) -> float:
@@ -50,6 +50,7 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
     p.add_argument("--cycle-timeout", type=float, default=300.0, help="s of wall time one cycle may take")
     p.add_argument("--dir", type=Path, help="logs and recording (default: a temporary directory)")
     args = p.parse_args()
+    interruptible()
     root = args.dir or Path(tempfile.mkdtemp(prefix="soak-"))
     (root / "logs").mkdir(parents=True, exist_ok=True)
     mcap = root / "run.mcap"
@@ -77,10 +78,11 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
             memory.append({name: read_memory(pid) for name, pid in pids.items()})
             if r.state != "done":
                 print(f"cycle {i}: {r.state} after {r.reached}/8 waypoints: {r.reason}", flush=True)
-            if sum(probe.safety_entries.values()) > entries or probe.safety_state() != "ok":
+            if sum(probe.safety_entries.values()) > entries:
                 # Latched until reset; the planner's abort may arrive here before the verdict behind it.
                 stack.wait(lambda: probe is not None and probe.safety_state() not in ("", "ok"), 5, "the verdict")
-                resets.append(stack.reset_safety_if_needed())
+            if r.state != "done":
+                resets.append(grant_reset(stack).reason)  # also reopens a sim gate that lost the monitor
             if i % 10 == 0 or i == args.cycles:
                 done = sum(x.state == "done" for x in results)
                 rss = ", ".join(f"{n} {_mb(m.rss_kb):.0f}" for n, m in memory[-1].items())

@@ -28,6 +28,15 @@ logger = logging.getLogger(__name__)
 DEFAULT_DIR = Path("runs")
 """Where recordings go without --output: runs/<UTC timestamp>/run.mcap."""
 
+SWITCH_INTERVAL_S = 0.0001
+"""Python's GIL switch interval in the recorder (s; CPython's default is 5 ms).
+
+Zenoh calls the subscriber callback on its own thread, which needs the GIL for every sample, while the
+writer thread draining a backlog holds it until forced off. At 5 ms the callback got the GIL ~270 times a
+second beside a busy writer (measured, a stand-in thread); at 1 kHz joint states plus their ground truth
+(1500 samples/s) the samples backed up in Zenoh, the link stalled and the sim's DROP publisher dropped
+2463 joint states in a row for the recorder alone (bench/load.py). At 0.1 ms: ~4300 a second."""
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = service_parser(
@@ -81,6 +90,7 @@ def _recover(args: argparse.Namespace, _stop: threading.Event) -> None:
 
 
 def _record(args: argparse.Namespace, stop: threading.Event) -> None:
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     keys = Keys(args.namespace)
     now = datetime.now(UTC)
     path = args.output or default_output(args.output_dir or DEFAULT_DIR, now)

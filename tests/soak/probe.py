@@ -6,6 +6,7 @@ stack). Arrival times are ``time.monotonic_ns`` of this process; stamps are the 
 
 from __future__ import annotations
 
+import signal
 import threading
 import time
 from array import array
@@ -17,7 +18,7 @@ import zenoh
 
 from common.errors import FeedingError
 from common.keys import Keys
-from common.messages import PlannerCommand, PlannerReply, PlannerStatus, SafetyStatus, decode_any
+from common.messages import PlannerCommand, PlannerReply, PlannerStatus, SafetyResetReply, SafetyStatus, decode_any
 from tests.fuzz.stack import KEYS, FuzzStack
 
 
@@ -158,3 +159,36 @@ def run_cycle(stack: FuzzStack, probe: Probe, *, timeout: float) -> CycleResult:
     return CycleResult(
         final.state, final.reached, final.reason, time.monotonic() - t0, (final.stamp_ns - first_ns) / 1e9
     )
+
+
+def grant_reset(stack: FuzzStack, *, timeout: float = 20.0) -> SafetyResetReply:
+    """Ask safety/reset until the monitor grants one (it refuses while the arm moves or an estimate is high).
+
+    Needed after any aborted cycle, not only after a trip: a sim whose gate lost the monitor (a heartbeat gap
+    over its timeout) reopens only on a reset granted by it, even while the monitor itself says ok."""
+    assert stack.session is not None
+    session = stack.session
+
+    def granted() -> SafetyResetReply | None:
+        for reply in session.get(KEYS.safety_reset, timeout=5.0):
+            if reply.ok is not None:
+                msg = decode_any(reply.ok.payload.to_bytes())
+                if isinstance(msg, SafetyResetReply) and msg.ok:
+                    return msg
+        return None
+
+    out = stack.wait(granted, timeout, "a granted safety/reset")
+    assert isinstance(out, SafetyResetReply)
+    return out
+
+
+def interruptible() -> None:
+    """SIGINT and SIGTERM raise KeyboardInterrupt in a bench, so its ``finally`` stops the stack it started
+    (a bench started in the background of a script inherits SIGINT ignored; SIGTERM's default leaves the
+    services running)."""
+
+    def interrupt(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
