@@ -22,6 +22,11 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
+COMPOSE_MOUNT = PurePosixPath("/etc/feeding/zenoh")
+"""Where docker/compose.yaml mounts each container's own folder of the secure deployment."""
+COMPOSE_UID = 1000
+"""The image's user (docker/Dockerfile: useradd --uid 1000 feeding): the uid every compose service runs as."""
+
 
 def _speed(text: str) -> float:
     from services.sim.__main__ import parse_speed
@@ -137,10 +142,17 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--no-tls", action="store_true", help="user/password over plain tcp, no certificates")
     sc.add_argument("--days", type=int, default=30, help="certificate validity in days (default: 30)")
     sc.add_argument(
+        "--owner",
+        type=int,
+        metavar="UID",
+        help="give the router's and the services' folders to this uid, the user their processes run as (needs "
+        "root unless it is yours; default: whoever runs this; the operator's and observer's always stay theirs)",
+    )
+    sc.add_argument(
         "--compose",
         action="store_true",
         help="for docker/compose.yaml: --host zenoh --bind 0.0.0.0 --port 7447 --mount /etc/feeding/zenoh "
-        "--tools-host localhost (write it to docker/generated)",
+        f"--tools-host localhost --owner {COMPOSE_UID} (the image's user; write it to docker/generated)",
     )
 
     rp = sub.add_parser("report", help="dashboard.png, metrics.json and metrics.md from a recording")
@@ -277,16 +289,12 @@ def _router(args: argparse.Namespace) -> int:
     return run_service("router", args, body)
 
 
-COMPOSE_MOUNT = PurePosixPath("/etc/feeding/zenoh")
-"""Where docker/compose.yaml mounts each container's own folder of the secure deployment."""
-
-
 def _secure_config(args: argparse.Namespace) -> int:
     from services.launcher.policy import PRINCIPALS
     from services.launcher.secure import SecureSpec, generate
 
     preset = (
-        SecureSpec(host="zenoh", bind="0.0.0.0", mount=COMPOSE_MOUNT, tools_host="localhost")
+        SecureSpec(host="zenoh", bind="0.0.0.0", mount=COMPOSE_MOUNT, tools_host="localhost", owner=COMPOSE_UID)
         if args.compose
         else SecureSpec()
     )
@@ -299,6 +307,7 @@ def _secure_config(args: argparse.Namespace) -> int:
         mount=args.mount or preset.mount,
         tools_host=args.tools_host or preset.tools_host,
         days=args.days,
+        owner=args.owner if args.owner is not None else preset.owner,
     )
     dep = generate(args.output, spec)
     print(f"wrote a secure deployment for {spec.connect} to {dep.root}:")

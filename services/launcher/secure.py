@@ -12,7 +12,9 @@ per principal (what one process or container needs, and nothing of the others'):
 Passwords are random (``secrets``), one per principal. The CA's private key is never written: it signs
 the certificates in memory and is dropped, so nobody can issue another certificate for this
 deployment; generating again makes a new CA and new secrets. Files holding secrets are created 0600,
-folders 0700, owned by whoever runs the generator.
+folders 0700, owned by whoever runs the generator, or, with ``SecureSpec.owner``, the router's and the
+services' folders by that uid (a container's user, e.g. the image's uid 1000 for compose); the operator's and
+the observer's stay the generator's, who uses them.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ class SecureSpec:
     mount: PurePosixPath | None = None  # where the router's and each service's folder is at run time (a container)
     tools_host: str = ""  # the router's name for the operator and observer ('' = host); their files stay where written
     days: int = 30  # certificate validity, days
+    owner: int | None = None  # uid given the router's and services' folders and files (None: the generator's)
 
     def check(self) -> None:
         Keys(self.namespace)  # raises on a bad namespace
@@ -63,6 +66,8 @@ class SecureSpec:
             raise ConfigError(f"router port must be 1-65535, got {self.port}")
         if self.days < 1:
             raise ConfigError(f"certificate validity must be at least 1 day, got {self.days}")
+        if self.owner is not None and self.owner < 0:
+            raise ConfigError(f"owner must be a uid (0 or more), got {self.owner}")
         for host in (self.host, self.tools_host or self.host):
             if not host or "/" in host or ":" in host:
                 raise ConfigError(f"router host {host!r} must be a host name or an IPv4 address")
@@ -109,28 +114,29 @@ def generate(root: Path, spec: SecureSpec) -> Deployment:
     """Write a fresh secure deployment into ``root`` (created; files already there are replaced)."""
     spec.check()
     root = root.resolve()  # the configs name their files by absolute path: they work from any directory
-    _mkdir(root)
+    _mkdir(root, None)
     ca_key, ca_cert = _new_ca(spec.days)
     passwords = {name: secrets.token_urlsafe(24) for name in PRINCIPALS}  # [A-Za-z0-9_-]: no ':' to escape
     for name in (ROUTER, *PRINCIPALS):
         folder = root / name
-        _mkdir(folder)
         tool = name in (OPERATOR, OBSERVER)  # used where written (with --mount: on the host, not in a container)
         seen = spec.mount if spec.mount is not None and not tool else folder  # the folder as its process sees it
+        owner = None if tool else spec.owner  # a container reads its folder as its own user: 0600 must be its
+        _mkdir(folder, owner)
         if spec.tls:
             key, cert = _new_leaf(ca_key, ca_cert, name, spec, server=name == ROUTER)
-            _write(folder / "key.pem", _key_pem(key), secret=True)
-            _write(folder / "cert.pem", cert.public_bytes(serialization.Encoding.PEM))
-            _write(folder / "ca.pem", ca_cert.public_bytes(serialization.Encoding.PEM))
+            _write(folder / "key.pem", _key_pem(key), owner, secret=True)
+            _write(folder / "cert.pem", cert.public_bytes(serialization.Encoding.PEM), owner)
+            _write(folder / "ca.pem", ca_cert.public_bytes(serialization.Encoding.PEM), owner)
         if name == ROUTER:
             users = "".join(f"{user}:{password}\n" for user, password in passwords.items())
-            _write(folder / USERS, users.encode(), secret=True)
+            _write(folder / USERS, users.encode(), owner, secret=True)
             text = _json5(_router_config(spec, seen), f"the router of a secure deployment ({spec.listen})")
-            _write(folder / ROUTER_CONFIG, text, secret=True)
+            _write(folder / ROUTER_CONFIG, text, owner, secret=True)
         else:
             endpoint = spec.tools_connect if tool else spec.connect
             text = _json5(_client_config(endpoint, spec, seen, name, passwords[name]), f"the {name!r} credential")
-            _write(folder / CLIENT_CONFIG, text, secret=True)
+            _write(folder / CLIENT_CONFIG, text, owner, secret=True)
     logger.info("secure deployment for %s written to %s", spec.connect, root)
     return Deployment(root, spec)
 
@@ -276,16 +282,39 @@ def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
 # -- files
 
 
-def _mkdir(path: Path) -> None:
+def _mkdir(path: Path, owner: int | None) -> None:
     path.mkdir(mode=0o700, parents=True, exist_ok=True)
     os.chmod(path, 0o700)
+    if owner is not None:
+        _chown(path, owner)
 
 
-def _write(path: Path, data: bytes, *, secret: bool = False) -> None:
-    """Write ``data``; a ``secret`` is 0600 from its creation on (never readable by others, not even briefly)."""
+def _write(path: Path, data: bytes, owner: int | None, *, secret: bool = False) -> None:
+    """Write ``data``; a ``secret`` is 0600 from its creation on (never readable by others, not even briefly),
+    and belongs to ``owner`` (None: the generator) before anything is written into it."""
     mode = 0o600 if secret else 0o644
     if path.exists():
         path.unlink()  # O_CREAT keeps an existing file's mode: start afresh
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
     with os.fdopen(fd, "wb") as f:
+        if owner is not None:
+            _chown(path, owner, fd)
         f.write(data)
+
+
+def _chown(path: Path, owner: int, fd: int | None = None) -> None:
+    """Give ``path`` (open as ``fd``, if given) to uid ``owner``, its group unchanged: 0700 and 0600 grant the
+    group nothing."""
+    if owner == os.geteuid():
+        return  # already its owner's
+    try:
+        if fd is None:
+            os.chown(path, owner, -1)
+        else:
+            os.fchown(fd, owner, -1)
+    except PermissionError as exc:
+        raise ConfigError(
+            f"cannot give {path} to uid {owner} ({exc.strerror}): only root may give files away. Run "
+            f"`feeding secure-config` as root (sudo), or as uid {owner}, or pass --owner $(id -u) and run the "
+            "containers as that uid"
+        ) from exc

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import stat
 from pathlib import Path, PurePosixPath
 
@@ -14,7 +15,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
 from common.errors import ConfigError
-from services.launcher.policy import PRINCIPALS
+from services.launcher.policy import OBSERVER, OPERATOR, PRINCIPALS
 from services.launcher.secure import Deployment, SecureSpec, generate
 
 
@@ -144,6 +145,7 @@ def test_without_tls_there_are_no_certificates(tmp_path: Path) -> None:
         (SecureSpec(days=0), "at least 1 day, got 0"),
         (SecureSpec(host="tls/x"), "must be a host name"),
         (SecureSpec(namespace="a*"), "namespace 'a\\*'"),
+        (SecureSpec(owner=-1), "owner must be a uid \\(0 or more\\), got -1"),
     ],
 )
 def test_bad_specs_are_refused_by_name(tmp_path: Path, spec: SecureSpec, match: str) -> None:
@@ -157,3 +159,46 @@ def test_an_unknown_principal_has_no_config(deployment: Path) -> None:
     """Asking for a credential nobody was given names the principals there are."""
     with pytest.raises(ConfigError, match="no credential for 'viz'; principals: sim"):
         Deployment(deployment, SecureSpec()).client_config("viz")
+
+
+def owners(root: Path) -> dict[str, set[int]]:
+    """Each folder's owner and its files' owners, by folder name."""
+    return {f.name: {f.stat().st_uid} | {g.stat().st_uid for g in f.iterdir()} for f in root.iterdir()}
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="giving files to another uid needs root")
+def test_an_owner_gets_the_router_and_services_folders_and_the_tools_stay_the_generators(tmp_path: Path) -> None:
+    """owner=1000 (compose's image user): the router's and every service's folder and files are uid 1000's, still
+    0700/0600; the operator's and observer's stay root's, who runs the host tools."""
+    dep = generate(tmp_path / "dep", SecureSpec(owner=1000))
+    got = owners(dep.root)
+    assert got == {name: ({0} if name in (OPERATOR, OBSERVER) else {1000}) for name in ("router", *PRINCIPALS)}
+    assert mode(dep.root / "sim" / "key.pem") == 0o600 and mode(dep.root / "sim") == 0o700
+    assert dep.root.stat().st_uid == 0
+
+
+def test_an_owner_it_may_not_give_files_to_is_refused_saying_what_to_do(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where chown is refused (not root), generate raises ConfigError naming the uid and the ways out."""
+
+    def refuse(*args: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "chown", refuse)
+    monkeypatch.setattr(os, "fchown", refuse)
+    uid = os.geteuid() + 1
+    with pytest.raises(ConfigError, match=f"cannot give .*router to uid {uid} .*as root \\(sudo\\), or as uid {uid}"):
+        generate(tmp_path / "dep", SecureSpec(owner=uid))
+
+
+def test_an_owner_who_runs_the_generator_needs_no_chown(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """owner = the generator's own uid (compose's uid 1000 on a desktop): nothing to give away, nothing refused."""
+
+    def refuse(*args: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "chown", refuse)
+    monkeypatch.setattr(os, "fchown", refuse)
+    dep = generate(tmp_path / "dep", SecureSpec(owner=os.geteuid()))
+    assert set().union(*owners(dep.root).values()) == {os.geteuid()}
