@@ -4,6 +4,8 @@
 #   docker build -f docker/Dockerfile -t feeding-stack .
 #   docker compose -f docker/compose.yaml up
 # Each container mounts only its own folder of docker/generated at /etc/feeding/zenoh (read-only).
+# FEEDING_GENERATED (that folder), FEEDING_RUNS (the recordings' folder) and FEEDING_ROUTER_PORT (the router's port
+# on the host) move them; tests/integration/test_compose_up.py runs the stack that way, with podman.
 name: feeding
 
 x-service: &service
@@ -22,21 +24,34 @@ x-service: &service
 
 services:
   zenoh:
-    image: eclipse/zenoh:1.10.2 # the router, pinned to the eclipse-zenoh Python package's version
-    # TLS listener requiring client certificates, the usrpwd dictionary, the per-service access control.
-    command: ["--config", "/etc/feeding/zenoh/router.json5"]
+    # The router: `feeding router` (eclipse-zenoh, the same package and version as every service) from the stack's
+    # own image, so nothing is pulled from a registry. Runs the generated router.json5: a TLS listener requiring
+    # client certificates, the usrpwd dictionary, the per-service access control.
+    image: feeding-stack:latest
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    # Every joint state reaches the safety monitor through the router: it takes the sim's priority, as in
+    # `feeding demo --router` (SCHED_FIFO 20 where permitted, else nice -5).
+    command: ["feeding", "router", "--zenoh-config", "/etc/feeding/zenoh/router.json5", "--realtime-priority", "20"]
     volumes:
-      - ./generated/router:/etc/feeding/zenoh:ro
+      - ${FEEDING_GENERATED:-./generated}/router:/etc/feeding/zenoh:ro
     ports:
-      - "7447:7447"
+      - "${FEEDING_ROUTER_PORT:-7447}:7447" # the operator's and observer's way in, from the host
+    init: true
+    stop_signal: SIGINT
+    stop_grace_period: 10s
     restart: unless-stopped
+    ulimits:
+      nice: 25
+      rtprio: 20
 
   sim:
     <<: *service
     # --require-safety: no motion before the safety monitor's first ok heartbeat (the gate is armed from the start).
     command: ["feeding-sim", "--zenoh-config", "/etc/feeding/zenoh/zenoh.json5", "--speed", "1", "--require-safety"]
     volumes:
-      - ./generated/sim:/etc/feeding/zenoh:ro
+      - ${FEEDING_GENERATED:-./generated}/sim:/etc/feeding/zenoh:ro
     restart: unless-stopped # the sim holds the arm on its own while the safety monitor is gone
     ulimits:
       nice: 25 # RLIMIT_NICE: lets the non-root sim take [sim] nice = -5, as the monitor does
@@ -52,7 +67,7 @@ services:
     <<: *service
     command: ["feeding-ik", "--zenoh-config", "/etc/feeding/zenoh/zenoh.json5"]
     volumes:
-      - ./generated/ik:/etc/feeding/zenoh:ro
+      - ${FEEDING_GENERATED:-./generated}/ik:/etc/feeding/zenoh:ro
     restart: on-failure
     healthcheck:
       test: ["CMD", "feeding", "health", "--zenoh-config", "/etc/feeding/zenoh/zenoh.json5", "--query", "ik/fk"]
@@ -66,7 +81,7 @@ services:
     # The camera pipeline's stand-in, on the sim's side of the line: sim/truth/head in, perception/person out.
     command: ["feeding-perception", "--zenoh-config", "/etc/feeding/zenoh/zenoh.json5"]
     volumes:
-      - ./generated/perception:/etc/feeding/zenoh:ro
+      - ${FEEDING_GENERATED:-./generated}/perception:/etc/feeding/zenoh:ro
     restart: unless-stopped # without it the safety monitor holds a spoon near the face (head track lost)
     healthcheck:
       test:
@@ -80,7 +95,7 @@ services:
     <<: *service
     command: ["feeding-safety", "--zenoh-config", "/etc/feeding/zenoh/zenoh.json5"]
     volumes:
-      - ./generated/safety:/etc/feeding/zenoh:ro
+      - ${FEEDING_GENERATED:-./generated}/safety:/etc/feeding/zenoh:ro
     restart: always # the monitor must always come back; the sim refuses motion until it is reset
     ulimits:
       nice: 25 # RLIMIT_NICE: lets the non-root monitor take [safety] nice = -5 (20 - 25), ahead of the others
@@ -97,7 +112,7 @@ services:
     # Started and reset from the host with the operator credential (docker/generated/operator).
     command: ["feeding-planner", "--zenoh-config", "/etc/feeding/zenoh/zenoh.json5"]
     volumes:
-      - ./generated/planner:/etc/feeding/zenoh:ro
+      - ${FEEDING_GENERATED:-./generated}/planner:/etc/feeding/zenoh:ro
     depends_on:
       zenoh:
         condition: service_started
@@ -119,8 +134,8 @@ services:
     <<: *service
     command: ["feeding-recorder", "--zenoh-config", "/etc/feeding/zenoh/zenoh.json5", "--output-dir", "/opt/feeding/runs"]
     volumes:
-      - ./generated/recorder:/etc/feeding/zenoh:ro
-      - ../runs:/opt/feeding/runs
+      - ${FEEDING_GENERATED:-./generated}/recorder:/etc/feeding/zenoh:ro
+      - ${FEEDING_RUNS:-../runs}:/opt/feeding/runs # writable by uid 1000, the image's user
     restart: unless-stopped
     healthcheck:
       test: ["CMD", "feeding", "health", "--zenoh-config", "/etc/feeding/zenoh/zenoh.json5", "--key", "recorder/status"]

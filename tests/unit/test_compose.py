@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -15,7 +17,7 @@ import yaml
 
 from common.keys import SERVICES as SERVICE_NAMES
 from common.keys import Keys
-from services.launcher.__main__ import COMPOSE_MOUNT, main
+from services.launcher.__main__ import COMPOSE_MOUNT, COMPOSE_UID, main
 from services.launcher.policy import SERVICE_PRINCIPALS
 
 REPO = Path(__file__).resolve().parents[2]
@@ -27,7 +29,8 @@ ROUTER = "zenoh"
 KEYS = Keys()
 # Every concrete key common/keys.py builds (its properties, wildcards left out): the only place keys come from.
 KNOWN_KEYS = {k for n, v in vars(Keys).items() if isinstance(v, property) and "*" not in (k := getattr(KEYS, n))}
-GENERATED = "./generated/"  # `feeding secure-config docker/generated --compose` writes it; never in the repo
+GENERATED = "${FEEDING_GENERATED:-./generated}/"  # `feeding secure-config docker/generated --compose` writes it
+ROUTER_PORT = "${FEEDING_ROUTER_PORT:-7447}"  # the router's port on the host
 CLIENT_CONFIG = str(COMPOSE_MOUNT / "zenoh.json5")
 
 
@@ -35,8 +38,28 @@ CLIENT_CONFIG = str(COMPOSE_MOUNT / "zenoh.json5")
 def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """What `feeding secure-config DIR --compose` writes, as the compose file's mounts expect it."""
     out = tmp_path_factory.mktemp("compose") / "generated"
-    assert main(["secure-config", str(out), "--compose"]) == 0
+    # --owner: as the generator's user, so that this runs unprivileged too (the compose default needs root, or
+    # uid 1000: test_compose_gives_the_services_folders_to_the_images_user).
+    assert main(["secure-config", str(out), "--compose", "--owner", str(os.geteuid())]) == 0
     return out
+
+
+def test_compose_gives_the_services_folders_to_the_images_user(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`feeding secure-config --compose` writes for the image's user (uid COMPOSE_UID): a container reads its 0600
+    credential as that user, whoever generated it; --owner replaces it."""
+    import services.launcher.secure as secure
+
+    specs: list[secure.SecureSpec] = []
+
+    def generate(root: Path, spec: secure.SecureSpec) -> secure.Deployment:
+        specs.append(spec)
+        return secure.Deployment(root, spec)
+
+    monkeypatch.setattr(secure, "generate", generate)
+    assert main(["secure-config", str(tmp_path / "a"), "--compose"]) == 0
+    assert main(["secure-config", str(tmp_path / "b"), "--compose", "--owner", "1234"]) == 0
+    assert main(["secure-config", str(tmp_path / "c")]) == 0
+    assert [s.owner for s in specs] == [COMPOSE_UID, 1234, None]
 
 
 def read_json5(path: Path) -> dict[str, Any]:
@@ -44,9 +67,16 @@ def read_json5(path: Path) -> dict[str, Any]:
     return json.loads(path.read_text().split("\n", 1)[1])
 
 
+def split_volume(vol: str) -> list[str]:
+    """host:target[:mode], the host side perhaps a ${VAR:-default} whose ':-' is not a separator."""
+    m = re.fullmatch(r"(\$\{[^}]*\}[^:]*|[^:]*):(.*)", vol)
+    assert m, vol
+    return [m.group(1), *m.group(2).split(":")]
+
+
 def own_folder(name: str) -> str:
     """The host folder mounted at the credential mount point in service ``name``'s container."""
-    mounts = [v.split(":") for v in SERVICES[name].get("volumes", [])]
+    mounts = [split_volume(v) for v in SERVICES[name].get("volumes", [])]
     (host,) = [m[0] for m in mounts if m[1] == str(COMPOSE_MOUNT)]
     assert [m[2] for m in mounts if m[1] == str(COMPOSE_MOUNT)] == ["ro"], f"{name} mounts its credential writable"
     return host
@@ -65,11 +95,20 @@ def test_compose_matches_the_compose_spec() -> None:
     assert out.returncode == 0, out.stdout + out.stderr
 
 
-def test_router_is_the_pinned_official_image() -> None:
-    """The router is eclipse/zenoh at the eclipse-zenoh Python package's version."""
-    import importlib.metadata
+def test_every_service_runs_the_stacks_own_image() -> None:
+    """Nothing is pulled from a registry: the router too runs the stack's image (`feeding router`, the same
+    eclipse-zenoh as every service), built from docker/Dockerfile."""
+    for name, svc in SERVICES.items():
+        assert svc["image"] == "feeding-stack:latest", name
+        assert svc["build"] == {"context": "..", "dockerfile": "docker/Dockerfile"}, name
+    assert SERVICES[ROUTER]["command"][:2] == ["feeding", "router"]
 
-    assert SERVICES[ROUTER]["image"] == f"eclipse/zenoh:{importlib.metadata.version('eclipse-zenoh')}"
+
+def test_the_image_user_is_the_one_credentials_are_written_for() -> None:
+    """`feeding secure-config --compose` gives the services' folders to COMPOSE_UID: the Dockerfile's user."""
+    text = (DOCKER / "Dockerfile").read_text()
+    assert f"useradd --create-home --uid {COMPOSE_UID} feeding" in text
+    assert "\nUSER feeding\n" in text
 
 
 def test_every_service_with_a_credential_runs_and_none_without() -> None:
@@ -99,11 +138,11 @@ def test_the_router_runs_the_generated_secure_config(generated: Path) -> None:
     """The router mounts its own generated folder and runs its router.json5: TLS with client certificates,
     the usrpwd dictionary, access control, every file it names under the mount point."""
     cmd = SERVICES[ROUTER]["command"]
-    path = PurePosixPath(cmd[cmd.index("--config") + 1])
+    path = PurePosixPath(cmd[cmd.index("--zenoh-config") + 1])
     assert path.parent == COMPOSE_MOUNT and own_folder(ROUTER) == GENERATED + "router"
     conf = read_json5(generated / "router" / path.name)
     assert conf["listen"]["endpoints"] == ["tls/0.0.0.0:7447"]
-    assert SERVICES[ROUTER]["ports"] == ["7447:7447"]
+    assert SERVICES[ROUTER]["ports"] == [f"{ROUTER_PORT}:7447"]
     assert conf["transport"]["link"]["tls"]["enable_mtls"] is True
     assert conf["transport"]["auth"]["usrpwd"]["dictionary_file"] == str(COMPOSE_MOUNT / "users.txt")
     assert conf["access_control"]["enabled"] is True and conf["access_control"]["default_permission"] == "deny"
@@ -125,8 +164,8 @@ def test_depends_on_and_mounts_exist(name: str, generated: Path) -> None:
     deps = svc.get("depends_on", {})
     assert set(deps) <= set(SERVICES), deps
     for vol in svc.get("volumes", []):
-        host = vol.split(":")[0]
-        if host.endswith("runs"):
+        host = split_volume(vol)[0]
+        if host.endswith("runs}"):
             continue  # the recorder's output volume is created on first run
         if host.startswith(GENERATED):
             assert (generated / host.removeprefix(GENERATED)).is_dir(), f"{name} mounts {host}, never generated"
@@ -175,3 +214,18 @@ def test_containers_may_take_their_configured_priority(name: str) -> None:
     assert 20 - SERVICES[name]["ulimits"]["nice"] <= nice, SERVICES[name].get("ulimits")
     rt = data[name]["realtime_priority"]
     assert 0 < rt <= SERVICES[name]["ulimits"]["rtprio"], SERVICES[name].get("ulimits")
+
+
+def test_the_no_sys_resource_override_replaces_only_the_raised_rlimits() -> None:
+    """docker/compose.no-sys-resource.yaml (for hosts without CAP_SYS_RESOURCE) replaces, with !override, the
+    ulimits of exactly the services that raise them, by nofile and nproc below this kind of host's, and nothing else."""
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_constructor("!override", lambda loader, node: ("override", loader.construct_mapping(node)))
+    override = yaml.load((DOCKER / "compose.no-sys-resource.yaml").read_text(), Loader=Loader)
+    raised = {name for name, svc in SERVICES.items() if "ulimits" in svc}
+    assert set(override["services"]) == raised
+    for name, svc in override["services"].items():
+        assert svc == {"ulimits": ("override", {"nofile": 1024, "nproc": 1024})}, name
