@@ -25,10 +25,13 @@ def _instructions(keyword: str) -> list[str]:
     return [line.split(None, 1)[1] for line in DOCKERFILE.splitlines() if line.startswith(keyword + " ")]
 
 
-def test_one_slim_python_image_running_as_a_non_root_user() -> None:
-    """A slim Python base of the project's version, and the last USER is not root."""
+def test_one_slim_python_image_by_default_running_as_a_non_root_user() -> None:
+    """The base is an ARG whose default is a slim Python of the project's version (the compose test passes a
+    Debian base built locally), and the last USER is not root."""
     (base,) = _instructions("FROM")
-    assert re.fullmatch(r"python:3\.1[1-9]-slim", base), base
+    assert base == "${BASE}", base
+    (default,) = re.findall(r"(?m)^ARG BASE=(\S+)$", DOCKERFILE)
+    assert re.fullmatch(r"python:3\.1[1-9]-slim", default), default
     users = _instructions("USER")
     assert users and users[-1] not in ("root", "0"), users
 
@@ -53,8 +56,13 @@ def test_every_runtime_dependency_is_pinned_within_its_range() -> None:
         assert req.specifier.contains(pin, prereleases=True), f"{req.name}=={pin} is outside {req.specifier}"
 
 
-def test_the_zenoh_pin_matches_the_router_image() -> None:
-    """The image's eclipse-zenoh and compose's eclipse/zenoh router are the same version."""
+def test_the_router_runs_the_images_pinned_zenoh() -> None:
+    """Compose's router is the stack's own image running `feeding router`: the eclipse-zenoh pinned here, the same
+    as every service's (no second router version to keep in step)."""
     compose = yaml.safe_load((REPO / "docker" / "compose.yaml").read_text())
-    router_tag = compose["services"]["zenoh"]["image"].split(":", 1)[1]
-    assert PINS[canonicalize_name("eclipse-zenoh")] == router_tag
+    router = compose["services"]["zenoh"]
+    assert router["image"] == compose["services"]["sim"]["image"] == "feeding-stack:latest"
+    assert router["command"][:2] == ["feeding", "router"]
+    assert (
+        "eclipse-zenoh" in {canonicalize_name(r.name) for r in RUNTIME} and canonicalize_name("eclipse-zenoh") in PINS
+    )
