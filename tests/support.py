@@ -65,16 +65,21 @@ class ServiceProcess:
     ) -> None:
         self.name = name or module.rsplit(".", 1)[-1]
         self.log_path = log_dir / f"{self.name}.log"
+        self._cmd = [*(prefix or []), sys.executable, "-m", module, *args]  # prefix: e.g. ip netns exec NS
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        self._spawn()
+
+    def _spawn(self) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
         self.proc = subprocess.Popen(
-            [*(prefix or []), sys.executable, "-m", module, *args],  # prefix: e.g. ip netns exec NS
-            cwd=REPO,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-            env=env,
+            self._cmd, cwd=REPO, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True, env=env
         )
+
+    def restart(self) -> None:
+        """Stop it and start it again with the same command; its log goes on in the same file."""
+        self.stop()
+        self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in stop()
+        self._spawn()
 
     @property
     def pid(self) -> int:
