@@ -14,7 +14,10 @@ message's ``seq`` when it has one, else a per-channel count.
 
 A chunk is closed when it holds ``chunk_size`` bytes or ``max_chunk_age_ns`` after its first
 message, whichever comes first, and every byte the MCAP writer emits goes to the OS at once, so
-a SIGKILL loses only the open chunk. Recovery reads a cut file record by record (the default
+a SIGKILL loses only the open chunk. The writer's chunk indexes wait for the summary in a temporary
+file, not in memory (:class:`SpilledChunkIndexes`), so memory does not grow with the recording.
+
+Recovery reads a cut file record by record (the default
 readers refuse it), stops at the first record that is cut or fails its CRC, and copies what came
 before into a new, indexed file (``services.recorder.files`` does that for files on disk).
 """
@@ -24,6 +27,7 @@ from __future__ import annotations
 import json
 import logging
 import struct
+import tempfile
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import AbstractContextManager, contextmanager
@@ -31,8 +35,9 @@ from dataclasses import dataclass, field
 from typing import IO, BinaryIO, cast
 
 import zstandard
+from mcap.data_stream import RecordBuilder
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Attachment, Channel, Footer, Metadata, Schema
+from mcap.records import Attachment, Channel, ChunkIndex, Footer, Metadata, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
@@ -108,6 +113,69 @@ def _chunk_closer(writer: Writer) -> Callable[[], None]:
     if close is None:
         raise RecordingError("this mcap version cannot close a chunk early; install mcap 1.6 (pyproject pins >=1.6,<2)")
     return close  # type: ignore[no-any-return]
+
+
+class _RawRecord:
+    """A record already serialised: what the writer's summary loop calls ``write`` on."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def write(self, builder: RecordBuilder) -> None:
+        builder.write(self.data)
+
+
+class SpilledChunkIndexes:
+    """The MCAP writer's list of chunk indexes, kept serialised in an anonymous temporary file.
+
+    mcap-python's Writer keeps one ``ChunkIndex`` object per chunk (a dict of offsets per channel)
+    until ``finish`` writes them into the summary: with a chunk closed every 0.2 s that was ~38 kB
+    of recorder memory per second of recording (bench/soak.py: +0.9 MB per feeding cycle, ~140 MB
+    an hour). Here each index is serialised when the chunk closes (the bytes the summary will hold)
+    and read back one record at a time by ``finish``, so the recorder's memory no longer grows with
+    the length of the recording and the file is the same. The file is unlinked from the start: a
+    killed recorder leaves nothing behind (its cut file is recovered by scanning, not from this).
+    """
+
+    def __init__(self) -> None:
+        self._file = tempfile.TemporaryFile(prefix="feeding-chunk-index-")  # noqa: SIM115 - closed by close()
+        self._count = 0
+
+    def append(self, index: ChunkIndex) -> None:
+        builder = RecordBuilder()
+        index.write(builder)
+        self._file.seek(0, 2)
+        self._file.write(builder.end())
+        self._count += 1
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __iter__(self) -> Iterator[_RawRecord]:
+        offset = 0
+        for _ in range(self._count):
+            self._file.seek(offset)
+            header = self._file.read(9)  # opcode (1 byte) and length (8, little-endian)
+            (length,) = struct.unpack_from("<Q", header, 1)
+            body = self._file.read(length)
+            offset += 9 + length
+            yield _RawRecord(header + body)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _spill_chunk_indexes(writer: Writer) -> SpilledChunkIndexes:
+    # As for _chunk_closer: the name-mangled list is the one place the Writer keeps its chunk indexes.
+    if not isinstance(getattr(writer, "_Writer__chunk_indices", None), list):
+        raise RecordingError(
+            "this mcap version keeps its chunk indexes elsewhere; install mcap 1.6 (pyproject pins >=1.6,<2)"
+        )
+    spilled = SpilledChunkIndexes()
+    writer._Writer__chunk_indices = spilled  # type: ignore[attr-defined]
+    return spilled
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,6 +280,7 @@ class McapRecorder:
             sink = cast(IO[bytes], self._out)  # the Writer only calls write() and tell()
             self._writer = Writer(sink, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True)
             self._close_chunk = _chunk_closer(self._writer)
+            self._chunk_indexes = _spill_chunk_indexes(self._writer)
             self._writer.start(profile="", library=LIBRARY)
             if metadata:
                 self._writer.add_metadata(METADATA_NAME, dict(metadata))
@@ -308,8 +377,11 @@ class McapRecorder:
         if self._finished:
             return
         self._finished = True
-        with self._io("cannot finish the recording"):
-            self._writer.finish()
+        try:
+            with self._io("cannot finish the recording"):
+                self._writer.finish()
+        finally:
+            self._chunk_indexes.close()
 
     # -- internals
 

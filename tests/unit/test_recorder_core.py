@@ -167,6 +167,45 @@ def test_chunk_closes_when_full_without_polling() -> None:
     assert rec.bytes_written < 400 * 2 * 400  # zstd: well under the ~700 B/sample raw size
 
 
+def test_chunk_indexes_are_kept_out_of_memory_and_the_summary_indexes_every_chunk() -> None:
+    """The writer's chunk indexes live in a temporary file: a long recording's summary still lists
+    every chunk with its offsets, and an indexed reader finds every message through them."""
+    buf, rec = record(1000)  # 4 s at 250 Hz, polled: a chunk at least every 0.2 s (more when one fills)
+    assert len(rec._chunk_indexes) >= 19
+    rec.finish()  # closes the last chunk
+    reader = make_reader(io.BytesIO(buf.getvalue()))
+    summary = reader.get_summary()
+    assert summary is not None and len(summary.chunk_indexes) == len(rec._chunk_indexes) >= 20
+    assert all(ci.message_index_offsets for ci in summary.chunk_indexes)
+    raw = [m.sequence for _, ch, m in reader.iter_messages(topics=[KEY])]
+    assert raw == list(range(1000))
+
+
+def test_recorder_memory_does_not_grow_with_the_number_of_chunks() -> None:
+    """Memory the recorder holds after 20 chunks and after 200: the same within a few kB (it held
+    ~6 kB more per chunk when the writer kept its ChunkIndex objects)."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        buf = io.BytesIO()
+        rec = McapRecorder(buf)
+        held = []
+        for i in range(4000):  # 16 s of 250 Hz
+            now = T0 + i * PERIOD
+            for k in range(8):  # 8 keys: each chunk indexes 16 channels
+                rec.write(f"bed3/key{k}", joint_state(i), now)
+            rec.poll(now)
+            if i in (400, 3999):
+                buf.seek(0)
+                buf.truncate()  # the file's bytes are not the recorder's memory
+                held.append(tracemalloc.get_traced_memory()[0])
+    finally:
+        tracemalloc.stop()
+    assert len(rec._chunk_indexes) >= 300
+    assert held[1] - held[0] < 50_000, held  # ~270 more chunks: ~1 MB when the writer kept them
+
+
 def test_a_kill_at_any_moment_loses_at_most_the_chunk_age() -> None:
     """At 250 Hz x 4 keys, what is on disk after any write lags by at most MAX_CHUNK_AGE_NS."""
     buf = io.BytesIO()
