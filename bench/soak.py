@@ -1,6 +1,7 @@
 """Soak: feeding cycles back to back on the real stack, safety on, each process's memory watched (issue 12, req. 6).
 
 Run:  .venv/bin/python bench/soak.py [--cycles 100] [--speed 4] [--imperfect] [--warmup 1] [--dir DIR]
+                                     [--trace-memory planner,recorder]
 
 Starts the real stack as processes on a loopback hub (tests/fuzz/stack.py: sim, recorder, IK,
 perception, planner, safety monitor; default config, joint states at 250 Hz) and runs ``--cycles``
@@ -12,6 +13,11 @@ end, its growth, its least-squares slope over the second half of the cycles, the
 whether it reads to its last message, and PASS/FAIL. Stable: every process's slope over the second half
 is under ``--max-slope`` MB per cycle (default 0.1: under 10 MB per 100 cycles).
 
+``--trace-memory NAMES`` (comma-separated services) finds where a process grows: those services trace
+their Python allocations with tracemalloc from the end of the warm-up (``$FEEDING_TRACEMALLOC``, SIGUSR2:
+common/cli.py), and the bench prints the source lines whose held memory grew most by the last cycle.
+Tracing slows a service's Python, so trace the ones in question, not the real-time sim and monitor.
+
 The sim runs at ``--speed`` times real time (default 4: 100 cycles of ~30 s sim time in ~13 min);
 every timing the monitor judges on (staleness 100 ms, its heartbeat) is wall time, so a faster sim is a
 harder test of the monitor and a 4x figure is not a real-time one.
@@ -21,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -29,11 +36,16 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from common.cli import MEMORY_TRACE_ENV  # noqa: E402
 from services.recorder.core import RecordingError  # noqa: E402
 from services.recorder.files import is_finished, read_messages  # noqa: E402
 from tests.fuzz.stack import KEYS, SERVICES, FuzzStack  # noqa: E402
-from tests.soak.measure import Memory, read_memory, slope, spread  # noqa: E402
+from tests.soak.measure import Memory, memory_growth, read_memory, slope, spread  # noqa: E402
 from tests.soak.probe import CycleResult, Probe, grant_reset, interruptible, run_cycle  # noqa: E402
+
+
+def _trace_name(service: str) -> str:
+    return "feeding-recorder" if service == "recorder" else service  # the name each CLI gives run_service
 
 
 def _mb(kb: float) -> float:
@@ -49,11 +61,20 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
     p.add_argument("--max-slope", type=float, default=0.1, help="MB per cycle a stable process stays under")
     p.add_argument("--cycle-timeout", type=float, default=300.0, help="s of wall time one cycle may take")
     p.add_argument("--dir", type=Path, help="logs and recording (default: a temporary directory)")
+    p.add_argument("--trace-memory", default="", help="services to trace with tracemalloc, e.g. planner,recorder")
     args = p.parse_args()
+    traced = [n for n in args.trace_memory.split(",") if n]
+    unknown = sorted(set(traced) - set(SERVICES))
+    if unknown:
+        p.error(f"--trace-memory: unknown service(s) {', '.join(unknown)}; choose from {', '.join(SERVICES)}")
     interruptible()
     root = args.dir or Path(tempfile.mkdtemp(prefix="soak-"))
     (root / "logs").mkdir(parents=True, exist_ok=True)
     mcap = root / "run.mcap"
+    trace_dir = root / "trace"
+    if traced:
+        trace_dir.mkdir(exist_ok=True)
+        os.environ[MEMORY_TRACE_ENV] = str(trace_dir)  # the services inherit it; only those signalled trace
     print(
         f"soak: {args.cycles} feeding cycles back to back, sim --speed {args.speed}, safety on, imperfections "
         f"{'on' if args.imperfect else 'off'}; clock: time.monotonic of this process (wall), the sim's stamps (sim)"
@@ -66,11 +87,12 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
     resets: list[str] = []
     t_start = time.monotonic()
     probe: Probe | None = None
+    pids: dict[str, int] = {}
     try:
         stack.start()
         assert stack.session is not None
         probe = Probe(stack.session, KEYS, keep_joint_states=False)
-        pids = {name: stack.procs[name].pid for name in SERVICES}
+        pids.update({name: stack.procs[name].pid for name in SERVICES})
         for i in range(1, args.cycles + 1):
             entries = sum(probe.safety_entries.values())
             r = run_cycle(stack, probe, timeout=args.cycle_timeout)
@@ -83,10 +105,21 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
                 stack.wait(lambda: probe is not None and probe.safety_state() not in ("", "ok"), 5, "the verdict")
             if r.state != "done":
                 resets.append(grant_reset(stack).reason)  # also reopens a sim gate that lost the monitor
+            if traced and i == args.warmup:
+                for name in traced:
+                    stack.procs[name].signal(signal.SIGUSR2)  # starts tracing: snapshot 0
             if i % 10 == 0 or i == args.cycles:
-                done = sum(x.state == "done" for x in results)
+                n_done = sum(x.state == "done" for x in results)
                 rss = ", ".join(f"{n} {_mb(m.rss_kb):.0f}" for n, m in memory[-1].items())
-                print(f"[{i}/{args.cycles}] {done} done, {time.monotonic() - t_start:.0f} s; RSS MB: {rss}", flush=True)
+                print(
+                    f"[{i}/{args.cycles}] {n_done} done, {time.monotonic() - t_start:.0f} s; RSS MB: {rss}", flush=True
+                )
+        if traced and len(results) > args.warmup:
+            for name in traced:
+                stack.procs[name].signal(signal.SIGUSR2)  # snapshot 1
+            for name in traced:
+                last = trace_dir / f"{_trace_name(name)}-{pids[name]}-1.tracemalloc"
+                stack.wait(last.exists, 120, f"the {name}'s memory snapshot")
     finally:
         if probe is not None:
             probe.close()
@@ -127,6 +160,13 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
             f"| {name} | {_mb(start.rss_kb):.1f} MB | {_mb(end.rss_kb):.1f} MB | "
             f"{_mb(end.rss_kb - start.rss_kb):+.1f} MB | {_mb(end.peak_kb):.1f} MB | {k:+.3f} MB/cycle |"
         )
+
+    for name in traced:
+        first, last = (trace_dir / f"{_trace_name(name)}-{pids[name]}-{n}.tracemalloc" for n in (0, 1))
+        if first.exists() and last.exists():
+            print(f"\n{name}: held Python memory grown from cycle {args.warmup} to cycle {len(results)} (tracemalloc):")
+            for line in memory_growth(first, last):
+                print(f"  {line}")
 
     print("")
     size = mcap.stat().st_size if mcap.exists() else 0

@@ -84,6 +84,43 @@ def install_stop_handlers(stop: threading.Event) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
+MEMORY_TRACE_ENV = "FEEDING_TRACEMALLOC"
+"""A folder: every service started with it in its environment dumps tracemalloc snapshots there on SIGUSR2."""
+
+
+def install_memory_trace(name: str) -> None:
+    """With ``$FEEDING_TRACEMALLOC`` set to a folder, SIGUSR2 dumps a tracemalloc snapshot there.
+
+    A diagnostic for memory growth (``bench/soak.py --trace-memory``): the first SIGUSR2 starts
+    tracing (so a service pays the overhead only once asked) and dumps the empty baseline, each
+    later one dumps what was allocated since the start and is still held, to
+    ``<folder>/<name>-<pid>-<n>.tracemalloc`` (written under another name, then renamed: a reader
+    never sees half a file). The snapshot is taken on its own thread, never in the handler.
+    """
+    folder = os.environ.get(MEMORY_TRACE_ENV)
+    if not folder:
+        return
+    import tracemalloc
+
+    requests: queue.SimpleQueue[int] = queue.SimpleQueue()
+
+    def dump() -> None:
+        n = 0
+        while True:
+            requests.get()
+            if not tracemalloc.is_tracing():
+                tracemalloc.start(8)
+            path = Path(folder) / f"{name}-{os.getpid()}-{n}.tracemalloc"
+            part = path.with_name(path.name + ".part")
+            tracemalloc.take_snapshot().dump(str(part))
+            part.rename(path)
+            logger.info("memory trace: snapshot %d in %s", n, path)
+            n += 1
+
+    threading.Thread(target=dump, name="memory-trace", daemon=True).start()
+    signal.signal(signal.SIGUSR2, lambda signum, frame: requests.put(signum))
+
+
 def raise_priority(increment: int, *, realtime: int = 0) -> None:
     """Run this process ahead of the others, where permitted.
 
@@ -111,7 +148,34 @@ def raise_priority(increment: int, *, realtime: int = 0) -> None:
     except OSError as exc:
         logger.warning("could not change scheduling priority by %d (%s): running at normal priority", increment, exc)
         return
-    logger.info("scheduling priority: nice %d", now)
+    logger.info("scheduling priority: nice %d%s", now, _autogroup_nice(now))
+
+
+AUTOGROUP = Path("/proc/sys/kernel/sched_autogroup_enabled")
+
+
+def _autogroup_nice(nice: int) -> str:
+    """Give this process's autogroup the nice value ``nice`` too, where that is what decides; a note for the log.
+
+    With autogroup scheduling (Linux's default on desktops and on this machine) CFS first shares the CPU
+    equally between autogroups, one per session, and only then by nice within each: every service the
+    launcher or the tests start is its own session, so a process's nice alone changes nothing against the
+    others (the recorder at nice -10 beside ten busy subscribers still got 1-2 % of a core; bench/load.py).
+    A session leader owns its autogroup and sets the group's nice (/proc/self/autogroup); a process in
+    someone else's session (a shell's) leaves the group alone and competes by nice inside it.
+    """
+    try:
+        if AUTOGROUP.read_text().strip() != "1":
+            return ""
+    except OSError:
+        return ""
+    if os.getsid(0) != os.getpid():
+        return " (inside its session's autogroup)"
+    try:
+        Path("/proc/self/autogroup").write_text(str(nice))
+    except OSError as exc:
+        return f" (its autogroup's nice is unchanged: {exc})"
+    return ", and its autogroup too"
 
 
 class Node(Protocol):
@@ -142,6 +206,7 @@ def run_service(
     setup_logging(args.log_level, name)
     stop = threading.Event()
     install_stop_handlers(stop)
+    install_memory_trace(name)
     try:
         body(args, stop)
     except FeedingError as exc:

@@ -1088,7 +1088,7 @@ class RecorderStatus(Message):
     messages: int = f_int("messages written so far (raw and JSON copies)")
     channels: int = f_int("MCAP channels written so far")
     bytes_written: int = f_int("bytes of the file written so far (closed chunks)", unit="B")
-    queued: int = f_int("samples received but not yet written")
+    queued: int = f_int("samples received but not yet written, at least (0: none known)")
     undecodable: int = f_int("payloads recorded raw only (not feeding messages, no JSON copy)")
 
 

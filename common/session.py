@@ -42,6 +42,7 @@ class SessionOptions:
     listen: tuple[str, ...] = ()
     multicast: bool = False  # multicast scouting; off keeps tests hermetic
     zenoh_config: Path | None = None  # a Zenoh JSON5 file; the fields above replace its values only where set
+    timestamping: bool = False  # stamp each sample that arrives without a Zenoh timestamp (the recorder's receive time)
 
     def to_config(self) -> zenoh.Config:
         if self.zenoh_config is not None:
@@ -56,6 +57,8 @@ class SessionOptions:
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         if self.mode != "client":
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        if self.timestamping:
+            conf.insert_json5("timestamping/enabled", "true")
         return conf
 
     def _from_file(self, path: Path) -> zenoh.Config:
@@ -75,6 +78,8 @@ class SessionOptions:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         if self.multicast:
             conf.insert_json5("scouting/multicast/enabled", "true")
+        if self.timestamping:
+            conf.insert_json5("timestamping/enabled", "true")
         if json.loads(conf.get_json("transport/auth/usrpwd/password")) and os.stat(path).st_mode & (
             stat.S_IRWXG | stat.S_IRWXO
         ):

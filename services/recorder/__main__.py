@@ -12,10 +12,11 @@ import argparse
 import logging
 import sys
 import threading
+from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 
-from common.cli import run_service, service_parser
+from common.cli import raise_priority, run_service, service_parser
 from common.config import load_config
 from common.keys import Keys
 from common.session import open_session, options_from_args
@@ -28,15 +29,14 @@ logger = logging.getLogger(__name__)
 DEFAULT_DIR = Path("runs")
 """Where recordings go without --output: runs/<UTC timestamp>/run.mcap."""
 
-SWITCH_INTERVAL_S = 0.0001
-"""Python's GIL switch interval in the recorder (s; CPython's default is 5 ms).
+DEFAULT_NICE = -10
+"""The recorder's nice increment: ahead of every normal-priority process, behind the SCHED_FIFO ones.
 
-Zenoh calls the subscriber callback on its own thread, which needs the GIL for every sample, while the
-writer thread draining a backlog holds it until forced off. At 5 ms the callback got the GIL ~270 times a
-second beside a busy writer (measured, a stand-in thread); at 1 kHz joint states plus their ground truth
-(1500 samples/s) the samples backed up in Zenoh, the link stalled and the sim's DROP publisher dropped
-2463 joint states in a row for the recorder alone (bench/load.py). At 0.1 ms: ~4300 a second."""
-
+With joint states at 1 kHz and ten subscriber processes beside the stack on two cores, the recorder at
+nice 0 got 2 % of a core, wrote 32-155 messages/s against ~2000 arriving, and lost 5164 joint states
+(bench/load.py, 2026-12-18). It needs ~90 us per joint state written (in process, idle core), ~15 % of a
+core at 1 kHz. Not SCHED_FIFO: a writer draining a backlog is busy for seconds and would starve the
+IK service and the observers; under CFS nice -10 weighs ~9x a nice-0 process."""
 
 def build_parser() -> argparse.ArgumentParser:
     parser = service_parser(
@@ -65,6 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="do not write the Foxglove 3D channels (/tf, /scene, /joint_states) derived from joint states",
     )
     parser.add_argument(
+        "--nice",
+        type=int,
+        default=DEFAULT_NICE,
+        help=f"scheduling priority increment at start (default: {DEFAULT_NICE}, ahead of observers; "
+        "needs CAP_SYS_NICE, else a warning; 0: none)",
+    )
+    parser.add_argument(
         "--recover",
         type=Path,
         metavar="FILE",
@@ -90,7 +97,7 @@ def _recover(args: argparse.Namespace, _stop: threading.Event) -> None:
 
 
 def _record(args: argparse.Namespace, stop: threading.Event) -> None:
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    raise_priority(args.nice)
     keys = Keys(args.namespace)
     now = datetime.now(UTC)
     path = args.output or default_output(args.output_dir or DEFAULT_DIR, now)
@@ -99,7 +106,7 @@ def _record(args: argparse.Namespace, stop: threading.Event) -> None:
         "keys": keys.everything,
         "started_utc": now.isoformat(),
     }
-    session = open_session(options_from_args(args))
+    session = open_session(replace(options_from_args(args), timestamping=True))  # receive times: node.py
     try:
         node = RecorderNode(session, keys)
         try:

@@ -1,16 +1,21 @@
-"""The recorder's Zenoh side: subscribe to every key of the namespace, queue, write.
+"""The recorder's Zenoh side: subscribe to every key of the namespace, pull, write.
 
-The subscriber callback only stamps the receive time and queues the payload, so Zenoh's thread
-never waits on the disk; the thread that calls :meth:`RecorderNode.run` drains the queue into the
-:class:`~services.recorder.core.McapRecorder` and closes chunks on time.
+Samples wait in Zenoh's own FIFO channel (Rust, no Python on the receive path), and the thread that
+calls :meth:`RecorderNode.run` pulls them from it, writes them into the
+:class:`~services.recorder.core.McapRecorder` and closes chunks on time. So Zenoh's receive thread
+never waits on the disk or on Python's GIL. With a Python callback it did: on two cores under load
+the callback thread got the GIL too seldom, the samples backed up in the link, and the sim's DROP
+publisher dropped thousands of joint states for the recorder alone (bench/load.py, docs/reliability.md).
+The receive time is the Zenoh timestamp the recorder's session gives each sample as it arrives
+(timestamping on; a router that stamps first gives its own): taken in Rust, not when Python gets to it.
 """
 
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
+from datetime import UTC, datetime
 
 import zenoh
 
@@ -20,11 +25,18 @@ from services.recorder.core import McapRecorder, RecordingError
 
 logger = logging.getLogger(__name__)
 
-POLL_S = 0.05
-"""Longest the writer waits for a sample before checking chunk age and the stop event (s)."""
+IDLE_S = 0.002
+"""The writer's pause when Zenoh's FIFO is empty (s): a sample waits at most this long to be pulled."""
 
 BATCH = 200
 """Most samples written between two chunk-age checks (~20 ms of work)."""
+
+FIFO_CAPACITY = 200_000
+"""Samples Zenoh buffers for a writer that falls behind: over 2 minutes of the stack's traffic at 1 kHz
+joint states (~1500 samples/s), at most ~100 MB. Full, it blocks Zenoh's receive, as the link would."""
+
+_EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
+_US = datetime.resolution  # one microsecond
 
 PROGRESS_S = 5.0
 """Interval between progress lines at INFO (s)."""
@@ -35,7 +47,13 @@ STATUS_S = 1.0
 REPORT_WAIT_S = 1.0
 """How long a fatal error waits for a subscriber on the errors key before giving up (s)."""
 
-_Item = tuple[str, bytes, int]  # key, payload, receive time (ns since the Unix epoch)
+
+def receive_ns(sample: zenoh.Sample) -> int:
+    """The sample's Zenoh timestamp (ns since the Unix epoch, us resolution); now if it has none."""
+    ts = sample.timestamp
+    if ts is None:
+        return time.time_ns()
+    return ((ts.get_time() - _EPOCH) // _US) * 1000
 
 
 class RecorderNode:
@@ -44,7 +62,7 @@ class RecorderNode:
     def __init__(self, session: zenoh.Session, keys: Keys) -> None:
         self._session = session
         self._keys = keys
-        self._queue: queue.SimpleQueue[_Item] = queue.SimpleQueue()
+        self._queued = 0  # a lower bound of the samples waiting: Zenoh's FIFO cannot be counted
         self._errors = session.declare_publisher(
             keys.errors("recorder"), congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -53,51 +71,49 @@ class RecorderNode:
         self._status = session.declare_publisher(keys.recorder_status, allowed_destination=zenoh.Locality.REMOTE)
         self._warned_delete = False
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.PUT:
-            # Nothing in the stack deletes keys; a delete has no payload to record or replay.
-            if not self._warned_delete:
-                logger.warning("ignoring a DELETE on %s (only puts are recorded)", sample.key_expr)
-                self._warned_delete = True
-            return
-        self._queue.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
-
     def run(self, recorder: McapRecorder, stop: threading.Event) -> None:
-        """Record until ``stop`` is set, then drain what was received; raises RecordingError."""
-        sub = self._session.declare_subscriber(self._keys.everything, self._on_sample)
+        """Record until ``stop`` is set, then write what was received; raises RecordingError."""
+        sub = self._session.declare_subscriber(self._keys.everything, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
         logger.info("recording %s to %s", self._keys.everything, recorder.name)
         progress = _Progress(recorder)
         next_status = time.monotonic()
         try:
             while not stop.is_set():
-                self._drain(recorder, timeout=POLL_S, limit=BATCH)
+                if self._drain(sub, recorder, limit=BATCH) == 0:
+                    time.sleep(IDLE_S)
                 recorder.poll(time.time_ns())
                 now = time.monotonic()
-                progress.maybe_log(now, self._queue.qsize())
+                progress.maybe_log(now)
                 if now >= next_status:
-                    self._status.put(recorder.status(queued=self._queue.qsize()).encode())
+                    self._status.put(recorder.status(queued=self._queued).encode())
                     next_status = now + STATUS_S
+            self._drain(sub, recorder, limit=None)  # what arrived before the stop
         finally:
             sub.undeclare()
-        self._drain(recorder, timeout=0.0)
         progress.log_final()
 
-    def _drain(self, recorder: McapRecorder, *, timeout: float, limit: int | None = None) -> None:
-        """Write queued samples, at most ``limit`` (None: all); wait up to ``timeout`` s for the
-        first one (0: no wait)."""
+    def _drain(self, sub: zenoh.Subscriber, recorder: McapRecorder, *, limit: int | None) -> int:
+        """Write the samples waiting in Zenoh's FIFO, at most ``limit`` (None: all); returns how many."""
         n = 0
         while limit is None or n < limit:
-            try:
-                wait = n == 0 and timeout > 0
-                key, payload, receive_ns = self._queue.get(timeout=timeout) if wait else self._queue.get_nowait()
-            except queue.Empty:
-                return
+            sample = sub.try_recv()
+            if sample is None:
+                break
             n += 1
+            if sample.kind != zenoh.SampleKind.PUT:
+                # Nothing in the stack deletes keys; a delete has no payload to record or replay.
+                if not self._warned_delete:
+                    logger.warning("ignoring a DELETE on %s (only puts are recorded)", sample.key_expr)
+                    self._warned_delete = True
+                continue
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
             try:
-                recorder.write(key, payload, receive_ns)
+                recorder.write(key, payload, receive_ns(sample))
             except RecordingError as exc:
                 self.report(key, exc.reason, len(payload))
                 raise
+        self._queued = n if limit is not None and n >= limit else 0  # a full batch: more are waiting
+        return n
 
     def report(self, key: str, reason: str, received_bytes: int) -> None:
         """Publish an ErrorReport on the recorder's errors key (the recorder exits next).
@@ -122,17 +138,16 @@ class _Progress:
         self._last_n = 0
         self._last_undecodable = 0
 
-    def maybe_log(self, now: float, queued: int) -> None:
+    def maybe_log(self, now: float) -> None:
         if now - self._last_t < PROGRESS_S:
             return
         n = self._rec.messages
         logger.info(
-            "%d messages written (%.0f/s) on %d channels, %.1f MiB, %d queued",
+            "%d messages written (%.0f/s) on %d channels, %.1f MiB",
             n,
             (n - self._last_n) / (now - self._last_t),
             len(self._rec.counts),
             self._rec.bytes_written / 2**20,
-            queued,
         )
         self._last_t, self._last_n = now, n
         self._warn_undecodable()

@@ -114,3 +114,18 @@ def parse_cpu(stat_text: str, ticks_per_s: float) -> float:
 def cpu_seconds(pid: int) -> float:
     """CPU seconds live process ``pid`` has used so far (Linux)."""
     return parse_cpu(Path(f"/proc/{pid}/stat").read_text(), os.sysconf("SC_CLK_TCK"))
+
+
+def memory_growth(before: Path, after: Path, top: int = 8) -> list[str]:
+    """The ``top`` source lines whose traced memory grew most from snapshot ``before`` to ``after``
+    (tracemalloc dumps, common/cli.py ``install_memory_trace``), one line each, and the total."""
+    import tracemalloc
+
+    old, new = tracemalloc.Snapshot.load(str(before)), tracemalloc.Snapshot.load(str(after))
+    stats = new.compare_to(old, "lineno")
+    total = sum(st.size_diff for st in stats)
+    lines = [f"traced Python memory {total / 1e6:+.2f} MB in all"]
+    for st in sorted(stats, key=lambda st: st.size_diff, reverse=True)[:top]:
+        frame = st.traceback[0]
+        lines.append(f"{st.size_diff / 1e3:+9.1f} kB in {st.count_diff:+d} blocks  {frame.filename}:{frame.lineno}")
+    return lines
