@@ -48,3 +48,37 @@ def test_without_the_right_it_warns_and_falls_back_to_nice() -> None:
     text = _probe()
     assert "could not get real-time scheduling" in text and "using nice" in text, text
     assert f"policies [{os.SCHED_OTHER}] after {os.SCHED_OTHER}" in text, text
+
+
+AUTOGROUP_PROBE = """
+import logging, os
+logging.basicConfig(level=logging.INFO, format="%(message)s")
+from common.cli import raise_priority
+raise_priority(3)  # positive: permitted without any right
+print("autogroup", open("/proc/self/autogroup").read().split()[-1], "nice", os.nice(0))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/autogroup").exists(), reason="the kernel has no autogroup scheduling")
+@pytest.mark.parametrize("own_session", [True, False])
+def test_a_session_leader_gives_its_autogroup_the_nice_value(own_session: bool) -> None:
+    """Under autogroup scheduling a service in its own session (as the launcher starts each) sets its
+    group's nice, the one CFS weighs against the other services; one in another's session leaves it."""
+    if Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() != "1":
+        pytest.skip("autogroup scheduling is off")
+    out = subprocess.run(
+        [sys.executable, "-c", AUTOGROUP_PROBE],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        start_new_session=own_session,
+    )
+    assert out.returncode == 0, out.stderr
+    text = out.stdout + out.stderr
+    group = Path("/proc/self/autogroup").read_text().split()[-1]  # this test's own group, shared if not own
+    assert f"nice {os.nice(0) + 3}" in text, text
+    if own_session:
+        assert f"autogroup {os.nice(0) + 3} " in text and "and its autogroup too" in text, text
+    else:
+        assert f"autogroup {group} " in text and "inside its session's autogroup" in text, text
