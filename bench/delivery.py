@@ -18,6 +18,10 @@ Judged on the sim's ground truth, which the planner and the monitor never read:
 
 Targets (issue 13): >= 95 % delivered on still, drift and nod; every turn_away ends in a wait and a
 resume or a safe give-up; no contact above 25 N.
+
+The trials are feeding cycles back to back on one stack, so the bench also reads each process's
+memory (VmRSS, VmHWM from /proc) after every trial and prints it as bench/soak.py does (issue 12,
+req. 6): after the first trial, at the end, and the least-squares slope over the second half.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common.body import PAPER_FORCE_LIMIT_N  # noqa: E402
 from tests.scenarios.delivery import Judged, config_with, stack, trial  # noqa: E402
+from tests.soak.measure import Memory, read_memory, slope  # noqa: E402
 
 PROFILES = ("still", "drift", "nod", "turn_away", "lean_in", "cough", "gone")
 TARGET_DELIVERED = {"still": 0.95, "drift": 0.95, "nod": 0.95}
@@ -66,6 +71,29 @@ def _row(profile: str, results: list[Judged]) -> tuple[str, bool]:
     return line, ok
 
 
+def _memory_table(series: list[dict[str, Memory]]) -> None:
+    """Each process's RSS after the first trial and at the end, its peak, and its slope over the second half."""
+    if len(series) < 4:
+        print("(fewer than 4 trials on one stack: no memory slope)")
+        return
+    half = len(series) // 2
+    print()
+    print(
+        f"memory over {len(series)} cycles back to back on one stack (VmRSS; slope: cycles {half + 1}-{len(series)}):"
+    )
+    print("| process | RSS after cycle 1 | RSS at the end | growth | peak (VmHWM) | slope, MB/cycle |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name in series[0]:
+        rows = [(k, m[name]) for k, m in enumerate(series, 1) if name in m]  # a dead process drops out
+        first, last = rows[0][1], rows[-1][1]
+        late = [(k, m) for k, m in rows if k > half]
+        per_cycle = slope([k for k, _ in late], [m.rss_kb / 1024 for _, m in late])
+        print(
+            f"| {name} | {first.rss_kb / 1024:.1f} MB | {last.rss_kb / 1024:.1f} MB | "
+            f"{(last.rss_kb - first.rss_kb) / 1024:+.1f} MB | {last.peak_kb / 1024:.1f} MB | {per_cycle:+.3f} |"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=50, help="trials per profile (default: 50)")
@@ -80,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         config = config_with(Path(tmp), give_up_s=args.give_up)
         results: dict[str, list[Judged]] = {k: [] for k in profiles}
         restarts = 0
+        memory: list[list[dict[str, Memory]]] = [[]]  # per stack started: after each trial, each process
         with contextlib.ExitStack() as scope:
             st = scope.enter_context(stack(config, Path(tmp), speed=args.speed))
             for k in range(args.trials):
@@ -95,6 +124,10 @@ def main(argv: list[str] | None = None) -> int:
                         restarts += 1
                         st = scope.enter_context(stack(config, Path(tmp) / f"restart{restarts}", speed=args.speed))
                     results[profile].append(j)
+                    if restarts == len(memory) - 1:
+                        memory[-1].append({n: read_memory(pr.pid) for n, pr in st.procs.items() if pr.alive()})
+                    else:
+                        memory.append([])  # a new stack: its own series
                     print(
                         f"  {profile} seed {args.seed + k}: {'delivered' if j.delivered else 'not delivered'} "
                         f"({j.delivered_s:.2f} s), mouth moved {j.mouth_moved * 100:.1f} cm, waits {j.waits}, "
@@ -119,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{sum(len(v) for v in results.values())} trials in {wall:.0f} s wall at --speed {args.speed:g}, "
         f"{restarts} stack restart(s) after a trial the stack did not come back from"
     )
+    _memory_table(max(memory, key=len))
     print(f"command: .venv/bin/python bench/delivery.py {' '.join(argv if argv is not None else sys.argv[1:])}")
     print("PASS" if all_ok else "FAIL")
     return 0 if all_ok else 1

@@ -13,10 +13,10 @@ end, its growth, its least-squares slope over the second half of the cycles, the
 whether it reads to its last message, and PASS/FAIL. Stable: every process's slope over the second half
 is under ``--max-slope`` MB per cycle (default 0.1: under 10 MB per 100 cycles).
 
-``--trace-memory NAMES`` (comma-separated services) finds where a process grows: those services trace
-their Python allocations with tracemalloc from the end of the warm-up (``$FEEDING_TRACEMALLOC``, SIGUSR2:
-common/cli.py), and the bench prints the source lines whose held memory grew most by the last cycle.
-Tracing slows a service's Python, so trace the ones in question, not the real-time sim and monitor.
+``--trace-memory NAMES`` (comma-separated services) looks for where a process grows: those services
+count their live Python objects by type at the end of the warm-up and after the last cycle
+(``$FEEDING_MEMORY_TRACE``, SIGUSR2: common/cli.py), and the bench prints the types that grew most.
+Native memory (MuJoCo, Pinocchio, Zenoh, numpy buffers) is not in those counts.
 
 The sim runs at ``--speed`` times real time (default 4: 100 cycles of ~30 s sim time in ~13 min);
 every timing the monitor judges on (staleness 100 ms, its heartbeat) is wall time, so a faster sim is a
@@ -61,7 +61,7 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
     p.add_argument("--max-slope", type=float, default=0.1, help="MB per cycle a stable process stays under")
     p.add_argument("--cycle-timeout", type=float, default=300.0, help="s of wall time one cycle may take")
     p.add_argument("--dir", type=Path, help="logs and recording (default: a temporary directory)")
-    p.add_argument("--trace-memory", default="", help="services to trace with tracemalloc, e.g. planner,recorder")
+    p.add_argument("--trace-memory", default="", help="services whose live objects to count, e.g. planner,recorder")
     args = p.parse_args()
     traced = [n for n in args.trace_memory.split(",") if n]
     unknown = sorted(set(traced) - set(SERVICES))
@@ -107,7 +107,7 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
                 resets.append(grant_reset(stack).reason)  # also reopens a sim gate that lost the monitor
             if traced and i == args.warmup:
                 for name in traced:
-                    stack.procs[name].signal(signal.SIGUSR2)  # starts tracing: snapshot 0
+                    stack.procs[name].signal(signal.SIGUSR2)  # count 0
             if i % 10 == 0 or i == args.cycles:
                 n_done = sum(x.state == "done" for x in results)
                 rss = ", ".join(f"{n} {_mb(m.rss_kb):.0f}" for n, m in memory[-1].items())
@@ -116,10 +116,10 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
                 )
         if traced and len(results) > args.warmup:
             for name in traced:
-                stack.procs[name].signal(signal.SIGUSR2)  # snapshot 1
+                stack.procs[name].signal(signal.SIGUSR2)  # count 1
             for name in traced:
-                last = trace_dir / f"{_trace_name(name)}-{pids[name]}-1.tracemalloc"
-                stack.wait(last.exists, 120, f"the {name}'s memory snapshot")
+                last = trace_dir / f"{_trace_name(name)}-{pids[name]}-1.json"
+                stack.wait(last.exists, 120, f"the {name}'s object count")
     finally:
         if probe is not None:
             probe.close()
@@ -162,9 +162,9 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
         )
 
     for name in traced:
-        first, last = (trace_dir / f"{_trace_name(name)}-{pids[name]}-{n}.tracemalloc" for n in (0, 1))
+        first, last = (trace_dir / f"{_trace_name(name)}-{pids[name]}-{n}.json" for n in (0, 1))
         if first.exists() and last.exists():
-            print(f"\n{name}: held Python memory grown from cycle {args.warmup} to cycle {len(results)} (tracemalloc):")
+            print(f"\n{name}: live Python objects grown from cycle {args.warmup} to cycle {len(results)}:")
             for line in memory_growth(first, last):
                 print(f"  {line}")
 

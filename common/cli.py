@@ -84,23 +84,25 @@ def install_stop_handlers(stop: threading.Event) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-MEMORY_TRACE_ENV = "FEEDING_TRACEMALLOC"
-"""A folder: every service started with it in its environment dumps tracemalloc snapshots there on SIGUSR2."""
+MEMORY_TRACE_ENV = "FEEDING_MEMORY_TRACE"
+"""A folder: every service started with it in its environment counts its live objects there on SIGUSR2."""
 
 
 def install_memory_trace(name: str) -> None:
-    """With ``$FEEDING_TRACEMALLOC`` set to a folder, SIGUSR2 dumps a tracemalloc snapshot there.
+    """With ``$FEEDING_MEMORY_TRACE`` set to a folder, SIGUSR2 writes this process's live objects there.
 
-    A diagnostic for memory growth (``bench/soak.py --trace-memory``): the first SIGUSR2 starts
-    tracing (so a service pays the overhead only once asked) and dumps the empty baseline, each
-    later one dumps what was allocated since the start and is still held, to
-    ``<folder>/<name>-<pid>-<n>.tracemalloc`` (written under another name, then renamed: a reader
-    never sees half a file). The snapshot is taken on its own thread, never in the handler.
+    A diagnostic for memory growth (``bench/soak.py --trace-memory``): each SIGUSR2 writes, to
+    ``<folder>/<name>-<pid>-<n>.json``, the number and the shallow size of the objects the garbage
+    collector tracks (containers and instances: where a Python leak grows), by type, after a full
+    collection. Nothing runs until asked: tracemalloc, tried first, slowed the planner's motion
+    planning from ~0.1 s to 2.6 s and made it miss its hand-overs. Written under another name, then
+    renamed, so a reader never sees half a file; on its own thread, never in the signal handler.
     """
     folder = os.environ.get(MEMORY_TRACE_ENV)
     if not folder:
         return
-    import tracemalloc
+    import gc
+    import json
 
     requests: queue.SimpleQueue[int] = queue.SimpleQueue()
 
@@ -108,13 +110,18 @@ def install_memory_trace(name: str) -> None:
         n = 0
         while True:
             requests.get()
-            if not tracemalloc.is_tracing():
-                tracemalloc.start(8)
-            path = Path(folder) / f"{name}-{os.getpid()}-{n}.tracemalloc"
+            gc.collect()
+            count: dict[str, list[int]] = {}
+            for obj in gc.get_objects():
+                kind = type(obj)
+                entry = count.setdefault(f"{kind.__module__}.{kind.__qualname__}", [0, 0])
+                entry[0] += 1
+                entry[1] += sys.getsizeof(obj, 0)
+            path = Path(folder) / f"{name}-{os.getpid()}-{n}.json"
             part = path.with_name(path.name + ".part")
-            tracemalloc.take_snapshot().dump(str(part))
+            part.write_text(json.dumps(count))
             part.rename(path)
-            logger.info("memory trace: snapshot %d in %s", n, path)
+            logger.info("memory trace: %d live objects counted in %s", sum(c for c, _ in count.values()), path)
             n += 1
 
     threading.Thread(target=dump, name="memory-trace", daemon=True).start()

@@ -271,6 +271,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
             # The sim takes it over at its start_ns from the state it was planned from, queued if it comes
             # early; late, it starts where it would be by now (up to MAX_LATE_S). Planning slower than the lead
             # makes the lead longer.
+            too_slow = ""
             with node._lock:
                 if epoch != node._epoch:
                     return
@@ -292,17 +293,22 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                 if late > _LATE_DROP_S:
                     drops += 1
                     if drops >= _MAX_DROPS:
-                        why = (
+                        too_slow = (
                             f"{w.name}: planning a motion takes {took * 1e3:.0f} ms, {took * pace.speed:.2f} s of sim "
                             f"time at the sim's {pace.speed:.1f}x, more than it queues ({_MAX_LEAD_S:g} s): the "
                             "planner cannot follow the mouth at this sim speed"
                         )
-                        node._fail(epoch, node.keys.trajectory, why)
-                        return
-                    continue  # it would start behind the arm: plan again from a later state
-                drops = 0
-                node.pub_traj.put(traj.encode())
-                node._active = node._new_active(tid, index, "lin", w.phase, motion.times[-1])
+                    else:
+                        continue  # it would start behind the arm: plan again from a later state
+                else:
+                    drops = 0
+                    node.pub_traj.put(traj.encode())
+                    node._active = node._new_active(tid, index, "lin", w.phase, motion.times[-1])
+            if too_slow:
+                # Outside the lock: failing takes it (node.apply), and it is not re-entrant. Called under
+                # it, this hung the planner for good when planning ran slow (found in a traced soak).
+                node._fail(epoch, node.keys.trajectory, too_slow)
+                return
             ours.add(tid)
             sent = _Sent(tid, motion, plan, handover)
             last_target, last_plan_t, last_kind = (target.copy(), target_yaw), now, kind

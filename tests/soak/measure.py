@@ -117,15 +117,18 @@ def cpu_seconds(pid: int) -> float:
 
 
 def memory_growth(before: Path, after: Path, top: int = 8) -> list[str]:
-    """The ``top`` source lines whose traced memory grew most from snapshot ``before`` to ``after``
-    (tracemalloc dumps, common/cli.py ``install_memory_trace``), one line each, and the total."""
-    import tracemalloc
+    """The ``top`` object types whose live count grew most from dump ``before`` to ``after`` (the JSON
+    that common/cli.py ``install_memory_trace`` writes), one line each, and the total."""
+    import json
 
-    old, new = tracemalloc.Snapshot.load(str(before)), tracemalloc.Snapshot.load(str(after))
-    stats = new.compare_to(old, "lineno")
-    total = sum(st.size_diff for st in stats)
-    lines = [f"traced Python memory {total / 1e6:+.2f} MB in all"]
-    for st in sorted(stats, key=lambda st: st.size_diff, reverse=True)[:top]:
-        frame = st.traceback[0]
-        lines.append(f"{st.size_diff / 1e3:+9.1f} kB in {st.count_diff:+d} blocks  {frame.filename}:{frame.lineno}")
+    old, new = json.loads(before.read_text()), json.loads(after.read_text())
+    grown = {kind: (n - old.get(kind, (0, 0))[0], size - old.get(kind, (0, 0))[1]) for kind, (n, size) in new.items()}
+    total = sum(d for _, d in grown.values())
+    lines = [
+        f"live objects {sum(n for n, _ in new.values())} ({sum(n for n, _ in grown.values()):+d}), "
+        f"shallow size {total / 1e6:+.3f} MB"
+    ]
+    for kind, (n, size) in sorted(grown.items(), key=lambda kv: kv[1][1], reverse=True)[:top]:
+        if n or size:
+            lines.append(f"{size / 1e3:+9.1f} kB in {n:+d} objects  {kind}")
     return lines

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from tests.soak.measure import coverage, gaps_ms, parse_cpu, parse_status, slope, spread
+from tests.soak.measure import coverage, gaps_ms, memory_growth, parse_cpu, parse_status, slope, spread
+
+ROOT = Path(__file__).resolve().parents[2]
 
 STATUS = """Name:\tpython
 VmPeak:\t 1253788 kB
@@ -48,3 +52,36 @@ def test_slope_is_the_least_squares_fit() -> None:
     """MB per cycle of a straight line, and 0 where nothing can be fitted."""
     assert slope([1, 2, 3, 4], [10.0, 10.5, 11.0, 11.5]) == pytest.approx(0.5)
     assert slope([3], [1.0]) == 0.0
+
+
+LEAKY = """
+import os, signal, sys, time
+sys.path.insert(0, os.getcwd())
+from pathlib import Path
+from common.cli import install_memory_trace
+install_memory_trace("leaky")
+folder = Path(os.environ["FEEDING_MEMORY_TRACE"])
+class Kept: pass
+kept = []
+for n in range(2):
+    os.kill(os.getpid(), signal.SIGUSR2)
+    deadline = time.monotonic() + 30
+    while not (folder / f"leaky-{os.getpid()}-{n}.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    kept.extend(Kept() for _ in range(5000))
+print("pid", os.getpid())
+"""
+
+
+def test_a_service_counts_its_live_objects_on_sigusr2_and_the_growth_names_the_type(tmp_path: Path) -> None:
+    """The memory trace (common/cli.py) a soak asks for: two counts, 5000 objects kept between them."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, FEEDING_MEMORY_TRACE=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", LEAKY], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    pid = out.stdout.split()[-1]
+    lines = memory_growth(tmp_path / f"leaky-{pid}-0.json", tmp_path / f"leaky-{pid}-1.json")
+    assert "+5000 objects  __main__.Kept" in "\n".join(lines[1:3]), lines
