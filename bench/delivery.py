@@ -21,7 +21,9 @@ resume or a safe give-up; no contact above 25 N.
 
 The trials are feeding cycles back to back on one stack, so the bench also reads each process's
 memory (VmRSS, VmHWM from /proc) after every trial and prints it as bench/soak.py does (issue 12,
-req. 6): after the first trial, at the end, and the least-squares slope over the second half.
+req. 6): after the first trial, at the end, and the least-squares slope over the second half. The
+planner and the recorder also count their live Python objects by type after the first trial and
+after the last (common/cli.py, SIGUSR2), and the types that grew most are printed.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
+import signal
 import sys
 import tempfile
 import time
@@ -39,8 +43,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common.body import PAPER_FORCE_LIMIT_N  # noqa: E402
-from tests.scenarios.delivery import Judged, config_with, stack, trial  # noqa: E402
-from tests.soak.measure import Memory, read_memory, slope  # noqa: E402
+from common.cli import MEMORY_TRACE_ENV  # noqa: E402
+from tests.scenarios.delivery import Judged, Stack, config_with, stack, trial  # noqa: E402
+from tests.soak.measure import Memory, memory_growth, read_memory, slope  # noqa: E402
+from tests.support import wait_for  # noqa: E402
+
+COUNTED = {"planner": "planner", "recorder": "feeding-recorder"}  # services whose live objects are counted
 
 PROFILES = ("still", "drift", "nod", "turn_away", "lean_in", "cough", "gone")
 TARGET_DELIVERED = {"still": 0.95, "drift": 0.95, "nod": 0.95}
@@ -69,6 +77,18 @@ def _row(profile: str, results: list[Judged]) -> tuple[str, bool]:
         f"{gave_up} | {false_trips} ({trips} trips) | {peak:.1f} | {'pass' if ok else 'FAIL'} |"
     )
     return line, ok
+
+
+def _count_path(st: Stack, folder: Path, name: str, n: int) -> Path:
+    return folder / f"{COUNTED[name]}-{st.procs[name].pid}-{n}.json"
+
+
+def _count_objects(st: Stack, folder: Path, n: int) -> None:
+    """Ask the counted services for their object count ``n`` and wait for it (a minute at most)."""
+    for name in COUNTED:
+        st.procs[name].signal(signal.SIGUSR2)
+    for name in COUNTED:
+        wait_for(_count_path(st, folder, name, n).exists, 60, f"the {name}'s object count")
 
 
 def _memory_table(series: list[dict[str, Memory]]) -> None:
@@ -106,6 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="delivery-") as tmp:
         config = config_with(Path(tmp), give_up_s=args.give_up)
+        counts = Path(tmp) / "objects"
+        counts.mkdir()
+        os.environ[MEMORY_TRACE_ENV] = str(counts)  # inherited by the services; nothing runs until signalled
         results: dict[str, list[Judged]] = {k: [] for k in profiles}
         restarts = 0
         memory: list[list[dict[str, Memory]]] = [[]]  # per stack started: after each trial, each process
@@ -126,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
                     results[profile].append(j)
                     if restarts == len(memory) - 1:
                         memory[-1].append({n: read_memory(pr.pid) for n, pr in st.procs.items() if pr.alive()})
+                        if len(memory[-1]) == 1:
+                            _count_objects(st, counts, 0)
                     else:
                         memory.append([])  # a new stack: its own series
                     print(
@@ -135,6 +160,11 @@ def main(argv: list[str] | None = None) -> int:
                         f"{j.final}{', trips: ' + '; '.join(j.trips) if j.trips else ''}",
                         flush=True,
                     )
+            growth: dict[str, list[str]] = {}
+            if all(_count_path(st, counts, name, 0).exists() for name in COUNTED):  # the last stack's first count
+                _count_objects(st, counts, 1)
+                for name in COUNTED:
+                    growth[name] = memory_growth(_count_path(st, counts, name, 0), _count_path(st, counts, name, 1))
     wall = time.monotonic() - started
     print()
     print(
@@ -153,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
         f"{restarts} stack restart(s) after a trial the stack did not come back from"
     )
     _memory_table(max(memory, key=len))
+    for name, lines in growth.items():
+        print(f"{name}: live Python objects grown from the first trial to the last on its stack:")
+        for line in lines:
+            print(f"  {line}")
     print(f"command: .venv/bin/python bench/delivery.py {' '.join(argv if argv is not None else sys.argv[1:])}")
     print("PASS" if all_ok else "FAIL")
     return 0 if all_ok else 1

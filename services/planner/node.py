@@ -15,6 +15,7 @@ import logging
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -143,7 +144,7 @@ class PlannerNode:
         self._sim_order = StampOrder(strict=False, resync_after_s=1.0)  # an old status must not read as the latest
         self._active: _Active | None = None
         self._progress = 0.0
-        self.reached: list[Reached] = []
+        self.reached: deque[Reached] = deque(maxlen=64)  # the last waypoints reached; bounded: a node runs for days
         self._reached_error = (0.0, 0.0)  # m, rad: the last waypoint reached, on the actual pose
         self._jobs: queue.Queue[tuple[int, Command] | None] = queue.Queue()
         # The perceived mouth (perception/person only): the mouth-frame waypoints follow it (issue 13).
