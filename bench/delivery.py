@@ -36,6 +36,7 @@ import signal
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common.body import PAPER_FORCE_LIMIT_N  # noqa: E402
 from common.cli import MEMORY_TRACE_ENV  # noqa: E402
-from tests.scenarios.delivery import Judged, Stack, config_with, stack, trial  # noqa: E402
+from tests.scenarios.delivery import Judged, NotSettled, Stack, config_with, stack, trial  # noqa: E402
 from tests.soak.measure import Memory, memory_growth, read_memory, slope  # noqa: E402
 from tests.support import wait_for  # noqa: E402
 
@@ -142,7 +143,10 @@ def main(argv: list[str] | None = None) -> int:
                         print(
                             f"  {profile} seed {args.seed + k}: trial failed: {exc}; restarting the stack", flush=True
                         )
-                        j = Judged(0.0, math.nan, 0.0, 0, False, (f"trial failed: {exc}",), 0.0, "failed")
+                        if isinstance(exc, NotSettled):  # judged before the stack failed to come back
+                            j = replace(exc.judged, final=f"{exc.judged.final}; then {exc}")
+                        else:
+                            j = Judged(0.0, math.nan, 0.0, 0, False, (f"trial failed: {exc}",), 0.0, "failed")
                         scope.close()
                         restarts += 1
                         st = scope.enter_context(stack(config, Path(tmp) / f"restart{restarts}", speed=args.speed))

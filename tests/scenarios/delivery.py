@@ -297,9 +297,18 @@ def _head_at_rest(st: Stack) -> bool:
     )
 
 
+class NotSettled(AssertionError):
+    """The trial ran and was judged, but the stack did not come back after it (head or monitor)."""
+
+    def __init__(self, judged: Judged, why: str) -> None:
+        super().__init__(why)
+        self.judged = judged
+
+
 def trial(st: Stack, profile: str, seed: int) -> Judged:
     """One cycle with ``profile`` (a head motion, or 'gone': turned away for good) from near_person; the head
-    is put back at rest after it, and a tripped monitor reset."""
+    is put back at rest after it, and a tripped monitor reset. Raises :class:`NotSettled`, carrying the
+    judged trial, when the stack does not come back; AssertionError when the cycle itself did not end."""
     cmd = (
         SceneCommand(head_yaw=1.3, head_yaw_speed=1.0)
         if profile == "gone"
@@ -307,8 +316,12 @@ def trial(st: Stack, profile: str, seed: int) -> Judged:
     )
     try:
         t0, final = st.run_cycle(cmd)
-        return judge(st, t0, final)
+        judged = judge(st, t0, final)
     finally:
         st.rest_head()
+    try:
         wait_for(lambda: _head_at_rest(st), 30, "the head back at rest")
         wait_for(lambda: _safety_ok_again(st), 60, "safety ok after the trial", interval=0.5)
+    except AssertionError as exc:
+        raise NotSettled(judged, str(exc)) from exc
+    return judged
