@@ -38,6 +38,7 @@ nice 0 got 2 % of a core, wrote 32-155 messages/s against ~2000 arriving, and lo
 core at 1 kHz. Not SCHED_FIFO: a writer draining a backlog is busy for seconds and would starve the
 IK service and the observers; under CFS nice -10 weighs ~9x a nice-0 process."""
 
+
 def build_parser() -> argparse.ArgumentParser:
     parser = service_parser(
         "feeding-recorder",
