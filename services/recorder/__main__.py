@@ -32,11 +32,13 @@ DEFAULT_DIR = Path("runs")
 DEFAULT_NICE = -10
 """The recorder's nice increment: ahead of every normal-priority process, behind the SCHED_FIFO ones.
 
-With joint states at 1 kHz and ten subscriber processes beside the stack on two cores, the recorder at
-nice 0 got 2 % of a core, wrote 32-155 messages/s against ~2000 arriving, and lost 5164 joint states
-(bench/load.py, 2026-12-18). It needs ~90 us per joint state written (in process, idle core), ~15 % of a
-core at 1 kHz. Not SCHED_FIFO: a writer draining a backlog is busy for seconds and would starve the
-IK service and the observers; under CFS nice -10 weighs ~9x a nice-0 process."""
+With joint states at 1 kHz and ten subscriber processes beside the stack on two cores, the recorder got
+1-2 % of a core, at nice 0 and at nice -10 alike while only the process's nice was set (autogroup
+scheduling: common.cli.raise_priority now sets its group's too), wrote 22-155 messages/s against ~2000
+arriving and fell minutes behind (bench/load.py, 2026-12-18); with its group at -10 it got 16 % and kept
+up. It needs ~90 us per joint state written (in process, idle core), ~15 % of a core at 1 kHz. Not
+SCHED_FIFO: a writer draining a backlog is busy for seconds and would starve the IK service and the
+observers; under CFS nice -10 weighs ~9x a nice-0 process."""
 
 
 def build_parser() -> argparse.ArgumentParser:
