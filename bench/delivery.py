@@ -46,7 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from common.body import PAPER_FORCE_LIMIT_N  # noqa: E402
 from common.cli import MEMORY_TRACE_ENV  # noqa: E402
 from tests.scenarios.delivery import Judged, NotSettled, Stack, config_with, stack, trial  # noqa: E402
-from tests.soak.measure import Memory, memory_growth, read_memory, slope  # noqa: E402
+from tests.soak.measure import Memory, memory_growth, memory_table, read_memory  # noqa: E402
 from tests.support import wait_for  # noqa: E402
 
 COUNTED = {"planner": "planner", "recorder": "feeding-recorder"}  # services whose live objects are counted
@@ -92,29 +92,6 @@ def _count_objects(st: Stack, folder: Path, n: int) -> None:
         wait_for(_count_path(st, folder, name, n).exists, 60, f"the {name}'s object count")
 
 
-def _memory_table(series: list[dict[str, Memory]]) -> None:
-    """Each process's RSS after the first trial and at the end, its peak, and its slope over the second half."""
-    if len(series) < 4:
-        print("(fewer than 4 trials on one stack: no memory slope)")
-        return
-    half = len(series) // 2
-    print()
-    print(
-        f"memory over {len(series)} cycles back to back on one stack (VmRSS; slope: cycles {half + 1}-{len(series)}):"
-    )
-    print("| process | RSS after cycle 1 | RSS at the end | growth | peak (VmHWM) | slope, MB/cycle |")
-    print("|---|---:|---:|---:|---:|---:|")
-    for name in series[0]:
-        rows = [(k, m[name]) for k, m in enumerate(series, 1) if name in m]  # a dead process drops out
-        first, last = rows[0][1], rows[-1][1]
-        late = [(k, m) for k, m in rows if k > half]
-        per_cycle = slope([k for k, _ in late], [m.rss_kb / 1024 for _, m in late])
-        print(
-            f"| {name} | {first.rss_kb / 1024:.1f} MB | {last.rss_kb / 1024:.1f} MB | "
-            f"{(last.rss_kb - first.rss_kb) / 1024:+.1f} MB | {last.peak_kb / 1024:.1f} MB | {per_cycle:+.3f} |"
-        )
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=50, help="trials per profile (default: 50)")
@@ -150,13 +127,12 @@ def main(argv: list[str] | None = None) -> int:
                         scope.close()
                         restarts += 1
                         st = scope.enter_context(stack(config, Path(tmp) / f"restart{restarts}", speed=args.speed))
-                    results[profile].append(j)
-                    if restarts == len(memory) - 1:
+                        memory.append([])  # a new stack: its own series, from its first trial on
+                    else:
                         memory[-1].append({n: read_memory(pr.pid) for n, pr in st.procs.items() if pr.alive()})
                         if len(memory[-1]) == 1:
                             _count_objects(st, counts, 0)
-                    else:
-                        memory.append([])  # a new stack: its own series
+                    results[profile].append(j)
                     print(
                         f"  {profile} seed {args.seed + k}: {'delivered' if j.delivered else 'not delivered'} "
                         f"({j.delivered_s:.2f} s), mouth moved {j.mouth_moved * 100:.1f} cm, waits {j.waits}, "
@@ -186,7 +162,12 @@ def main(argv: list[str] | None = None) -> int:
         f"{sum(len(v) for v in results.values())} trials in {wall:.0f} s wall at --speed {args.speed:g}, "
         f"{restarts} stack restart(s) after a trial the stack did not come back from"
     )
-    _memory_table(max(memory, key=len))
+    series = max(memory, key=len)  # the longest-lived stack's
+    if len(series) >= 4:
+        print(f"\nmemory over {len(series)} cycles back to back on one stack (VmRSS):")
+        print("\n".join(memory_table(series)[0]))
+    else:
+        print("(fewer than 4 trials on one stack: no memory slope)")
     for name, lines in growth.items():
         print(f"{name}: live Python objects grown from the first trial to the last on its stack:")
         for line in lines:

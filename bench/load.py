@@ -38,7 +38,7 @@ from common.messages import JointState  # noqa: E402
 from services.recorder.files import read_messages  # noqa: E402
 from services.safety.config import load_safety_config  # noqa: E402
 from tests.fuzz.stack import KEYS, FuzzStack  # noqa: E402
-from tests.soak.measure import coverage, cpu_seconds, gaps_ms, spread  # noqa: E402
+from tests.soak.measure import coverage, cpu_seconds, gaps_ms, spread, verdict  # noqa: E402
 from tests.soak.probe import Probe, interruptible, run_cycle  # noqa: E402
 from tests.support import ServiceProcess  # noqa: E402
 
@@ -292,13 +292,7 @@ def main() -> int:  # noqa: C901 - one linear script: start, measure, stop, repo
         (cycle is None or cycle.state == "done", "the feeding cycle completed"),
         (all(c == 0 for c in codes.values()), "every service exited 0"),
     ]
-    print("")
-    for ok, what in checks:
-        print(f"{'ok  ' if ok else 'FAIL'} {what}")
-    print(f"(not a target: the extra subscribers missed {listener_missing} in all)")
-    passed = all(ok for ok, _ in checks)
-    print("PASS" if passed else "FAIL")
-    return 0 if passed else 1
+    return 0 if verdict(checks, note=f"(not a target: the extra subscribers missed {listener_missing} in all)") else 1
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ from common.cli import MEMORY_TRACE_ENV  # noqa: E402
 from services.recorder.core import RecordingError  # noqa: E402
 from services.recorder.files import is_finished, read_messages  # noqa: E402
 from tests.fuzz.stack import KEYS, SERVICES, FuzzStack  # noqa: E402
-from tests.soak.measure import Memory, memory_growth, read_memory, slope, spread  # noqa: E402
+from tests.soak.measure import Memory, memory_growth, memory_table, read_memory, spread, verdict  # noqa: E402
 from tests.soak.probe import CycleResult, Probe, grant_reset, interruptible, run_cycle  # noqa: E402
 
 
@@ -143,23 +143,10 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
     print(f"cycle sim time:  {spread([r.sim_s for r in done]).describe('s', '.2f')}")
 
     w = min(args.warmup, len(memory)) - 1  # index of the start figures
-    half = len(memory) // 2
     print("")
-    print(
-        f"| process | RSS after cycle {w + 1} | RSS at the end (cycle {len(memory)}) | growth | peak (VmHWM) | "
-        f"slope over cycles {half + 1}-{len(memory)} |"
-    )
-    print("|---|---:|---:|---:|---:|---:|")
-    stable = True
-    for name in memory[0]:
-        start, end = memory[w][name], memory[-1][name]
-        xs = list(range(half + 1, len(memory) + 1))
-        k = slope(xs, [_mb(m[name].rss_kb) for m in memory[half:]]) if len(memory) >= 4 else float("nan")
-        stable &= not k >= args.max_slope  # NaN (too few cycles to fit): not judged here, said below
-        print(
-            f"| {name} | {_mb(start.rss_kb):.1f} MB | {_mb(end.rss_kb):.1f} MB | "
-            f"{_mb(end.rss_kb - start.rss_kb):+.1f} MB | {_mb(end.peak_kb):.1f} MB | {k:+.3f} MB/cycle |"
-        )
+    table, slopes = memory_table(memory, start=w)
+    print("\n".join(table))
+    stable = not any(k >= args.max_slope for k in slopes.values())  # NaN (too few cycles): not judged here
 
     for name in traced:
         first, last = (trace_dir / f"{_trace_name(name)}-{pids[name]}-{n}.json" for n in (0, 1))
@@ -195,12 +182,7 @@ def main() -> int:  # noqa: C901 - one linear script: start, cycle, stop, report
     ]
     if len(memory) < 4:
         print("(fewer than 4 cycles: no slope is fitted, stability is not judged)")
-    print("")
-    for ok, what in checks:
-        print(f"{'ok  ' if ok else 'FAIL'} {what}")
-    passed = all(ok for ok, _ in checks)
-    print("PASS" if passed else "FAIL")
-    return 0 if passed else 1
+    return 0 if verdict(checks) else 1
 
 
 if __name__ == "__main__":

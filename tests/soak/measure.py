@@ -132,3 +132,40 @@ def memory_growth(before: Path, after: Path, top: int = 8) -> list[str]:
         if n or size:
             lines.append(f"{size / 1e3:+9.1f} kB in {n:+d} objects  {kind}")
     return lines
+
+
+def memory_table(series: Sequence[dict[str, Memory]], start: int = 0) -> tuple[list[str], dict[str, float]]:
+    """A markdown table of each process's memory over ``series`` (one reading per cycle, 1-based cycles):
+    RSS at cycle ``start + 1`` and at the end, the growth, the peak, and the least-squares slope (MB per
+    cycle) over the second half of the cycles; and those slopes (NaN with fewer than 4 readings). A
+    process missing from a reading (it died) drops out of the readings after it."""
+    n, half = len(series), len(series) // 2
+    lines = [
+        f"| process | RSS after cycle {start + 1} | RSS at the end (cycle {n}) | growth | peak (VmHWM) | "
+        f"slope over cycles {half + 1}-{n} |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    slopes: dict[str, float] = {}
+    for name in series[start] if series else {}:
+        rows = [(k, m[name]) for k, m in enumerate(series, 1) if name in m]
+        first, last = next(m for k, m in rows if k > start), rows[-1][1]
+        late = [(k, m.rss_kb / 1024) for k, m in rows if k > half]
+        slopes[name] = slope([k for k, _ in late], [v for _, v in late]) if n >= 4 else float("nan")
+        lines.append(
+            f"| {name} | {first.rss_kb / 1024:.1f} MB | {last.rss_kb / 1024:.1f} MB | "
+            f"{(last.rss_kb - first.rss_kb) / 1024:+.1f} MB | {last.peak_kb / 1024:.1f} MB | "
+            f"{slopes[name]:+.3f} MB/cycle |"
+        )
+    return lines, slopes
+
+
+def verdict(checks: Sequence[tuple[bool, str]], note: str = "") -> bool:
+    """Print each check as ok or FAIL, then ``note`` (if any), then PASS or FAIL; True if every check holds."""
+    print("")
+    for ok, what in checks:
+        print(f"{'ok  ' if ok else 'FAIL'} {what}")
+    if note:
+        print(note)
+    passed = all(ok for ok, _ in checks)
+    print("PASS" if passed else "FAIL")
+    return passed

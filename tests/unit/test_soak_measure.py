@@ -85,3 +85,21 @@ def test_a_service_counts_its_live_objects_on_sigusr2_and_the_growth_names_the_t
     pid = out.stdout.split()[-1]
     lines = memory_growth(tmp_path / f"leaky-{pid}-0.json", tmp_path / f"leaky-{pid}-1.json")
     assert "+5000 objects  __main__.Kept" in "\n".join(lines[1:3]), lines
+
+
+def test_memory_table_starts_after_the_warm_up_and_fits_the_second_half_only() -> None:
+    """Start figures from the reading after ``start``; the slope over the last half of the cycles, so a
+    first-half rise (warm-up, caches) does not count; a process that died drops out."""
+    from tests.soak.measure import Memory, memory_table
+
+    mb = 1024
+    series = [{"a": Memory(100 * mb + (50 * mb if k < 3 else 0) + k * mb // 10, 200 * mb)} for k in range(8)]
+    for k, reading in enumerate(series):
+        reading["b"] = Memory(10 * mb, 10 * mb)
+        if k >= 6:
+            del reading["b"]
+    lines, slopes = memory_table(series, start=1)
+    assert abs(slopes["a"] - 0.1) < 1e-3 and abs(slopes["b"]) < 1e-9, slopes
+    assert lines[0].startswith("| process | RSS after cycle 2 | RSS at the end (cycle 8)"), lines[0]
+    assert lines[2].startswith("| a | 150.1 MB | 100.7 MB | -49.4 MB | 200.0 MB | +0.100 MB/cycle"), lines[2]
+    assert memory_table(series[:3])[1]["a"] != memory_table(series[:3])[1]["a"]  # NaN: too few to fit
