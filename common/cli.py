@@ -159,6 +159,19 @@ def raise_priority(increment: int, *, realtime: int = 0) -> None:
 
 
 AUTOGROUP = Path("/proc/sys/kernel/sched_autogroup_enabled")
+OWN_AUTOGROUP = Path("/proc/self/autogroup")
+
+
+def autogroup_in_effect() -> bool:
+    """Whether CFS shares this process's CPU by autogroup: enabled, and the process in no CPU cgroup of its own.
+
+    The kernel prints nothing in /proc/self/autogroup for a task in a non-root CPU cgroup (a container's,
+    say), where the cgroup, not the session, is the group that shares.
+    """
+    try:
+        return AUTOGROUP.read_text().strip() == "1" and bool(OWN_AUTOGROUP.read_text().strip())
+    except OSError:
+        return False
 
 
 def _autogroup_nice(nice: int) -> str:
@@ -171,15 +184,12 @@ def _autogroup_nice(nice: int) -> str:
     A session leader owns its autogroup and sets the group's nice (/proc/self/autogroup); a process in
     someone else's session (a shell's) leaves the group alone and competes by nice inside it.
     """
-    try:
-        if AUTOGROUP.read_text().strip() != "1":
-            return ""
-    except OSError:
+    if not autogroup_in_effect():
         return ""
     if os.getsid(0) != os.getpid():
         return " (inside its session's autogroup)"
     try:
-        Path("/proc/self/autogroup").write_text(str(nice))
+        OWN_AUTOGROUP.write_text(str(nice))
     except OSError as exc:
         return f" (its autogroup's nice is unchanged: {exc})"
     return ", and its autogroup too"

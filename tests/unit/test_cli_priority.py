@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from common import cli
+from common.cli import autogroup_in_effect
+
 ROOT = Path(__file__).resolve().parents[2]
 
 # Runs in a child: a SCHED_FIFO pytest process would outrank the services it starts.
@@ -59,13 +62,11 @@ print("autogroup", open("/proc/self/autogroup").read().split()[-1], "nice", os.n
 """
 
 
-@pytest.mark.skipif(not Path("/proc/self/autogroup").exists(), reason="the kernel has no autogroup scheduling")
+@pytest.mark.skipif(not autogroup_in_effect(), reason="no autogroup scheduling here (off, or inside a CPU cgroup)")
 @pytest.mark.parametrize("own_session", [True, False])
 def test_a_session_leader_gives_its_autogroup_the_nice_value(own_session: bool) -> None:
     """Under autogroup scheduling a service in its own session (as the launcher starts each) sets its
     group's nice, the one CFS weighs against the other services; one in another's session leaves it."""
-    if Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() != "1":
-        pytest.skip("autogroup scheduling is off")
     out = subprocess.run(
         [sys.executable, "-c", AUTOGROUP_PROBE],
         cwd=ROOT,
@@ -82,3 +83,25 @@ def test_a_session_leader_gives_its_autogroup_the_nice_value(own_session: bool) 
         assert f"autogroup {os.nice(0) + 3} " in text and "and its autogroup too" in text, text
     else:
         assert f"autogroup {group} " in text and "inside its session's autogroup" in text, text
+
+
+@pytest.mark.parametrize(
+    ("enabled", "own", "expected"),
+    [
+        ("1\n", "/autogroup-7 nice 0\n", True),
+        ("0\n", "/autogroup-7 nice 0\n", False),
+        ("1\n", "", False),
+        (None, "", False),
+    ],
+)
+def test_autogroup_counts_only_where_the_kernel_applies_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, enabled: str | None, own: str, expected: bool
+) -> None:
+    """Enabled, and the process outside any CPU cgroup (the kernel prints its group): else nice alone decides."""
+    switch, group = tmp_path / "enabled", tmp_path / "autogroup"
+    if enabled is not None:
+        switch.write_text(enabled)
+    group.write_text(own)
+    monkeypatch.setattr(cli, "AUTOGROUP", switch)
+    monkeypatch.setattr(cli, "OWN_AUTOGROUP", group)
+    assert cli.autogroup_in_effect() is expected
