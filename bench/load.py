@@ -8,12 +8,18 @@ IK, perception, planner, safety monitor), with the sim publishing at ``--rate`` 
 physics step becomes 1/rate where 2 ms is too coarse, since the sim publishes at most once per step),
 then ``--listeners`` extra subscriber sessions on robot/joint_states in ``--processes`` processes
 (tests/soak/listeners.py), each decoding every joint state. The window is ``--idle`` s with the arm
-still, then one feeding cycle. What was *published* in the window is the sim's own sequence numbers
-(JointState.seq, +1 on every put, dropped or not) from the first to the last this bench saw; each
-receiver's loss is the numbers of that range it never got. Prints the recorder's loss (read back from
-the finished MCAP), each extra subscriber's count and largest gap, the monitor's heartbeat rate and
-gaps, the joint states it judged (SafetyStatus.judged) against those published, its verdict lag, each
-process's CPU, and a PASS/FAIL line against the targets. Exits 1 on FAIL.
+still, then one feeding cycle. Rates and gaps are judged on the recorder's clock, read back from the
+finished MCAP: the Zenoh timestamp its session gave each sample on arrival (wall clock, taken in Zenoh's
+receive path, before any Python). Not this bench's own arrivals: this process runs at normal priority
+beside a saturated machine and fell seconds behind, which once made a sim at 1 kHz look like 50/s.
+What was *published* in the window is the sim's own sequence numbers (JointState.seq, +1 on every put,
+dropped or not) from the first to the last the recorder logged in it; the sim's own witness is the
+real-time factor it reports on sim/status (sim seconds per wall second, one joint state per step).
+Each receiver's loss is the numbers of that range it never got. Prints the recorder's loss, each extra
+subscriber's count and largest gap, the monitor's heartbeat rate and gaps, the joint states it judged
+(SafetyStatus.judged) against those published, the verdicts' age at the sim's gate (SimStatus.verdict_age_ms:
+sim time at a heartbeat's arrival minus that of the state it judged), each process's CPU, and a PASS/FAIL
+line against the targets. Exits 1 on FAIL.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common.config import DEFAULT_CONFIG, load_config  # noqa: E402
-from common.messages import JointState  # noqa: E402
+from common.messages import JointState, SafetyStatus, SimStatus  # noqa: E402
 from services.recorder.files import read_messages  # noqa: E402
 from services.safety.config import load_safety_config  # noqa: E402
 from tests.fuzz.stack import KEYS, FuzzStack  # noqa: E402
@@ -43,7 +49,8 @@ from tests.soak.probe import Probe, interruptible, run_cycle  # noqa: E402
 from tests.support import ServiceProcess  # noqa: E402
 
 RATE_FLOOR = 0.98
-"""The sim 'publishes at the rate': sequence numbers per wall second >= this fraction of --rate."""
+"""The sim 'publishes at the rate': sequence numbers per wall second (the recorder's clock) >= this fraction of
+--rate, and so is its own real-time factor on sim/status, median over the window."""
 
 BEAT_FLOOR = 0.95
 """The monitor 'keeps its rate': heartbeats per wall second >= this fraction of [safety] heartbeat_hz."""
@@ -67,14 +74,53 @@ def config_at_rate(rate: float, path: Path) -> tuple[Path, float, float]:
 @dataclass
 class Phase:
     name: str
-    t0_ns: int  # monotonic ns, this process
+    t0_ns: int  # wall clock (time.time_ns), as the recorder's log times
     t1_ns: int
-    seq0: int
-    seq1: int
 
     @property
     def seconds(self) -> float:
         return (self.t1_ns - self.t0_ns) / 1e9
+
+
+@dataclass
+class Recorded:
+    """What the recorder logged, with its log times (ns, wall clock): the bench's observer."""
+
+    js_seq: np.ndarray
+    js_t: np.ndarray
+    js_stamp: np.ndarray
+    beat_t: np.ndarray
+    beats: list[SafetyStatus]
+    rtf_t: np.ndarray
+    rtf: np.ndarray
+    age_ms: np.ndarray  # SimStatus.verdict_age_ms where given, at the same log times (nan: none arrived)
+
+
+def read_recording(path: Path) -> Recorded:
+    js: list[tuple[int, int, int]] = []
+    beats: list[tuple[int, SafetyStatus]] = []
+    rtf: list[tuple[int, float, float]] = []
+    for m in read_messages(path, topics=[KEYS.joint_states, KEYS.safety_status, KEYS.sim_status]):
+        if m.topic == KEYS.joint_states:
+            state = JointState.decode(m.data)
+            js.append((state.seq, m.log_time_ns, state.stamp_ns))
+        elif m.topic == KEYS.safety_status:
+            beats.append((m.log_time_ns, SafetyStatus.decode(m.data)))
+        else:
+            st = SimStatus.decode(m.data)
+            age = float("nan") if st.verdict_age_ms is None else st.verdict_age_ms
+            rtf.append((m.log_time_ns, st.real_time_factor, age))
+    table = np.array(js, dtype=np.int64).reshape(-1, 3)
+    return Recorded(
+        table[:, 0],
+        table[:, 1],
+        table[:, 2],
+        np.array([t for t, _ in beats], dtype=np.int64),
+        [b for _, b in beats],
+        np.array([t for t, _, _ in rtf], dtype=np.int64),
+        np.array([r for _, r, _ in rtf], dtype=np.float64),
+        np.array([a for _, _, a in rtf], dtype=np.float64),
+    )
 
 
 def gate_closures(sim_log: Path, before: datetime) -> list[str]:
@@ -86,42 +132,47 @@ def gate_closures(sim_log: Path, before: datetime) -> list[str]:
     return out
 
 
-def _mark(probe: Probe) -> tuple[int, int]:
-    return time.monotonic_ns(), probe.latest()[0]
-
-
 def monitor_lines(
-    probe: Probe, phase: Phase, heartbeat_hz: float, js_rate: float
+    rec: Recorded, phase: Phase, heartbeat_hz: float, js_rate: float
 ) -> tuple[list[str], dict[str, float]]:
-    """The monitor's figures over ``phase``: heartbeat rate and gaps (arrival here), states, joint states judged
-    per sim second (its own count over its own stamps: no clock of this process in it), verdict lag."""
-    t = np.array(probe.beat_t)
-    sel = (t >= phase.t0_ns) & (t <= phase.t1_ns)
-    beats = t[sel]
-    judged = np.array(probe.beat_judged)[sel]
-    stamps = np.array(probe.beat_stamp)[sel]
-    lag_ms = np.array(probe.beat_lag)[sel] / 1e6
-    states = Counter(s for s, k in zip(probe.beat_states, sel, strict=True) if k)
+    """The monitor's figures over ``phase``: heartbeat rate and gaps (the recorder's clock), states, joint states
+    judged per sim second (its own count over its own stamps), verdict age at the gate (sim time)."""
+    sel = (rec.beat_t >= phase.t0_ns) & (rec.beat_t <= phase.t1_ns)
+    beats = rec.beat_t[sel]
+    chosen = [b for b, k in zip(rec.beats, sel, strict=True) if k]
+    judged = np.array([b.judged for b in chosen], dtype=np.int64)
+    stamps = np.array([b.stamp_ns for b in chosen], dtype=np.int64)
+    # the verdict's age where it counts, at the sim's gate (sim/status, the oldest since the previous status)
+    at_gate = (rec.rtf_t >= phase.t0_ns) & (rec.rtf_t <= phase.t1_ns) & ~np.isnan(rec.age_ms)
+    lag_ms = rec.age_ms[at_gate]
+    states = Counter(b.state for b in chosen)
     rate = beats.size / phase.seconds
     gap = spread(gaps_ms(beats))
+    own = spread(gaps_ms(stamps))  # the monitor's own cadence: sim time between the states it judged
     sim_span = (stamps[-1] - stamps[0]) / 1e9 if stamps.size > 1 else 0.0
     judged_rate = float(judged[-1] - judged[0]) / sim_span if sim_span > 0 else 0.0
     lag = spread(lag_ms)
     lines = [
         f"  heartbeats {beats.size} in {phase.seconds:.1f} s: {rate:.1f}/s (nominal {heartbeat_hz:g}); "
-        f"gaps {gap.describe('ms')}",
+        f"gaps at the recorder {gap.describe('ms')}",
+        f"  gaps between the states judged (the heartbeats' stamps, sim time) {own.describe('ms')}",
         f"  verdicts {dict(states)}",
         f"  joint states judged {judged_rate:.0f} per sim second of {js_rate:g} published "
         f"({100 * judged_rate / js_rate:.0f} %; the node judges the newest of those waiting)",
-        f"  verdict lag (latest joint state here minus the heartbeat's, sim time) {lag.describe('ms')}",
+        f"  verdict age at the sim's gate (sim time at arrival minus the judged state's; the oldest per sim/status) "
+        f"{lag.describe('ms')}",
     ]
     figures = {
         "rate": rate,
-        "max_gap_ms": gap.max,
+        "max_gap_ms": own.max,
         "lag_p99_ms": lag.p99,
         "not_ok": sum(states.values()) - states["ok"],
     }
     return lines, figures
+
+
+def _mark() -> int:
+    return time.time_ns()
 
 
 def main() -> int:  # noqa: C901 - one linear script: start, measure, stop, report
@@ -146,7 +197,7 @@ def main() -> int:  # noqa: C901 - one linear script: start, measure, stop, repo
         f"load: robot/joint_states at {args.rate:g} Hz (sim physics step {step * 1e3:g} ms, real time; sim/truth/* at "
         f"{truth:g} Hz), recorder, "
         f"{args.listeners} extra subscribers in {len(per)} processes, monitor on; imperfections "
-        f"{'on' if args.imperfect else 'off'}; clock: time.monotonic of this process"
+        f"{'on' if args.imperfect else 'off'}; clock: the recorder's (Zenoh timestamps on arrival, from the MCAP)"
     )
     print(f"machine: {os.cpu_count()} CPUs, load average at start {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"logs, config and recording in {root}")
@@ -185,34 +236,47 @@ def main() -> int:  # noqa: C901 - one linear script: start, measure, stop, repo
         time.sleep(2.0)  # not a synchronisation: the links settle before the window opens
         procs = {**{n: pr.pid for n, pr in stack.procs.items()}, **{pr.name: pr.pid for pr in listeners}}
         cpu0 = {n: cpu_seconds(pid) for n, pid in procs.items()}
-        t0, s0 = _mark(probe)
+        t0 = _mark()
         deadline = time.monotonic() + args.idle
         stack.wait(lambda: time.monotonic() > deadline, args.idle + 10, "the idle part")
-        t1, s1 = _mark(probe)
-        phases.append(Phase("idle (arm still)", t0, t1, s0, s1))
+        t1 = _mark()
+        phases.append(Phase("idle (arm still)", t0, t1))
         if not args.no_cycle:
             cycle = run_cycle(stack, probe, timeout=180)
-            t2, s2 = _mark(probe)
-            phases.append(Phase("feeding cycle", t1, t2, s1, s2))
+            t2 = _mark()
+            phases.append(Phase("feeding cycle", t1, t2))
         cpu1 = {n: cpu_seconds(pid) for n, pid in procs.items()}
         window_end = datetime.now()
         time.sleep(1.0)  # what is in flight arrives before the receivers stop
     finally:
         for proc in listeners:
-            proc.stop()
+            proc.stop(timeout=30.0)  # each writes its arrivals on the way out, on a loaded machine
         codes = stack.stop()
     if not phases:
         print("FAIL: the stack did not come up; see the logs")
         return 1
-    first, last = phases[0].seq0, phases[-1].seq1
-    whole = Phase("whole window", phases[0].t0_ns, phases[-1].t1_ns, first, last)
+    whole = Phase("whole window", phases[0].t0_ns, phases[-1].t1_ns)
+    rec = read_recording(root / "run.mcap")
+    inside = (rec.js_t >= whole.t0_ns) & (rec.js_t <= whole.t1_ns)
+    if np.count_nonzero(inside) < 2:
+        print("FAIL: the recorder logged no joint states in the window; see the logs")
+        return 1
+    first, last = int(rec.js_seq[inside].min()), int(rec.js_seq[inside].max())
+    span_s = float(rec.js_t[inside].max() - rec.js_t[inside].min()) / 1e9
     published = last - first + 1
+    js_rate = (published - 1) / span_s
+    in_rtf = (rec.rtf_t >= whole.t0_ns) & (rec.rtf_t <= whole.t1_ns) & (rec.rtf > 0)
+    rtf = spread(rec.rtf[in_rtf])
     print(f"exit codes: {codes}")
     print(f"load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print("")
     print(
-        f"published: sim sequence numbers {first}..{last} = {published} joint states in {whole.seconds:.1f} s of wall "
-        f"time, {published / whole.seconds:.1f}/s (nominal {args.rate:g})"
+        f"published: sim sequence numbers {first}..{last} = {published} joint states in {span_s:.1f} s of the "
+        f"recorder's clock, {js_rate:.1f}/s (nominal {args.rate:g})"
+    )
+    print(
+        f"the sim's own real-time factor (sim/status, each over a wall second; x {args.rate:g} joint states/s): "
+        f"{rtf.describe('')}"
     )
     if cycle is not None:
         print(
@@ -220,23 +284,23 @@ def main() -> int:  # noqa: C901 - one linear script: start, measure, stop, repo
             f" wall {cycle.reason}"
         )
     # The recorder, from the finished file: every raw robot/joint_states message.
-    rec_seq, rec_t = [], []
-    for m in read_messages(root / "run.mcap", topics=[KEYS.joint_states]):
-        rec_seq.append(JointState.decode(m.data).seq)
-        rec_t.append(m.log_time_ns)  # the recorder's receive time (wall clock)
-    rc = coverage(rec_seq, first, last)
-    rec_in = [t for s, t in zip(rec_seq, rec_t, strict=True) if first <= s <= last]
+    rc = coverage(rec.js_seq, first, last)
+    rec_in = rec.js_t[(rec.js_seq >= first) & (rec.js_seq <= last)]
     print("")
     print("| receiver | received | missing | duplicates | out of order | largest gap between arrivals |")
     print("|---|---:|---:|---:|---:|---:|")
     print(
         f"| recorder (MCAP, log time) | {rc.received} | {rc.missing} | {rc.duplicates} | {rc.out_of_order} | "
-        f"{spread(gaps_ms(sorted(rec_in))).max:.1f} ms |"
+        f"{spread(gaps_ms(np.sort(rec_in))).max:.1f} ms |"
     )
     listener_missing = 0
-    for f in sorted((root / "listeners").glob("*.npz")):
-        data = np.load(f)
-        seq, t_ns = data["seq"], data["t_ns"]
+    for f in sorted(f for f in (root / "listeners").glob("*.npz") if not f.name.endswith(".part.npz")):
+        try:
+            data = np.load(f)
+            seq, t_ns = data["seq"], data["t_ns"]
+        except (OSError, ValueError) as exc:  # a listener killed while writing (it writes a temporary, then renames)
+            print(f"| {f.stem} | unreadable: {exc} | | | | |")
+            continue
         c = coverage(seq, first, last)
         listener_missing += c.missing
         inside = t_ns[(seq >= first) & (seq <= last)]
@@ -248,15 +312,15 @@ def main() -> int:  # noqa: C901 - one linear script: start, measure, stop, repo
     bc = coverage(bench_seq, first, last)
     inside = bench_t[(bench_seq >= first) & (bench_seq <= last)]
     print(
-        f"| this bench | {bc.received} | {bc.missing} | {bc.duplicates} | {bc.out_of_order} | "
-        f"{spread(gaps_ms(inside)).max:.1f} ms |"
+        f"| this bench (normal priority; not a target) | {bc.received} | {bc.missing} | {bc.duplicates} | "
+        f"{bc.out_of_order} | {spread(gaps_ms(inside)).max:.1f} ms |"
     )
     print("")
     print(f"safety monitor (heartbeat nominal {scfg.heartbeat_hz:g} Hz; stale after {scfg.stale_after_s * 1e3:g} ms):")
     worst: dict[str, float] = {"rate": float("inf"), "max_gap_ms": 0.0, "lag_p99_ms": 0.0, "not_ok": 0.0}
     for ph in phases:
         print(f" {ph.name}:")
-        lines, fig = monitor_lines(probe, ph, scfg.heartbeat_hz, args.rate)
+        lines, fig = monitor_lines(rec, ph, scfg.heartbeat_hz, args.rate)
         for line in lines:
             print(line)
         worst = {
@@ -275,15 +339,21 @@ def main() -> int:  # noqa: C901 - one linear script: start, measure, stop, repo
     probe.close()
 
     checks = [
-        (published / whole.seconds >= RATE_FLOOR * args.rate, f"sim rate >= {RATE_FLOOR:.0%} of {args.rate:g} Hz"),
+        (
+            js_rate >= RATE_FLOOR * args.rate and rtf.median >= RATE_FLOOR,
+            f"sim rate >= {RATE_FLOOR:.0%} of {args.rate:g} Hz (recorder's clock) and its real-time factor too",
+        ),
         (rc.missing == 0 and rc.duplicates == 0, "recorder lost nothing (0 missing, 0 duplicated)"),
         (worst["rate"] >= BEAT_FLOOR * scfg.heartbeat_hz, f"heartbeat rate >= {BEAT_FLOOR:.0%} of nominal"),
         (
             worst["max_gap_ms"] < cfg.sim.safety_timeout_s * 1e3,
-            f"largest heartbeat gap here < the sim's timeout {cfg.sim.safety_timeout_s * 1e3:g} ms (this process's "
-            "own delays count in it)",
+            f"largest gap between the states the monitor judged (sim time) < the sim's timeout "
+            f"{cfg.sim.safety_timeout_s * 1e3:g} ms",
         ),
-        (worst["lag_p99_ms"] < scfg.stale_after_s * 1e3, f"verdict lag p99 < {scfg.stale_after_s * 1e3:g} ms"),
+        (
+            worst["lag_p99_ms"] < scfg.stale_after_s * 1e3,
+            f"verdict age at the gate p99 < {scfg.stale_after_s * 1e3:g} ms",
+        ),
         (worst["not_ok"] == 0 and not probe.safety_entries, "every heartbeat ok (no trip, no fault)"),
         (
             not any("-> lost" in c for c in closed),

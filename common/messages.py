@@ -501,6 +501,14 @@ class SimStatus(Message):
         unit="ns",
         default=0,
     )
+    verdict_age_ms: float | None = f_float(
+        "the oldest verdict of the trusted safety monitor that reached the gate since the previous sim/status: "
+        "sim time at its arrival minus that of the joint state it judged (None: none arrived)",
+        unit="ms",
+        minimum=0.0,
+        optional=True,
+        default=None,
+    )
 
 
 ERROR_KEY_MAX, ERROR_REASON_MAX = 512, 2048  # characters

@@ -7,7 +7,7 @@ import logging
 import threading
 import time
 
-from common.cli import run_service, service_parser
+from common.cli import raise_priority, run_service, service_parser
 from common.config import load_config
 from common.keys import Keys
 from common.model import build_robot_model
@@ -26,6 +26,7 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
     robot = build_robot_model(feeding)
     config = load_ik_config(args.config)
     config.check(robot.lower, robot.upper)
+    raise_priority(0, realtime=config.realtime_priority)  # before the session, so that Zenoh's threads inherit it
     solver = IkSolver(robot, config.solver, clock=time.monotonic)
     keys = Keys(args.namespace)
     session = open_session(options_from_args(args))

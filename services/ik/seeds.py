@@ -47,11 +47,14 @@ class IkConfig:
     default_seed: str  # name in [ik.seeds] used until a robot/joint_states has arrived
     solver: SolverSettings  # [ik.solver]: tolerances and numerical knobs
     seeds: IkSeeds  # [ik.seeds]
+    realtime_priority: int = 0  # SCHED_FIFO priority where permitted (0: none), as the planner's that waits on it
 
     def check(self, lower: Vector, upper: Vector) -> None:
         """Raise ConfigError unless every value is usable with these joint limits (rad)."""
         if not 0 < self.timeout_ms <= IK_MAX_TIMEOUT_MS:
             raise ConfigError(f"ik.timeout_ms must be in (0, {IK_MAX_TIMEOUT_MS:g}] ms, got {self.timeout_ms}")
+        if not 0 <= self.realtime_priority <= 99:
+            raise ConfigError(f"ik.realtime_priority must be in [0, 99], got {self.realtime_priority}")
         if self.default_seed not in self.seeds.names():
             raise ConfigError(
                 f"ik.default_seed {self.default_seed!r} is not one of the [ik.seeds] {list(self.seeds.names())}"

@@ -76,7 +76,11 @@ class SimNode:
         # Safety gate (services.sim.watchdog): heartbeats and liveliness changes arrive on Zenoh threads,
         # the loop thread owns the gate; wall time from time.monotonic.
         self.gate = watchdog.Gate(watchdog.GateState.WAITING if opts.require_safety else watchdog.GateState.DISARMED)
-        self.heartbeats: queue.SimpleQueue[tuple[float, watchdog.Heartbeat | watchdog.Alive]] = queue.SimpleQueue()
+        # (wall s at arrival, the event, for a heartbeat the sim time then minus the judged state's, ns)
+        self.heartbeats: queue.SimpleQueue[tuple[float, watchdog.Heartbeat | watchdog.Alive, int | None]] = (
+            queue.SimpleQueue()
+        )
+        self.verdict_age_ns: int | None = None  # the oldest trusted verdict since the last sim/status
         self.last_heartbeat: float | None = None
         self.safety_reason = ""
 
@@ -193,7 +197,7 @@ class SimNode:
             self.alive_tokens.add(instance)
         else:
             self.alive_tokens.discard(instance)
-        self.heartbeats.put((time.monotonic(), watchdog.Alive(frozenset(self.alive_tokens))))
+        self.heartbeats.put((time.monotonic(), watchdog.Alive(frozenset(self.alive_tokens)), None))
 
     def _on_safety_status(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
@@ -203,18 +207,22 @@ class SimNode:
             # Not a heartbeat: the watchdog will notice the silence; the sender is told why.
             self._error(str(sample.key_expr), f"malformed safety status ignored: {exc}", len(payload))
             return
-        self.heartbeats.put((time.monotonic(), watchdog.Heartbeat(st.state, st.instance, st.resets, st.reason)))
+        age = self.world.stamp_ns - st.stamp_ns if st.stamp_ns > 0 else None  # the world's clock, read as it runs
+        self.heartbeats.put((time.monotonic(), watchdog.Heartbeat(st.state, st.instance, st.resets, st.reason), age))
 
     def _handle_safety(self) -> None:
         """Feed liveliness changes, heartbeats and the wall-clock age to the gate; hold when it says so."""
         while True:
             try:
-                wall, event = self.heartbeats.get_nowait()
+                wall, event, verdict_age = self.heartbeats.get_nowait()
             except queue.Empty:
                 break
             self._gate_event(event)
             if isinstance(event, watchdog.Heartbeat) and event.instance == self.gate.trusted:
                 self.last_heartbeat, self.safety_reason = wall, event.reason
+                if verdict_age is not None:
+                    old = self.verdict_age_ns
+                    self.verdict_age_ns = verdict_age if old is None else max(old, verdict_age)
             elif isinstance(event, watchdog.Alive) and self.gate.trusted is None:
                 self.last_heartbeat = None  # nobody followed: the age of a stranger's heartbeats means nothing
         age = None if self.last_heartbeat is None else time.monotonic() - self.last_heartbeat
@@ -336,7 +344,9 @@ class SimNode:
             progress=ex.progress(w.time),
             reason=ex.reason,
             started_ns=round(ex.t_start * 1e9),
+            verdict_age_ms=None if self.verdict_age_ns is None else max(0.0, self.verdict_age_ns / 1e6),
         )
+        self.verdict_age_ns = None
         self.pub_status.put(status.encode())
         self._last_status = (ex.state.value, ex.trajectory_id)
 

@@ -183,6 +183,11 @@ def test_heartbeat_at_least_20_hz_and_ok(
         span = beats[-1] - beats[0]
         assert (len(beats) - 1) / span >= 20.0
         assert np.max(np.diff(beats)) < 0.2  # under the sim's watchdog timeout, even on 2 shared cores
+        # the sim tells how old the verdicts are when they reach its gate (sim time, the judged state's)
+        hit = wait_alive(
+            safety, lambda: sim_status(streams, t1, lambda s: s.verdict_age_ms is not None), 10, "a verdict's age"
+        )
+        assert 0.0 <= hit[1].verdict_age_ms < 5000.0, hit[1]
     finally:
         safety.stop()
 

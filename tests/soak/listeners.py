@@ -69,7 +69,9 @@ def main() -> int:
             s.close()
     args.out.mkdir(parents=True, exist_ok=True)
     for c in counters:
-        np.savez(args.out / f"{args.name}-{c.index}.npz", seq=np.array(c.seq), t_ns=np.array(c.t_ns), bad=c.bad)
+        part = args.out / f"{args.name}-{c.index}.part.npz"  # renamed when whole: a kill leaves no torn file
+        np.savez(part, seq=np.array(c.seq), t_ns=np.array(c.t_ns), bad=c.bad)
+        part.rename(args.out / f"{args.name}-{c.index}.npz")
     print(f"wrote {len(counters)} files to {args.out}", flush=True)
     return 0
 
