@@ -13,7 +13,11 @@ solve random poses from one nominal seed.
 4. the real service process over Zenoh (loopback TCP, peer to peer): one pose
    per query, and a 60-pose path per query;
 5. ``ur-analytic-ik`` (closed form, UR DH parameters, all up to 8 solutions) on
-   the same poses' flange frames, and the ratio of the median times.
+   the same poses' flange frames, and the ratio of the median times;
+6. the ratio of the single-pose IK round trip to the FK round trip (the transport floor).
+
+The service's solver starts from those analytic branches itself (``[ik.solver] analytic``): Newton from
+the seed when it is near, else the nearest branch refined for the Menagerie model (services/ik/solver.py).
 """
 
 from __future__ import annotations
@@ -182,7 +186,12 @@ def main() -> int:
     print(f"  ur-analytic-ik, all solutions  found   {found / args.poses:7.2%}   {stats_ms(t_an)}")
     ratio = np.median(t_default) / np.median(t_an)
     ratio_first = np.median(t_first) / np.median(t_an)
-    print(f"  ratio of medians, ours / analytic: {ratio:.0f}x (service config), {ratio_first:.0f}x (first solution)")
+    print(
+        f"  ratio of medians, ours / analytic: {ratio:.1f}x (service config; target <= 5x), "
+        f"{ratio_first:.1f}x (first solution)"
+    )
+    trip = np.median(rt.ik) / np.median(rt.fk)
+    print(f"  ratio of medians, IK round trip / FK round trip: {trip:.2f}x (target <= 2x)")
     print(f"  reference: {TRAC_IK}")
     return 0
 

@@ -23,6 +23,16 @@ choosing for each joint the 2π-equivalent angle nearest the seed inside its
 limits) is returned. A solution within ``accept_distance`` of the seed is taken
 at once; otherwise ``extra_attempts`` more attempts look for a nearer one.
 
+Analytic starts (``analytic``, on by default): before any of that, the closed-form
+UR5e solution (ur-analytic-ik, UR's DH parameters) gives every branch for the
+flange pose at once, up to 8. Each is taken to its 2π-equivalent nearest the
+seed inside the limits, and the nearest are refined by the same descent, since
+the DH arm and the Menagerie model differ by about 1 mm at the flange (1-3
+iterations). The first that converges is the answer: the nearest branch of
+all, not only of those the restarts happened to find. Where none converges
+(near a singularity, or at the edge of the workspace, where the 1 mm matters)
+the numerical search above runs as before.
+
 A target farther from the shoulder-pan axis origin than the sum of the link
 lengths cannot be reached in any configuration and fails at once, with that
 reason, instead of spending the whole budget.
@@ -38,6 +48,7 @@ import eigenpy
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
+import ur_analytic_ik
 
 from common.errors import ConfigError
 from common.messages import FkReply, FkRequest, IkReply, IkRequest, IkResult
@@ -67,6 +78,8 @@ class SolverSettings:
     perturbed_attempts: int = 6  # restarts from the perturbed seed before uniform random ones
     perturbation: float = 0.35  # rad, std of the seed perturbation, times the restart number
     rng_seed: int = 0  # restarts are reproducible for one seed value
+    analytic: bool = True  # start from the closed-form UR5e branches (ur-analytic-ik) before any search
+    analytic_starts: int = 2  # of those, the nearest this many are refined before the numerical search
 
     def __post_init__(self) -> None:
         for name in (
@@ -82,8 +95,8 @@ class SolverSettings:
             raise ConfigError("ik.solver.error_damping and accept_distance must be >= 0")
         if self.max_iterations < 1 or self.max_attempts < 1 or self.stall_window < 1:
             raise ConfigError("ik.solver.max_iterations, max_attempts and stall_window must be at least 1")
-        if self.extra_attempts < 0 or self.perturbed_attempts < 0:
-            raise ConfigError("ik.solver.extra_attempts and perturbed_attempts must be >= 0")
+        if self.extra_attempts < 0 or self.perturbed_attempts < 0 or self.analytic_starts < 0:
+            raise ConfigError("ik.solver.extra_attempts, perturbed_attempts and analytic_starts must be >= 0")
         if not 0 < self.stall_ratio <= 1:
             raise ConfigError(f"ik.solver.stall_ratio must be in (0, 1], got {self.stall_ratio!r}")
 
@@ -173,6 +186,24 @@ def nearest_equivalent(q: Vector, ref: Vector, lower: Vector, upper: Vector) -> 
     return cands[np.argmin(gap, axis=0), _COLUMNS]
 
 
+REFINE_ITERATIONS = 5
+"""Newton steps at most from an analytic branch (1-2 are used away from singularities)."""
+
+REFINE_MAX_STEP = 0.2
+"""rad, the largest joint change of one refinement step: a larger one means the start was not near a solution."""
+
+REFINE_MAX_ERROR_M, REFINE_MAX_ERROR_RAD = 0.15, 0.5
+"""m, rad: a start this far from the target is not refined (a far seed: the analytic branches take over)."""
+
+SINGULAR_SIN = 0.1
+"""|sin| of the elbow or of wrist 2 below which a configuration counts as near a singularity (within ~6°)."""
+
+
+def near_singular(q: Vector) -> bool:
+    """Near the UR's elbow (folded or stretched) or wrist (axes 4 and 6 aligned) singularities."""
+    return abs(math.sin(q[2])) < SINGULAR_SIN or abs(math.sin(q[4])) < SINGULAR_SIN
+
+
 def into_limits(q: Vector, lower: Vector, upper: Vector) -> Vector:
     """Bring q inside the limits: a joint outside takes its 2π-equivalent inside, else is clamped."""
     out = np.asarray(q, dtype=np.float64)
@@ -195,11 +226,19 @@ class IkSolver:
         self.settings = settings
         self.lower = np.array(robot.lower, dtype=np.float64)
         self.upper = np.array(robot.upper, dtype=np.float64)
+        self._lower_list, self._upper_list = self.lower.tolist(), self.upper.tolist()
         self._model = robot.model
         self._data = robot.model.createData()
         self._clock = clock
         self._rng = np.random.default_rng(settings.rng_seed)
         self._frames = {TOOL_FRAME: robot.tool_frame, FLANGE_FRAME: robot.flange_frame}
+        # frame -> flange, both fixed on the last joint: oMflange = oMframe * frameMflange (the analytic IK's frame)
+        flange = robot.model.frames[robot.flange_frame]
+        self._to_flange = {}
+        for name, fid in self._frames.items():
+            f = robot.model.frames[fid]
+            assert f.parentJoint == flange.parentJoint, "the tool and flange frames ride on the same joint"
+            self._to_flange[name] = f.placement.actInv(flange.placement)
         # Uniform restarts sample one turn around the middle of each range.
         mid = (self.lower + self.upper) / 2
         half = np.minimum((self.upper - self.lower) / 2, math.pi)
@@ -252,7 +291,8 @@ class IkSolver:
         s = self.settings
         fid = self.frame_id(frame)
         q_seed = np.asarray(seed, dtype=np.float64).reshape(6)
-        distance = float(np.linalg.norm(target.translation - self._origin))
+        dx, dy, dz = (target.translation - self._origin).tolist()
+        distance = math.sqrt(dx * dx + dy * dy + dz * dz)
         if distance > self._reach[frame] + s.position_tolerance:
             return PoseSolution(
                 ok=False,
@@ -272,9 +312,41 @@ class IkSolver:
         best_err = (math.inf, math.inf)
         iterations = 0
         attempts = 0
-        first_found = 0  # attempts made when the first (far) solution came; 0: none yet
+        if s.analytic and s.analytic_starts:
+            # Newton from the seed itself first: a seed near a solution (the previous pose of a path, the
+            # arm's own state) converges in 1-3 steps to the solution nearest it; a far one gives up at its
+            # first step (REFINE_MAX_STEP), and the analytic branches take over.
+            starts = [q_seed, *self._analytic_starts(target, frame, q_seed, s.analytic_starts)]
+            for i, start in enumerate(starts):
+                q, perr, rerr, iters, converged = self._refine(start, target, fid)
+                attempts += 1
+                iterations += iters
+                if not converged:
+                    if best is None:
+                        best_err = min(best_err, (perr, rerr))
+                    continue
+                d = q - q_seed  # the start was the turn nearest the seed, and the refinement moves it by mrad
+                dist = math.sqrt(float(d @ d))
+                if dist < best_dist:
+                    best, best_dist, best_err = q, dist, (perr, rerr)
+                # The seed's own solution, or the nearest branch, is the answer, unless that branch failed or
+                # the seed is near a singularity, where the DH arm may lack the branch the model has (folded
+                # elbow, aligned wrist).
+                if i == 0 or dist <= s.accept_distance or (i == 1 and not near_singular(q_seed)):
+                    return PoseSolution(
+                        ok=True,
+                        q=best,
+                        position_error=best_err[0],
+                        orientation_error=best_err[1],
+                        iterations=iterations,
+                        attempts=attempts,
+                        message="",
+                    )
+        analytic_attempts = attempts
+        # a far analytic branch is kept as the answer to beat: the search from the seed may find a nearer one
+        first_found = attempts if best is not None else 0
         while True:
-            start = q_seed if attempts == 0 else self._restart(q_seed, attempts)
+            start = q_seed if attempts == analytic_attempts else self._restart(q_seed, attempts - analytic_attempts)
             q, perr, rerr, iters, converged = self._descend(start, target, fid)
             attempts += 1
             iterations += iters
@@ -352,6 +424,71 @@ class IkSolver:
         return PathSolution(poses=tuple(poses), steps=tuple(steps), max_step=max_step, max_step_index=max_index)
 
     # -- internals
+
+    def _analytic_starts(self, target: pin.SE3, frame: str, seed: Vector, count: int) -> list[Vector]:
+        """The ``count`` closed-form branches for ``target`` nearest ``seed``, nearest first, each at its
+        2π-equivalent nearest the seed (rad).
+
+        Ranked by the wrapped angular distance to the seed; a joint whose nearest turn is outside its limits
+        takes the other turn where that fits, else the clamped value (the DH arm puts the elbow a hair past
+        ±π where the model is just inside): the refinement moves it back, or the branch fails.
+        """
+        flange = target * self._to_flange[frame]
+        branches = ur_analytic_ik.ur5e.inverse_kinematics(flange.homogeneous)
+        # Plain Python: for at most 8 × 6 angles it is faster than numpy's per-call overhead.
+        near = seed.tolist()
+        ranked = []
+        for i, branch in enumerate(branches):
+            gap = 0.0
+            for v, s in zip(branch.tolist(), near, strict=True):
+                d = (v - s + math.pi) % TWO_PI - math.pi  # the wrapped angular distance
+                gap += d * d
+            ranked.append((gap, i))
+        ranked.sort()
+        lower, upper = self._lower_list, self._upper_list
+        starts = []
+        for _, i in ranked[:count]:
+            row = [s + (v - s + math.pi) % TWO_PI - math.pi for v, s in zip(branches[i].tolist(), near, strict=True)]
+            for j in range(6):
+                v = row[j]
+                if v > upper[j]:
+                    row[j] = v - TWO_PI if v - TWO_PI >= lower[j] else upper[j]
+                elif v < lower[j]:
+                    row[j] = v + TWO_PI if v + TWO_PI <= upper[j] else lower[j]
+            starts.append(np.array(row))
+        return starts
+
+    def _refine(self, q0: Vector, target: pin.SE3, fid: int) -> tuple[Vector, float, float, int, bool]:
+        """Newton steps on the log error from a start within about 1 mm of the target (an analytic branch).
+
+        Returns as :meth:`_descend`. A step over ``REFINE_MAX_STEP`` (a singular Jacobian, or a start that
+        is not near a solution after all) or a result outside the limits ends it unconverged: the search
+        takes over. No damping and no stall test: from 1 mm, one step reaches microns.
+        """
+        model, data = self._model, self._data
+        tol_p2 = self.settings.position_tolerance**2
+        tol_r2 = self.settings.orientation_tolerance**2
+        q = q0
+        perr2 = rerr2 = math.inf
+        for it in range(REFINE_ITERATIONS + 1):
+            pin.computeJointJacobians(model, data, q)
+            rel = pin.updateFramePlacement(model, data, fid).actInv(target)
+            err = pin.log6(rel).vector
+            tx, ty, tz = rel.translation.tolist()
+            _, _, _, wx, wy, wz = err.tolist()
+            perr2, rerr2 = tx * tx + ty * ty + tz * tz, wx * wx + wy * wy + wz * wz
+            if perr2 <= tol_p2 and rerr2 <= tol_r2:
+                limits = zip(q.tolist(), self._lower_list, self._upper_list, strict=True)
+                inside = all(lo <= v <= hi for v, lo, hi in limits)
+                return q, math.sqrt(perr2), math.sqrt(rerr2), it, inside
+            if it == REFINE_ITERATIONS or perr2 > REFINE_MAX_ERROR_M**2 or rerr2 > REFINE_MAX_ERROR_RAD**2:
+                break
+            jac = pin.getFrameJacobian(model, data, fid, pin.LOCAL)  # Jlog6 ≈ I this close: still Newton-fast
+            dq = eigenpy.PartialPivLU(jac).solve(err)
+            if not max(map(abs, dq.tolist())) <= REFINE_MAX_STEP:  # also NaN from a singular Jacobian
+                break
+            q = q + dq
+        return q, math.sqrt(perr2), math.sqrt(rerr2), it, False
 
     def _restart(self, seed: Vector, attempt: int) -> Vector:
         s = self.settings

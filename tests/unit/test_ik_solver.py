@@ -91,16 +91,20 @@ def test_near_seed_gives_the_nearby_solution(robot: RobotModel, solver: IkSolver
     """Seeded 0.05 rad from a configuration, the solver returns it (same branch), mostly at once.
 
     Near a singularity a pose within 0.1 mm / 1 mrad allows joints a few centiradians off, hence 0.1 rad.
+    "At once" is Newton from the seed itself; where its steps are too large (near a singularity) the
+    nearest analytic branch (2 attempts), and where the DH arm's branches and the model's part, the
+    search from the seed after both analytic starts (4).
     """
     rng = np.random.default_rng(3)
-    first_attempt = 0
+    attempts = []
     for q in _random_configs(robot, 200, seed=3):
         seed = np.clip(q + rng.normal(0.0, 0.05, 6), robot.lower, robot.upper)
         sol = solver.solve(solver.fk(q), seed=seed, deadline=solver.now() + 2.0)
         assert sol.ok and sol.q is not None
         assert np.max(np.abs(sol.q - q)) < 0.1, (q, sol.q)
-        first_attempt += sol.attempts == 1
-    assert first_attempt >= 196
+        attempts.append(sol.attempts)
+    assert sum(a == 1 for a in attempts) >= 180 and sum(a <= 2 for a in attempts) >= 194, attempts
+    assert max(attempts) <= 4, attempts
 
 
 def test_wrap_around_picks_the_equivalent_angle_nearest_the_seed(robot: RobotModel, solver: IkSolver) -> None:
@@ -149,7 +153,7 @@ def test_failure_inside_the_reach_bound_stops_at_the_deadline(robot: RobotModel)
     start = clock.t
     sol = solver.solve(target, seed=HOME, deadline=start + 0.05)
     assert not sol.ok and sol.q is None
-    assert 1 <= sol.attempts <= 50
+    assert 1 <= sol.attempts <= 51  # the numerical attempts the deadline allows, after Newton from the seed
     assert sol.message.startswith(f"no solution within 0.1 mm / 1 mrad after {sol.attempts} attempts")
     assert sol.position_error > 0.1
 
