@@ -31,7 +31,7 @@ from common.model import RobotModel, build_robot_model  # noqa: E402
 from services.ik.seeds import load_ik_config  # noqa: E402
 from services.planner.measure import measure_segments  # noqa: E402
 from services.planner.offline import simulate_cycle  # noqa: E402
-from services.planner.task import STRATEGIES, load_planner_config  # noqa: E402
+from services.planner.task import STRATEGIES, TASK_PHASES, load_planner_config  # noqa: E402
 from services.recorder.files import read_messages  # noqa: E402
 
 
@@ -81,6 +81,21 @@ def main() -> None:
             f"  {m.deviation * 1e3:6.2f}  {m.planned_approach_use:5.2f}  {m.peak_approach_use:5.2f}"
             f"  {m.peak_face_speed:6.3f}"
         )
+    # Issue 14 req. 2: the cycle against the quintic baseline, in the same run.
+    quintic = dataclasses.replace(
+        planner,
+        limits=dataclasses.replace(
+            planner.limits,
+            **{ph: dataclasses.replace(planner.limits.of(ph), joint_jerk=0.0) for ph in TASK_PHASES},
+        ),
+    )
+    print("hybrid cycle, PTP segments timed by Ruckig (time-optimal, jerk-limited) against one quintic each:")
+    for name, cfg in (("ruckig", planner), ("quintic", quintic)):
+        r = simulate_cycle(feeding, cfg, robot, ik, strategy="hybrid")
+        ptp = sum(m.duration for m in r.segments if m.mode == "ptp")
+        total = sum(m.duration for m in r.segments)
+        peak = max((m.peak_velocity for m in r.segments), default=0.0)
+        print(f"  {name:<8} cycle {total:6.2f} s, of which PTP {ptp:6.2f} s; peak joint velocity {peak:.3f} rad/s")
 
 
 def from_recording(path: Path, robot: RobotModel) -> None:

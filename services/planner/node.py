@@ -360,7 +360,7 @@ class PlannerNode:
         if not returning:
             return self.cfg.limits.of(phase)
         t, k = self.cfg.limits.transport, self.cfg.abort_speed_scale
-        return PhaseLimit(t.joint_velocity * k, t.joint_acceleration * k, t.tool_speed * k)
+        return PhaseLimit(t.joint_velocity * k, t.joint_acceleration * k, t.tool_speed * k, t.joint_jerk * k)
 
     def _fail(self, epoch: int, key: str, reason: str) -> None:
         if epoch != self._epoch:

@@ -22,7 +22,7 @@ from services.planner.body_limits import approach_rates
 from services.planner.collision import SceneChecker
 from services.planner.path import PlanningError, check_jumps, lin_poses, pose_from_rpy
 from services.planner.task import PhaseLimit, PlannerConfig, Waypoint
-from services.planner.timing import TimedPath, time_path
+from services.planner.timing import TimedPath, time_joint_line, time_path
 
 Array = npt.NDArray[np.float64]
 
@@ -94,6 +94,20 @@ def plan_segment(
         # Between samples too: a PTP line's samples are far apart near its middle.
         fine = np.vstack([q[:-1] + (q[1:] - q[:-1]) * a for a in (0.0, 0.25, 0.5, 0.75)] + [q[-1:]])
         checker.check_path(fine, f"{mode} to {w.name}")
+    if mode == "ptp" and limit.joint_jerk > 0 and cfg.fixed_duration <= 0:
+        timed = time_joint_line(
+            q_now,
+            q[-1],
+            joint_velocity=limit.joint_velocity,
+            joint_acceleration=limit.joint_acceleration,
+            joint_jerk=limit.joint_jerk,
+            tool_speed=limit.tool_speed,
+            margin=cfg.time_margin,
+            min_duration=cfg.min_duration,
+            tool_positions=lambda qs: np.array([robot.frame_pose(data, qi).translation.copy() for qi in qs]),
+            approach=None if impact is None else (lambda s_, q_: approach_rates(impact, s_, q_)),
+        )
+        return Segment(waypoint=w, index=index, mode=mode, path=timed, goal=q[-1].copy(), lin=False)
     p = np.array([robot.frame_pose(data, qi).translation.copy() for qi in q])
     timed = time_path(
         s,

@@ -54,6 +54,7 @@ class PhaseLimit:
     joint_velocity: float  # rad/s, every joint
     joint_acceleration: float  # rad/s², every joint
     tool_speed: float  # m/s, spoon tip speed
+    joint_jerk: float = 0.0  # rad/s³, every joint: PTP segments timed time-optimally by Ruckig (0: one quintic)
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,6 +130,8 @@ class PlannerConfig:
         for phase in TASK_PHASES:
             lim = self.limits.of(phase)
             for f in dataclasses.fields(lim):
+                if f.name == "joint_jerk" and lim.joint_jerk == 0:
+                    continue  # the quintic
                 if not getattr(lim, f.name) > 0:
                     raise ConfigError(f"planner.limits.{phase}.{f.name} must be positive")
             if lim.joint_velocity > math.pi:

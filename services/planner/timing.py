@@ -1,4 +1,5 @@
-"""Time parameterisation of a joint path: one quintic time-scaling, led by the tightest constraint.
+"""Time parameterisation of a joint path: one quintic time-scaling, led by the tightest constraint; or, for a
+joint-space line, Ruckig's time-optimal jerk-limited profile (:func:`time_joint_line`).
 
 Pure: numpy only. A path is joint configurations q(s_i) (n, 6) at path
 fractions s_i in [0, 1] and the tool positions p(s_i) (n, 3) there. It is timed
@@ -22,10 +23,12 @@ are finite differences of the samples.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
 
 Array = npt.NDArray[np.float64]
 
@@ -144,3 +147,97 @@ def time_path(
         peak_approach_use=float(use_unit.max() / duration),
     )
     return TimedPath(times, q.copy(), velocities, accelerations, timing)
+
+
+LINE_SAMPLE_S = 0.05
+"""s between the points of a Ruckig-timed joint line: its jerk phases are cubics, which the sim's
+quintic interpolation between points with velocities and accelerations follows closely at this spacing."""
+
+
+def time_joint_line(
+    q0: Array,
+    q1: Array,
+    *,
+    joint_velocity: float,
+    joint_acceleration: float,
+    joint_jerk: float,
+    tool_speed: float,
+    margin: float,
+    min_duration: float,
+    tool_positions: Callable[[Array], Array],
+    approach: Callable[[Array, Array], tuple[Array, Array]] | None = None,
+) -> TimedPath:
+    """Time the joint-space line q0 -> q1 (rest to rest) time-optimally under the joint velocity, acceleration and
+    jerk limits (Ruckig, phase-synchronised: every joint follows one profile, so the motion stays on the line).
+
+    The tool speed and the body-model limit vary along the line, and a joint line's speed along it is what
+    Ruckig sets: the profile is computed once, the largest use of those limits measured on its samples
+    (``tool_positions`` (n, 6) -> (n, 3) m; ``approach`` (s, q) -> (rates, allowed), as for :func:`time_path`),
+    and where one is over 1 the whole profile is slowed by it (velocity ÷ r, acceleration ÷ r², jerk ÷ r³:
+    the same motion r times slower). ``margin`` slows it the same way.
+    """
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    delta = q1 - q0
+    length2 = float(delta @ delta)
+    if length2 < 1e-18:
+        times = np.array([0.0, min_duration])
+        still = np.vstack([q0, q1])
+        timing = Timing(min_duration, "min_duration", 0.0, 0.0)
+        return TimedPath(times, still, np.zeros_like(still), np.zeros_like(still), timing)
+    k, limited_by = 1.0 + margin, "joint_velocity"
+    for _ in range(8):  # the first profile, then slower ones: one suffices, since the slowing is exact
+        times, q, qd, qdd = _ruckig_line(q0, q1, joint_velocity / k, joint_acceleration / k**2, joint_jerk / k**3)
+        s_dot = np.abs(qd @ delta) / length2
+        p = tool_positions(q)
+        uses = {"tool_speed": float(np.linalg.norm(np.gradient(p, times, axis=0), axis=1).max() / tool_speed)}
+        if approach is not None:
+            rates, allowed = approach((q - q0) @ delta / length2, q)
+            uses["body_model"] = float((np.maximum(rates, 0.0) * s_dot[:, None] / allowed).max())
+        slower = {name: use * (1.0 + margin) for name, use in uses.items()}
+        slower["min_duration"] = min_duration / float(times[-1])
+        worst = max(slower, key=lambda name: slower[name])
+        if slower[worst] <= 1.0 + 1e-6:
+            break
+        k *= slower[worst]
+        limited_by = worst
+    else:
+        raise ValueError(f"no joint-line profile within the limits after slowing it {k:.3g} times")
+    timing = Timing(
+        duration=float(times[-1]),
+        limited_by=limited_by,
+        peak_joint_velocity=float(np.abs(qd).max()),
+        peak_tool_speed=float(uses["tool_speed"] * tool_speed),
+        peak_approach_use=uses.get("body_model", 0.0),
+    )
+    return TimedPath(times, q, qd, qdd, timing)
+
+
+def _ruckig_line(q0: Array, q1: Array, v: float, a: float, j: float) -> tuple[Array, Array, Array, Array]:
+    """Ruckig's rest-to-rest profile q0 -> q1, phase-synchronised, sampled every LINE_SAMPLE_S s and at its end."""
+    dof = len(q0)
+    inp = InputParameter(dof)
+    inp.current_position = q0.tolist()
+    inp.current_velocity = [0.0] * dof
+    inp.current_acceleration = [0.0] * dof
+    inp.target_position = q1.tolist()
+    inp.target_velocity = [0.0] * dof
+    inp.target_acceleration = [0.0] * dof
+    inp.max_velocity = [v] * dof
+    inp.max_acceleration = [a] * dof
+    inp.max_jerk = [j] * dof
+    inp.synchronization = Synchronization.Phase  # one profile for every joint: a straight line in joint space
+    traj = Trajectory(dof)
+    result = Ruckig(dof).calculate(inp, traj)
+    if result not in (Result.Working, Result.Finished):
+        raise ValueError(f"Ruckig found no joint line ({result})")
+    duration = float(traj.duration)
+    n = max(2, int(np.ceil(duration / LINE_SAMPLE_S)) + 1)
+    times = np.linspace(0.0, duration, n)
+    states = [traj.at_time(float(t)) for t in times]
+    q = np.array([st[0] for st in states])
+    qd = np.array([st[1] for st in states])
+    qdd = np.array([st[2] for st in states])
+    q[0], q[-1] = q0, q1  # exact ends, at rest
+    qd[0] = qd[-1] = qdd[0] = qdd[-1] = 0.0
+    return times, q, qd, qdd

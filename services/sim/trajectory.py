@@ -178,6 +178,8 @@ def plan_trajectory(traj: JointTrajectory, q_now: Array, v_now: Array, limits: L
         kt = np.concatenate([[0.0], times])
 
     v_knots = _derive_velocities(kq, kt, kv, v_now)
+    if all(a is not None for a in ka):  # the planner's trajectories: every segment a quintic, built at once
+        return _quintic_plan(kq, np.array(v_knots), np.array(ka), np.asarray(kt, dtype=np.float64), limits)
     segments = []
     for i in range(len(kq) - 1):
         h = float(kt[i + 1] - kt[i])
@@ -191,24 +193,53 @@ def plan_trajectory(traj: JointTrajectory, q_now: Array, v_now: Array, limits: L
     return Plan(segments=tuple(segments), final=kq[-1].copy())
 
 
-def _check_samples(seg: Segment, index: int, limits: Limits) -> None:
+def _quintic_plan(q: Array, v: Array, a: Array, t: Array, limits: Limits) -> Plan:
+    """The quintic segments through the knots q, v, a (m + 1, 6) at times t (m + 1,), checked as
+    :func:`_check_samples` checks each, in a few array operations for all (a segment at a time, a 162-point
+    trajectory held the sim's loop for 100 ms, long enough for the monitor to fault on stale joint states)."""
+    h = np.diff(t)[:, None]  # (m, 1)
+    q0, q1, v0, v1, a0, a1 = q[:-1], q[1:], v[:-1], v[1:], a[:-1], a[1:]
+    h2, h3, h4, h5 = h**2, h**3, h**4, h**5
+    c3 = (20 * (q1 - q0) - (8 * v1 + 12 * v0) * h - (3 * a0 - a1) * h2) / (2 * h3)
+    c4 = (30 * (q0 - q1) + (14 * v1 + 16 * v0) * h + (3 * a0 - 2 * a1) * h2) / (2 * h4)
+    c5 = (12 * (q1 - q0) - 6 * (v1 + v0) * h - (a0 - a1) * h2) / (2 * h5)
+    coeffs = np.stack([q0, v0, a0 / 2, c3, c4, c5], axis=1)  # (m, 6 coefficients, 6 joints)
     n = limits.samples_per_segment
-    for k in range(n + 1):
-        t = seg.t0 + (seg.t1 - seg.t0) * k / n
-        q, qd, _ = seg.eval(t)
-        over = np.flatnonzero(np.abs(qd) > limits.velocity * (1 + 1e-9))
-        if over.size:
-            j = int(over[0])
-            raise TrajectoryRejected(
-                f"segment {index} ({seg.t0:.3f}-{seg.t1:.3f} s) needs {abs(qd[j]):.3f} rad/s on {JOINT_NAMES[j]}, "
-                f"over its limit {limits.velocity[j]:.3f} rad/s; give the points more time"
-            )
-        out = np.flatnonzero((q < limits.lower) | (q > limits.upper))
-        if out.size:
-            j = int(out[0])
-            raise TrajectoryRejected(
-                f"segment {index} interpolates {JOINT_NAMES[j]} to {q[j]:.4f} rad, outside its limits"
-            )
+    degree = np.arange(6)
+    powers = (h * (np.arange(n + 1) / n))[:, :, None] ** degree  # (m, n + 1, 6)
+    pos = np.einsum("mkd,mdj->mkj", powers, coeffs)
+    vel = np.einsum("mkd,mdj->mkj", powers[:, :, :-1] * degree[1:], coeffs[:, 1:])
+    over = np.abs(vel) > limits.velocity * (1 + 1e-9)
+    out = (pos < limits.lower) | (pos > limits.upper)
+    for i in np.flatnonzero(over.any(axis=(1, 2)) | out.any(axis=(1, 2)))[:1]:  # the first bad segment, as the loop
+        _check_samples(Segment(float(t[i]), float(t[i + 1]), coeffs[i]), int(i), limits)
+    segments = tuple(Segment(float(t[i]), float(t[i + 1]), coeffs[i]) for i in range(len(h)))
+    return Plan(segments=segments, final=q[-1].copy())
+
+
+def _check_samples(seg: Segment, index: int, limits: Limits) -> None:
+    """Velocity and position limits at ``samples_per_segment`` + 1 evenly spaced times, evaluated at once (a
+    sample at a time, a 162-point trajectory took the sim's loop 100 ms, long enough for the monitor to fault)."""
+    n = limits.samples_per_segment
+    c = seg.coeffs
+    degree = np.arange(c.shape[0])
+    dt = (seg.t1 - seg.t0) * np.arange(n + 1) / n
+    powers = dt[:, None] ** degree  # (n + 1, deg + 1)
+    q = powers @ c
+    qd = (powers[:, :-1] * degree[1:]) @ c[1:]
+    over = np.abs(qd) > limits.velocity * (1 + 1e-9)
+    if over.any():
+        k, j = (int(v[0]) for v in np.nonzero(over))
+        raise TrajectoryRejected(
+            f"segment {index} ({seg.t0:.3f}-{seg.t1:.3f} s) needs {abs(qd[k, j]):.3f} rad/s on {JOINT_NAMES[j]}, "
+            f"over its limit {limits.velocity[j]:.3f} rad/s; give the points more time"
+        )
+    out = (q < limits.lower) | (q > limits.upper)
+    if out.any():
+        k, j = (int(v[0]) for v in np.nonzero(out))
+        raise TrajectoryRejected(
+            f"segment {index} interpolates {JOINT_NAMES[j]} to {q[k, j]:.4f} rad, outside its limits"
+        )
 
 
 def hold_plan(q: Array) -> Plan:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from services.planner.timing import quintic, quintic_inverse, time_path
 
@@ -67,3 +68,54 @@ def test_fixed_duration_replicates_the_papers_run() -> None:
     assert time_path(s, q, p, min_duration=0.1, fixed_duration=8.0, **kw).timing.limited_by == "fixed_duration"
     slow = time_path(s, q, p, min_duration=0.1, fixed_duration=0.01, **kw)
     assert slow.timing.limited_by != "fixed_duration" and slow.timing.duration > 0.01
+
+
+def test_a_joint_line_takes_the_time_optimal_jerk_limited_profile_within_every_limit() -> None:
+    """Ruckig's profile for a rest-to-rest joint line: on the line, at rest at both ends, within the joint
+    velocity, acceleration and jerk limits, and shorter than the quintic under the same limits, whose peak
+    velocity is 1.9 times its mean."""
+    from services.planner.timing import time_joint_line
+
+    q0 = np.array([-1.57, -1.57, 1.57, -1.57, -1.57, 0.0])
+    q1 = q0 + np.array([1.2, -0.4, 0.8, 0.3, -2.0, 0.5])
+    reach = np.array([0.3, 0.0, 0.0])
+    kw = {"joint_velocity": 0.45, "joint_acceleration": 2.0, "min_duration": 0.5, "margin": 0.0}
+    tp = time_joint_line(q0, q1, joint_jerk=8.0, tool_speed=10.0, tool_positions=lambda q: q[:, :3] @ np.eye(3), **kw)
+    assert np.array_equal(tp.positions[0], q0) and np.array_equal(tp.positions[-1], q1)
+    assert not tp.velocities[[0, -1]].any() and not tp.accelerations[[0, -1]].any()
+    along = (tp.positions - q0) @ (q1 - q0) / ((q1 - q0) @ (q1 - q0))
+    np.testing.assert_allclose(tp.positions, q0 + np.outer(along, q1 - q0), atol=1e-9)  # on the line
+    assert np.abs(tp.velocities).max() <= 0.45 * (1 + 1e-6) and np.abs(tp.accelerations).max() <= 2.0 * (1 + 1e-6)
+    jerk = np.diff(tp.accelerations, axis=0) / np.diff(tp.times)[:, None]
+    assert np.abs(jerk).max() <= 8.0 * (1 + 1e-6)
+    s = np.linspace(0, 1, 41)
+    quintic_line = time_path(s, q0 + np.outer(s, q1 - q0), np.outer(s, reach), tool_speed=np.full(41, 10.0), **kw)
+    assert tp.timing.duration < 0.6 * quintic_line.timing.duration  # 2.0 rad at 0.45 rad/s: 4.8 s against 8.3 s
+    assert tp.timing.limited_by == "joint_velocity"
+
+
+def test_a_joint_line_is_slowed_by_the_tool_speed_and_the_body_model_it_would_exceed() -> None:
+    """Where the tool speed or the approach speed towards a body part would pass its limit, the whole profile
+    is slowed by that ratio, and then keeps it; a tiny move lasts min_duration."""
+    from services.planner.timing import time_joint_line
+
+    q0 = np.zeros(6)
+    q1 = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    def tip(q: np.ndarray) -> np.ndarray:  # a 1 m lever on joint 1
+        return np.stack([np.cos(q[:, 0]), np.sin(q[:, 0]), np.zeros(len(q))], axis=1)
+
+    kw = {"joint_velocity": 1.0, "joint_acceleration": 2.0, "joint_jerk": 10.0, "min_duration": 0.5, "margin": 0.0}
+    slow_tool = time_joint_line(q0, q1, tool_speed=0.2, tool_positions=tip, **kw)
+    speed = np.linalg.norm(np.gradient(tip(slow_tool.positions), slow_tool.times, axis=0), axis=1)
+    assert slow_tool.timing.limited_by == "tool_speed" and speed.max() <= 0.2 * 1.01
+
+    def approach(s: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # 1 m per unit ds/dt, 0.1 m/s
+        return np.ones((len(s), 1)), np.full((len(s), 1), 0.1)
+
+    body = time_joint_line(q0, q1, tool_speed=10.0, tool_positions=tip, approach=approach, **kw)
+    s_dot = np.abs(body.velocities[:, 0])  # the line is joint 1 alone, 1 rad long
+    assert body.timing.limited_by == "body_model" and s_dot.max() <= 0.1 * (1 + 1e-6)
+    assert body.timing.peak_approach_use <= 1.0 + 1e-6
+    tiny = time_joint_line(q0, q1 * 1e-4, tool_speed=10.0, tool_positions=tip, **kw)
+    assert tiny.timing.limited_by == "min_duration" and tiny.timing.duration == pytest.approx(0.5, rel=1e-3)

@@ -56,6 +56,30 @@ def test_quintic_when_accelerations_given() -> None:
     assert plan.reference(0.0)[2] == pytest.approx(np.zeros(6))
 
 
+def test_quintic_segments_built_at_once_match_the_one_at_a_time_build() -> None:
+    """A many-point planner trajectory (every point with velocity and acceleration) gives the same segments as
+    the per-segment build, and the same first rejection for a point that needs too much speed."""
+    from services.sim import trajectory as tr
+
+    rng = np.random.default_rng(0)
+    n = 120
+    times = 0.05 * np.arange(1, n + 1)
+    q = Q0 + np.cumsum(rng.normal(0.0, 0.002, (n, 6)), axis=0)
+    v = rng.normal(0.0, 0.02, (n, 6))
+    a = rng.normal(0.0, 0.2, (n, 6))
+    points = [pt(q[i], float(times[i]), v[i], a[i]) for i in range(n)]
+    fast = plan_trajectory(traj(points), Q0, V0, LIMITS)
+    kq, kt = np.vstack([Q0, q]), np.concatenate([[0.0], times])
+    kv, ka = np.vstack([V0, v]), np.vstack([np.zeros(6), a])
+    for i, seg in enumerate(fast.segments):
+        one = tr._quintic(kq[i], kv[i], ka[i], kq[i + 1], kv[i + 1], ka[i + 1], float(kt[i + 1] - kt[i]))
+        assert seg.t0 == kt[i] and seg.t1 == kt[i + 1]
+        np.testing.assert_allclose(seg.coeffs, one, rtol=1e-12, atol=1e-12)
+    points[70] = pt(q[70] + 0.5, float(times[70]), v[70], a[70])  # a jump no 3.14 rad/s can make in 50 ms
+    with pytest.raises(TrajectoryRejected, match=r"^segment 70 \(3\.500-3\.550 s\) needs"):
+        plan_trajectory(traj(points), Q0, V0, LIMITS)
+
+
 def test_joint_order_is_remapped() -> None:
     """Points in another joint order are reordered to the UR order."""
     names = tuple(reversed(JOINT_NAMES))
