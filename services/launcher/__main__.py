@@ -7,6 +7,7 @@ import logging
 import os
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING
 
@@ -15,7 +16,7 @@ import numpy as np
 from common.cli import install_stop_handlers, setup_logging
 from common.config import DEFAULT_CONFIG, load_config
 from common.errors import ConfigError, FeedingError
-from common.messages import HEAD_MOTIONS
+from common.messages import HEAD_MOTIONS, Message
 from common.session import add_session_args
 
 if TYPE_CHECKING:
@@ -98,7 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
     h = sub.add_parser("health", help="exit 0 if a service answers on its key (for container health checks)")
     g = h.add_mutually_exclusive_group(required=True)
     g.add_argument("--key", help="a key the service publishes (e.g. sim/status): wait for one sample")
-    g.add_argument("--query", help="a queryable the service serves (e.g. ik/fk): any reply counts")
+    g.add_argument(
+        "--query",
+        help=f"a queryable the service serves, asked a valid request ({', '.join(HEALTH_PROBES)}): an answer counts",
+    )
     h.add_argument("--timeout", type=float, default=3.0, help="seconds to wait (default: 3)")
     add_session_args(h)
 
@@ -327,6 +331,17 @@ def _secure_config(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fk_probe() -> Message:
+    from common.messages import FkRequest
+
+    return FkRequest(positions=(-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0))  # the home pose
+
+
+HEALTH_PROBES: dict[str, Callable[[], Message]] = {"ik/fk": _fk_probe}
+"""A valid request per queryable that `feeding health --query` may ask: a garbage payload made the IK service
+log a warning and publish an error at every health check (every 10 s under compose)."""
+
+
 def _health(args: argparse.Namespace) -> int:
     """0 when the key delivers a sample (or the queryable a reply) within --timeout, else 1."""
     import time
@@ -338,8 +353,12 @@ def _health(args: argparse.Namespace) -> int:
     session = open_session(options_from_args(args))
     try:
         if args.query:
-            replies = list(session.get(keys.join(args.query), payload=b"health", timeout=args.timeout))
-            ok = bool(replies)
+            probe = HEALTH_PROBES.get(args.query)
+            if probe is None:
+                print(f"no health probe for {args.query!r}; known queryables: {sorted(HEALTH_PROBES)}", file=sys.stderr)
+                return 2
+            replies = list(session.get(keys.join(args.query), payload=probe().encode(), timeout=args.timeout))
+            ok = any(r.ok is not None for r in replies)  # an answer, not an error reply
         else:
             got = threading.Event()
             sub = session.declare_subscriber(keys.join(args.key), lambda _s: got.set())
