@@ -95,18 +95,10 @@ def plan_segment(
         fine = np.vstack([q[:-1] + (q[1:] - q[:-1]) * a for a in (0.0, 0.25, 0.5, 0.75)] + [q[-1:]])
         checker.check_path(fine, f"{mode} to {w.name}")
     if mode == "ptp" and limit.joint_jerk > 0 and cfg.fixed_duration <= 0:
-        timed = time_joint_line(
-            q_now,
-            q[-1],
-            joint_velocity=limit.joint_velocity,
-            joint_acceleration=limit.joint_acceleration,
-            joint_jerk=limit.joint_jerk,
-            tool_speed=limit.tool_speed,
-            margin=cfg.time_margin,
-            min_duration=cfg.min_duration,
-            tool_positions=lambda qs: np.array([robot.frame_pose(data, qi).translation.copy() for qi in qs]),
-            approach=None if impact is None else (lambda s_, q_: approach_rates(impact, s_, q_)),
-        )
+        try:
+            timed = _time_ptp(cfg, robot, q_now, q[-1], limit, impact)
+        except ValueError as exc:  # Ruckig found no profile: refused before any motion, with why
+            raise PlanningError(f"ptp to {w.name}: {exc}") from exc
         return Segment(waypoint=w, index=index, mode=mode, path=timed, goal=q[-1].copy(), lin=False)
     p = np.array([robot.frame_pose(data, qi).translation.copy() for qi in q])
     timed = time_path(
@@ -123,6 +115,25 @@ def plan_segment(
         approach=None if impact is None else approach_rates(impact, s, q),
     )
     return Segment(waypoint=w, index=index, mode=mode, path=timed, goal=q[-1].copy(), lin=mode == "lin")
+
+
+def _time_ptp(
+    cfg: PlannerConfig, robot: RobotModel, q0: Array, q1: Array, limit: PhaseLimit, impact: ImpactModel | None
+) -> TimedPath:
+    """The joint line q0 -> q1 on Ruckig's time-optimal jerk-limited profile, within the tool speed and body model."""
+    data = robot.new_data()
+    return time_joint_line(
+        q0,
+        q1,
+        joint_velocity=limit.joint_velocity,
+        joint_acceleration=limit.joint_acceleration,
+        joint_jerk=limit.joint_jerk,
+        tool_speed=limit.tool_speed,
+        margin=cfg.time_margin,
+        min_duration=cfg.min_duration,
+        tool_positions=lambda qs: np.array([robot.frame_pose(data, qi).translation.copy() for qi in qs]),
+        approach=None if impact is None else (lambda s, q: approach_rates(impact, s, q)),
+    )
 
 
 def _quintic_samples(n: int) -> Array:

@@ -1,7 +1,7 @@
 """Time parameterisation of a joint path: one quintic time-scaling, led by the tightest constraint; or, for a
 joint-space line, Ruckig's time-optimal jerk-limited profile (:func:`time_joint_line`).
 
-Pure: numpy only. A path is joint configurations q(s_i) (n, 6) at path
+Pure: numpy, and Ruckig for a joint line. A path is joint configurations q(s_i) (n, 6) at path
 fractions s_i in [0, 1] and the tool positions p(s_i) (n, 3) there. It is timed
 by the quintic s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, τ = t / T, which starts and ends with
 zero velocity and acceleration (like MoveIt Pilz's synchronised profiles: every
@@ -203,6 +203,8 @@ def time_joint_line(
         limited_by = worst
     else:
         raise ValueError(f"no joint-line profile within the limits after slowing it {k:.3g} times")
+    if limited_by == "joint_velocity" and np.abs(qd).max() < 0.99 * joint_velocity / k:
+        limited_by = "joint_acceleration"  # a short line: it never reaches the cruise speed
     timing = Timing(
         duration=float(times[-1]),
         limited_by=limited_by,

@@ -92,6 +92,8 @@ def test_a_joint_line_takes_the_time_optimal_jerk_limited_profile_within_every_l
     quintic_line = time_path(s, q0 + np.outer(s, q1 - q0), np.outer(s, reach), tool_speed=np.full(41, 10.0), **kw)
     assert tp.timing.duration < 0.6 * quintic_line.timing.duration  # 2.0 rad at 0.45 rad/s: 4.8 s against 8.3 s
     assert tp.timing.limited_by == "joint_velocity"
+    short = time_joint_line(q0, q0 + 0.1, joint_jerk=8.0, tool_speed=10.0, tool_positions=lambda q: q[:, :3], **kw)
+    assert short.timing.limited_by == "joint_acceleration"  # too short to reach the cruise speed
 
 
 def test_a_joint_line_is_slowed_by_the_tool_speed_and_the_body_model_it_would_exceed() -> None:
