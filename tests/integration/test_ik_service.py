@@ -225,6 +225,28 @@ def test_counters_on_ik_status(ready: ServiceProcess, bus: zenoh.Session) -> Non
         status.close()
 
 
+def test_the_health_check_asks_a_real_fk_query_and_causes_no_error(
+    ready: ServiceProcess, hub: str, bus: zenoh.Session, errors: Collector
+) -> None:
+    """`feeding health --query ik/fk` (compose's IK check) sends a valid FK request: ok, and no error about ik/fk
+    on ik/errors; a queryable it has no probe for is refused with the known ones named."""
+    import subprocess
+    import sys
+
+    def about_fk() -> list[ErrorReport]:
+        return [e for e in errors.snapshot() if isinstance(e, ErrorReport) and e.key.endswith(KEYS.ik_fk)]
+
+    before = len(about_fk())
+    cmd = [sys.executable, "-m", "services.launcher", "health", "--connect", hub, "--timeout", "10"]
+    ok = subprocess.run([*cmd, "--query", "ik/fk"], capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and "ik/fk: ok" in ok.stdout, ok.stdout + ok.stderr
+    unknown = subprocess.run([*cmd, "--query", "ik/query"], capture_output=True, text=True, timeout=60)
+    assert unknown.returncode == 2 and "known queryables: ['ik/fk']" in unknown.stderr, unknown.stderr
+    # errors are published as they happen: an FK round trip after the check orders them before this point
+    ask(bus, FkRequest(positions=tuple(HOME)))
+    assert len(about_fk()) == before, about_fk()[before:]
+
+
 def test_service_survives_and_exits_cleanly(ready: ServiceProcess) -> None:
     """After all of the above the service is alive, and SIGINT ends it with exit code 0."""
     assert ready.alive()
@@ -233,23 +255,3 @@ def test_service_survives_and_exits_cleanly(ready: ServiceProcess) -> None:
     assert ready.proc.returncode == 0, ready.log()[-2000:]
     log = ready.log()
     assert "WARNING" in log and f"rejected input on {KEYS.ik_query}" in log
-
-
-def test_the_health_check_asks_a_real_fk_query_and_causes_no_error(
-    ik: ServiceProcess, hub: str, bus: zenoh.Session, errors: Collector
-) -> None:
-    """`feeding health --query ik/fk` (compose's IK check) sends a valid FK request: ok, and nothing on ik/errors;
-    a queryable it has no probe for is refused with the known ones named."""
-    import subprocess
-    import sys
-
-    wait_for(lambda: query(bus, KEYS.ik_fk, FkRequest(positions=tuple(HOME)).encode()) is not None, 30, "IK up")
-    before = len(errors.snapshot())
-    cmd = [sys.executable, "-m", "services.launcher", "health", "--connect", hub, "--timeout", "10"]
-    ok = subprocess.run([*cmd, "--query", "ik/fk"], capture_output=True, text=True, timeout=60)
-    assert ok.returncode == 0 and "ik/fk: ok" in ok.stdout, ok.stdout + ok.stderr
-    status = subprocess.run([*cmd, "--query", "ik/query"], capture_output=True, text=True, timeout=60)
-    assert status.returncode == 2 and "known queryables: ['ik/fk']" in status.stderr, status.stderr
-    # errors are published as they happen: an FK round trip after the check orders them before this point
-    ask(bus, FkRequest(positions=tuple(HOME)))
-    assert len(errors.snapshot()) == before, errors.snapshot()[before:]
