@@ -16,6 +16,7 @@ import numpy as np
 from common.cli import install_stop_handlers, setup_logging
 from common.config import DEFAULT_CONFIG, load_config
 from common.errors import ConfigError, FeedingError
+from common.keys import Keys
 from common.messages import HEAD_MOTIONS, Message
 from common.session import add_session_args
 
@@ -337,7 +338,7 @@ def _fk_probe() -> Message:
     return FkRequest(positions=(-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0))  # the home pose
 
 
-HEALTH_PROBES: dict[str, Callable[[], Message]] = {"ik/fk": _fk_probe}
+HEALTH_PROBES: dict[str, Callable[[], Message]] = {Keys().ik_fk: _fk_probe}  # relative keys: --namespace joins them
 """A valid request per queryable that `feeding health --query` may ask: a garbage payload made the IK service
 log a warning and publish an error at every health check (every 10 s under compose)."""
 
@@ -346,7 +347,6 @@ def _health(args: argparse.Namespace) -> int:
     """0 when the key delivers a sample (or the queryable a reply) within --timeout, else 1."""
     import time
 
-    from common.keys import Keys
     from common.session import open_session, options_from_args
 
     keys = Keys(args.namespace)
