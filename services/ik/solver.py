@@ -216,6 +216,18 @@ def into_limits(q: Vector, lower: Vector, upper: Vector) -> Vector:
 # --------------------------------------------------------------------------- solver
 
 
+def _solved(q: Vector, err: tuple[float, float], iterations: int, attempts: int) -> PoseSolution:
+    return PoseSolution(
+        ok=True,
+        q=q,
+        position_error=err[0],
+        orientation_error=err[1],
+        iterations=iterations,
+        attempts=attempts,
+        message="",
+    )
+
+
 class IkSolver:
     """IK and FK for the ``tool`` and ``flange`` frames of one robot model.
 
@@ -333,15 +345,8 @@ class IkSolver:
                 # the seed is near a singularity, where the DH arm may lack the branch the model has (folded
                 # elbow, aligned wrist).
                 if i == 0 or dist <= s.accept_distance or (i == 1 and not near_singular(q_seed)):
-                    return PoseSolution(
-                        ok=True,
-                        q=best,
-                        position_error=best_err[0],
-                        orientation_error=best_err[1],
-                        iterations=iterations,
-                        attempts=attempts,
-                        message="",
-                    )
+                    assert best is not None  # this branch, or a nearer one before it
+                    return _solved(best, best_err, iterations, attempts)
         analytic_attempts = attempts
         # a far analytic branch is kept as the answer to beat: the search from the seed may find a nearer one
         first_found = attempts if best is not None else 0
@@ -379,15 +384,7 @@ class IkSolver:
                     "likely outside the workspace, or give a longer timeout_ms"
                 ),
             )
-        return PoseSolution(
-            ok=True,
-            q=best,
-            position_error=best_err[0],
-            orientation_error=best_err[1],
-            iterations=iterations,
-            attempts=attempts,
-            message="",
-        )
+        return _solved(best, best_err, iterations, attempts)
 
     def solve_path(
         self,

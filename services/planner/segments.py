@@ -96,11 +96,11 @@ def plan_segment(
         checker.check_path(fine, f"{mode} to {w.name}")
     if mode == "ptp" and limit.joint_jerk > 0 and cfg.fixed_duration <= 0:
         try:
-            timed = _time_ptp(cfg, robot, q_now, q[-1], limit, impact)
+            timed = _time_ptp(cfg, robot, data, q_now, q[-1], limit, impact)
         except ValueError as exc:  # Ruckig found no profile: refused before any motion, with why
             raise PlanningError(f"ptp to {w.name}: {exc}") from exc
         return Segment(waypoint=w, index=index, mode=mode, path=timed, goal=q[-1].copy(), lin=False)
-    p = np.array([robot.frame_pose(data, qi).translation.copy() for qi in q])
+    p = _tool_positions(robot, data, q)
     timed = time_path(
         s,
         q,
@@ -117,11 +117,21 @@ def plan_segment(
     return Segment(waypoint=w, index=index, mode=mode, path=timed, goal=q[-1].copy(), lin=mode == "lin")
 
 
+def _tool_positions(robot: RobotModel, data: pin.Data, q: Array) -> Array:
+    """The spoon tip's positions (n, 3) m at joint positions q (n, 6)."""
+    return np.array([robot.frame_pose(data, qi).translation.copy() for qi in q])
+
+
 def _time_ptp(
-    cfg: PlannerConfig, robot: RobotModel, q0: Array, q1: Array, limit: PhaseLimit, impact: ImpactModel | None
+    cfg: PlannerConfig,
+    robot: RobotModel,
+    data: pin.Data,
+    q0: Array,
+    q1: Array,
+    limit: PhaseLimit,
+    impact: ImpactModel | None,
 ) -> TimedPath:
     """The joint line q0 -> q1 on Ruckig's time-optimal jerk-limited profile, within the tool speed and body model."""
-    data = robot.new_data()
     return time_joint_line(
         q0,
         q1,
@@ -131,7 +141,7 @@ def _time_ptp(
         tool_speed=limit.tool_speed,
         margin=cfg.time_margin,
         min_duration=cfg.min_duration,
-        tool_positions=lambda qs: np.array([robot.frame_pose(data, qi).translation.copy() for qi in qs]),
+        tool_positions=lambda qs: _tool_positions(robot, data, qs),
         approach=None if impact is None else (lambda s, q: approach_rates(impact, s, q)),
     )
 
