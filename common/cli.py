@@ -47,6 +47,16 @@ def service_parser(
     return parser
 
 
+def add_lockstep_flag(parser: argparse.ArgumentParser) -> None:
+    """``--lockstep``: take part in the sim's lockstep co-simulation (common/lockstep.py)."""
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="take part in lockstep co-simulation: the sim (feeding-sim --lockstep) waits for this service to judge "
+        "each grid time of sim time; real-time scheduling is off (docs/reliability.md)",
+    )
+
+
 def setup_logging(level: str, name: str) -> None:
     logging.basicConfig(
         level=getattr(logging, level),

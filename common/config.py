@@ -173,6 +173,17 @@ class Imperfections:
 
 
 @dataclass(frozen=True, slots=True)
+class Lockstep:
+    """Lockstep co-simulation (common/lockstep.py; feeding-sim --lockstep)."""
+
+    period_s: float = (
+        0.02  # s of sim time between two grid times (the safety heartbeat's period): a whole number of steps
+    )
+    timeout_s: float = 3.0  # s of wall time a consumer may take over one grid time before the sim holds the arm
+    start_timeout_s: float = 60.0  # s of wall time the sim waits at start for the consumers it was told to expect
+
+
+@dataclass(frozen=True, slots=True)
 class Sim:
     timestep: float  # s, physics step
     publish_rate_hz: float  # Hz, robot/joint_states: a divisor of the physics rate 1/timestep
@@ -191,6 +202,7 @@ class Sim:
     imperfections: Imperfections = Imperfections()
     head_motion: str = ""  # a scripted head motion played from the start (services/sim/head_motion.py; '' none)
     head_motion_seed: int = 0  # its parameters' seed
+    lockstep: Lockstep = Lockstep()
 
 
 @dataclass(frozen=True, slots=True)
@@ -291,6 +303,13 @@ def _check(cfg: FeedingConfig) -> None:
         raise ConfigError("sim.imperfections: noise, friction and damping must be >= 0")
     if s.start_tolerance <= 0 or s.sample_checks_per_segment < 1:
         raise ConfigError("sim.start_tolerance must be > 0 and sim.sample_checks_per_segment >= 1")
+    ls = s.lockstep
+    truth_period = 1.0 / (s.truth_rate_hz or s.publish_rate_hz)
+    if ls.timeout_s <= 0 or ls.start_timeout_s <= 0 or not _divides(1.0 / ls.period_s, 1.0 / truth_period):
+        raise ConfigError(
+            f"sim.lockstep: period_s {ls.period_s:g} must be a whole number of ground-truth periods "
+            f"({truth_period:g} s, so every grid time has a joint state and a truth), timeouts positive"
+        )
     if s.head_motion and s.head_motion not in HEAD_MOTIONS:
         raise ConfigError(f"sim.head_motion must be '' or one of {list(HEAD_MOTIONS)}, got {s.head_motion!r}")
     for name in ("head_radius", "safety_radius", "arm_radius"):

@@ -80,6 +80,27 @@ class Keys:
         """The ground-truth keys' common prefix, with its trailing '/' (for static checks)."""
         return self.join("sim/truth/")
 
+    # lockstep co-simulation (common/lockstep.py)
+    def lockstep_consumer(self, name: str) -> str:
+        """Liveliness token of one lockstep consumer: while it is alive, the sim waits for its acknowledgements."""
+        if not name or not _NS_RE.match(name) or "/" in name:
+            raise ConfigError(f"lockstep consumer name {name!r} must be letters, digits, '_' or '-'")
+        return self.join(f"sim/lockstep/consumer/{name}")
+
+    @property
+    def lockstep_consumer_any(self) -> str:
+        return self.join("sim/lockstep/consumer/*")
+
+    def lockstep_ack(self, name: str) -> str:
+        """Where lockstep consumer ``name`` acknowledges the grid times it has judged (LockstepAck)."""
+        if not name or not _NS_RE.match(name) or "/" in name:
+            raise ConfigError(f"lockstep consumer name {name!r} must be letters, digits, '_' or '-'")
+        return self.join(f"sim/lockstep/ack/{name}")
+
+    @property
+    def lockstep_ack_any(self) -> str:
+        return self.join("sim/lockstep/ack/*")
+
     # perception (the stand-in for a camera pipeline, on the sim's side of the line)
     @property
     def person(self) -> str:

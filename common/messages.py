@@ -948,6 +948,9 @@ class PersonPercept(Message):
         "centre of the person's hand in the robot base frame (absent: not seen)", unit="m", length=3, optional=True
     )
     camera_distance: float = f_float("camera to mouth point distance in this frame", unit="m", minimum=0.0, default=0.0)
+    released_ns: int = f_int(
+        "sim time the frame was published (capture plus the pipeline's latency); 0: not said", unit="ns", default=0
+    )
 
     def check(self) -> None:
         head = (self.head_center, self.head_quaternion, self.mouth, self.facing)
@@ -1101,6 +1104,23 @@ class RecorderStatus(Message):
 
 
 # ---- end recorder
+
+
+# --------------------------------------------------------------------------- ---- lockstep
+# Lockstep co-simulation (common/lockstep.py, docs/reliability.md "Lockstep").
+
+
+@message
+class LockstepAck(Message):
+    """A lockstep consumer has judged every input up to a grid time and published what it had to say about it."""
+
+    TYPE: ClassVar[str] = "LockstepAck"
+
+    stamp_ns: int = f_int("the grid time (sim time) acknowledged", unit="ns")
+    consumer: str = f_str("the consumer's name (perception, safety, planner, recorder)", max_len=64)
+
+
+# ---- end lockstep
 
 
 # --------------------------------------------------------------------------- docs

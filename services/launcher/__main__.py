@@ -183,6 +183,13 @@ def _add_run_args(d: argparse.ArgumentParser) -> None:
     """The options of a demo run (demo, replicate)."""
     d.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="feeding TOML config")
     d.add_argument("--speed", type=_speed, default=1.0, help="sim real-time factor, or 'max' (default: 1)")
+    d.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="lockstep co-simulation: the sim advances only as the monitor, the perception stand-in, the planner and "
+        "the recorder judge its states, as fast as the machine allows and the same in every run; --speed is "
+        "ignored (docs/reliability.md)",
+    )
     d.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go (default: runs/)")
     d.add_argument("--namespace", default="", help="key prefix for every service")
     d.add_argument(

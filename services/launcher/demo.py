@@ -198,12 +198,19 @@ class Demo:
             return ["--mode", "client", "--connect", self.hub]  # every service talks through the router only
         return ["--listen", self.hub] if service == "sim" else ["--connect", self.hub]
 
+    @property
+    def lockstep(self) -> bool:
+        return bool(getattr(self.args, "lockstep", False))
+
+    def _lockstep_flag(self) -> list[str]:
+        return ["--lockstep"] if self.lockstep else []
+
     def start_router(self) -> None:
         if self.secure is not None:
             args = ["router", "--zenoh-config", str(self.secure.router_config)]
         else:
             args = ["router", "--listen", self.hub]
-        if self.args.speed > 0:
+        if self.args.speed > 0 and not self.lockstep:
             # Every joint state reaches the safety monitor through the router: at normal priority on a busy
             # machine it delayed them past the monitor's 100 ms staleness limit, so it runs as the sim does.
             args += ["--realtime-priority", str(self.feeding.sim.realtime_priority)]
@@ -218,27 +225,39 @@ class Demo:
             port = int(self.hub.rsplit(":", 1)[1])
             self.wait(lambda: _accepts(port), self.cfg.startup_timeout, "the router to listen")
         sim_args = [*self._common("sim"), "--speed", speed]
+        if self.lockstep:
+            # The sim's first step waits for every consumer started here, so each run starts the same.
+            wait = ["perception", "recorder", "planner"] + ([] if self.args.no_safety else ["safety"])
+            sim_args += ["--lockstep", "--lockstep-wait", ",".join(wait)]
         if self.args.no_safety:
             sim_args.append("--no-require-safety")  # a bare sim: the gate arms only if a monitor appears
         if getattr(self.args, "head_motion", None):
             sim_args += ["--head-motion", self.args.head_motion, "--head-seed", str(self.args.head_seed)]
         self.children.append(Child("sim", "services.sim", sim_args, self.log_dir))
         self.recorder = Child(
-            "recorder", "services.recorder", [*self._common("recorder"), "--output", str(self.mcap)], self.log_dir
+            "recorder",
+            "services.recorder",
+            [*self._common("recorder"), "--output", str(self.mcap), *self._lockstep_flag()],
+            self.log_dir,
         )
         self.children.append(self.recorder)
         self.children.append(Child("ik", "services.ik", self._common("ik"), self.log_dir))
         # The camera pipeline's stand-in, on the sim's side of the line: the safety service sees the person through it.
-        self.children.append(Child("perception", "services.perception", self._common("perception"), self.log_dir))
+        self.children.append(
+            Child(
+                "perception", "services.perception", [*self._common("perception"), *self._lockstep_flag()], self.log_dir
+            )
+        )
 
     def start_safety(self) -> None:
-        args = self._common("safety")
+        args = [*self._common("safety"), *self._lockstep_flag()]
         if self.args.paper_safety:
             args.append("--paper")  # the paper's monitor exactly (§2.5)
         self.children.append(Child("safety", "services.safety", args, self.log_dir))
 
     def start_planner(self) -> None:
         args = [*self._common("planner"), "--auto", "--cycles", "1", "--strategy", self.args.strategy]
+        args += self._lockstep_flag()
         if self.args.fixed_duration is not None:
             args += ["--fixed-duration", f"{self.args.fixed_duration:g}"]  # the paper's 8-10 s segments (§3.1)
         if self.args.no_safety:
@@ -287,6 +306,12 @@ class Demo:
         ]
         try:
             timeout = self.cfg.startup_timeout
+            if self.lockstep:
+                # The sim takes its first step once every consumer is there: start them all now. Nothing is
+                # timed on the wall in lockstep, so no start-up can starve another past a deadline.
+                self.start_planner()
+                if not self.args.no_safety:
+                    self.start_safety()
             self.wait(lambda: self.watch.snapshot()[1] is not None, timeout, "the sim's joint states")
             self.wait(lambda: self.watch.percept_count() > 0, timeout, "the perception stand-in's first frame")
             self.wait(self.mcap.exists, timeout, "the recorder to open its file")
@@ -296,10 +321,12 @@ class Demo:
             # The planner before the monitor: its start-up (imports, the scene's collision model) is
             # seconds of CPU, and on a small machine it starved a running monitor past its 100 ms
             # staleness limit. It waits (--auto, require_safety) for the monitor's ok to start.
-            self.start_planner()
+            if not self.lockstep:
+                self.start_planner()
             self.wait(lambda: self.watch.snapshot()[0] is not None, timeout, "the planner's status")
             if not self.args.no_safety:
-                self.start_safety()
+                if not self.lockstep:
+                    self.start_safety()
                 self.wait(lambda: self.watch.safety_state() == "ok", timeout, "the safety monitor's ok")
             how = "clients of the router on" if self.routed else "Zenoh peers on"
             self.say(f"services up: {', '.join(c.name for c in self.children)} ({how} {self.hub})")

@@ -7,8 +7,10 @@ import dataclasses
 import logging
 import threading
 
-from common.cli import raise_priority, run_service, serve, service_parser
+from common.cli import add_lockstep_flag, raise_priority, run_service, serve, service_parser
+from common.config import load_config
 from common.keys import Keys
+from common.lockstep import grid_ns
 from services.perception.config import check_perception_config, load_perception_config
 
 logger = logging.getLogger(__name__)
@@ -29,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dropout", type=float, help="probability a frame is lost (default: config)")
     p.add_argument("--min-range", type=float, help="m, face lost when the camera is nearer (default: config)")
     p.add_argument("--seed", type=int, help="noise and dropout seed (default: config)")
+    add_lockstep_flag(p)
     return p
 
 
@@ -48,8 +51,10 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     cfg = check_perception_config(dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None}))
     # The guard holds when the face track is older than it allows near the face: frames starved by a busy
     # machine would read as a lost track. A real camera pipeline has hardware of its own.
-    raise_priority(0, realtime=cfg.realtime_priority)
-    serve(args, stop, lambda session: PerceptionNode(cfg, session, Keys(args.namespace)))
+    raise_priority(0, realtime=0 if args.lockstep else cfg.realtime_priority)
+    sim = load_config(args.config).sim
+    period_ns = grid_ns(sim.lockstep.period_s, sim.timestep) if args.lockstep else 0
+    serve(args, stop, lambda session: PerceptionNode(cfg, session, Keys(args.namespace), lockstep_ns=period_ns))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,6 +10,7 @@ stamped with its capture time. Positions get Gaussian noise, the head's orientat
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -98,7 +99,7 @@ class Perception:
             self.next_capture = (math.floor(t / period + _EPS_S) + 1) * period
         out: list[PersonPercept] = []
         while self.pending and self.pending[0][0] <= t + _EPS_S:
-            out.append(self.pending.popleft()[1])
+            out.append(dataclasses.replace(self.pending.popleft()[1], released_ns=truth.stamp_ns))
         if out:
             self._count(published=len(out))
         return out

@@ -15,6 +15,8 @@ import zenoh
 
 from common.errors import DecodeError, ValidationError
 from common.keys import Keys
+from common.lockstep import on_grid
+from common.lockstep_link import Participant
 from common.messages import ErrorReport, HeadPose
 from common.plausible import StampOrder, outside_workspace
 from services.perception.config import PerceptionConfig
@@ -26,8 +28,10 @@ TRUTH_RESYNC_S = 1.0  # s of wall time with no truth taken: a new sequence (a re
 
 
 class PerceptionNode:
-    def __init__(self, cfg: PerceptionConfig, session: zenoh.Session, keys: Keys) -> None:
+    def __init__(self, cfg: PerceptionConfig, session: zenoh.Session, keys: Keys, *, lockstep_ns: int = 0) -> None:
+        """``lockstep_ns``: the lockstep grid period (0: not in lockstep)."""
         self.cfg, self.session, self.keys = cfg, session, keys
+        self.lockstep_ns = lockstep_ns
         self.core = Perception(cfg)
         self.lock = threading.Lock()
         self.last_stamp_ns = 0
@@ -40,7 +44,12 @@ class PerceptionNode:
             express=True,
         )
         self.pub_errors = session.declare_publisher(keys.errors("perception"), reliability=zenoh.Reliability.RELIABLE)
+        self.lockstep: Participant | None = None
         self.sub_truth = session.declare_subscriber(keys.truth_head, self._on_truth)
+        # Lockstep: the frames due at a grid time go out before its acknowledgement, on the same priority. Declared
+        # after the subscriber (declarations reach the sim in order): once waited for, every truth arrives.
+        if lockstep_ns:
+            self.lockstep = Participant(session, keys, "perception")
 
     def _on_truth(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
@@ -73,6 +82,8 @@ class PerceptionNode:
                 return
             for frame in frames:
                 self.pub_person.put(frame.encode())
+            if self.lockstep is not None and on_grid(truth.stamp_ns, self.lockstep_ns):
+                self.lockstep.ack(truth.stamp_ns)
 
     def _error(self, key: str, reason: str, size: int) -> None:
         logger.warning("%s: %s", key, reason)
@@ -102,3 +113,5 @@ class PerceptionNode:
 
     def close(self) -> None:
         self.sub_truth.undeclare()
+        if self.lockstep is not None:
+            self.lockstep.close()

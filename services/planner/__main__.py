@@ -8,11 +8,12 @@ import logging
 import threading
 import time
 
-from common.cli import raise_priority, run_service, service_parser
+from common.cli import add_lockstep_flag, raise_priority, run_service, service_parser
 from common.config import load_config
 from common.errors import ServiceError
 from common.impact import impact_model, load_speed_limits
 from common.keys import Keys
+from common.lockstep import grid_ns
 from common.model import build_robot_model
 from common.scene import mouth_rest
 from common.session import open_session, options_from_args
@@ -54,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="refuse to start before a safety/status 'ok' has been seen; --no-require-safety runs with no safety "
         "service at all (default: [planner] require_safety, true)",
     )
+    add_lockstep_flag(p)
     return p
 
 
@@ -65,7 +67,9 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
         cfg.check()
     if args.require_safety is not None:
         cfg = dataclasses.replace(cfg, require_safety=args.require_safety)
-    raise_priority(0, realtime=cfg.realtime_priority)  # the mouth follower's hand-overs are timed (docs/planner.md)
+    # The mouth follower's hand-overs are timed (docs/planner.md); in lockstep nothing is timed on the wall.
+    raise_priority(0, realtime=0 if args.lockstep else cfg.realtime_priority)
+    lockstep_ns = grid_ns(feeding.sim.lockstep.period_s, feeding.sim.timestep) if args.lockstep else 0
     robot = build_robot_model(feeding)
     checker = None if args.no_collision_check else SceneChecker(feeding)
     impact = impact_model(feeding, robot, load_speed_limits(args.config))
@@ -82,9 +86,23 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
             joint_velocity=feeding.sim.velocity_limits,
             mouth_rest=mouth_rest(feeding),
             head_rest=feeding.scene.head_center,
+            lockstep_ns=lockstep_ns,
         )
         try:
-            if args.auto:
+            if args.lockstep:
+                # The sim waits for this planner from its first step: take part once the IK service answers, and
+                # start --auto at the first grid time the monitor says ok (the same sim time in every run).
+                deadline = time.monotonic() + cfg.startup_timeout
+                while not node.ik_answers():
+                    if stop.wait(0.1):
+                        return
+                    if time.monotonic() > deadline:
+                        raise ServiceError(
+                            f"--lockstep: no IK service after {cfg.startup_timeout:g} s; start feeding-ik "
+                            "(same --connect/--namespace)"
+                        )
+                node.join_lockstep(args.cycles if args.auto else 0)
+            elif args.auto:
                 deadline = time.monotonic() + cfg.startup_timeout
                 while not node.ready():
                     node.publish_status()  # up and waiting: whoever starts the monitor next can see it

@@ -46,7 +46,6 @@ logger = logging.getLogger(__name__)
 
 Array = npt.NDArray[np.float64]
 
-_POLL_S = 0.005  # s of wall time between looks at the shared state
 _MAX_LEAD_S = 1.8  # s of sim time: the sim queues a start at most MAX_AHEAD_S (2 s) ahead
 _REFUSED_AFTER_S = 0.3  # s of sim time (x the pace above real time) after its start, a trajectory not taken is refused
 _LATE_DROP_S = 1.0  # s of sim time past its start: dropped unsent (the sim takes one up to 2 s late, if it fits)
@@ -131,7 +130,8 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
         if time.monotonic() - js_wall > cfg.stale_joint_states:
             node._fail(epoch, node.keys.joint_states, f"no robot/joint_states for {cfg.stale_joint_states:g} s")
             return
-        now = pace.now(time.monotonic(), js.stamp_ns * 1e-9, js_wall)
+        now = node.now(js, js_wall)
+        speed = 1.0 if node.lockstep_ns else pace.speed  # the sim's pace (in lockstep it waits for us)
         if st is not None and sent is not None:
             if st.trajectory_id == sent.trajectory_id:
                 if st.state == "rejected":
@@ -144,7 +144,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                 reason = f"preempted by {st.trajectory_id or 'another sender'} ({st.reason or st.state})"
                 node._fail(epoch, node.keys.trajectory, reason)
                 return
-        if sent is not None and sent.started is None and now > sent.handover + _REFUSED_AFTER_S * max(pace.speed, 1.0):
+        if sent is not None and sent.started is None and now > sent.handover + _REFUSED_AFTER_S * max(speed, 1.0):
             # Not taken at its start: the sim refused the hand-over (its reason is on sim/errors) and goes on with
             # the motion it had. Plan the next one from that.
             logger.info(
@@ -210,7 +210,8 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
             moved = False  # stopped (or stopping) already: nothing new to plan until the face is seen again
         if moved and now - last_plan_t >= mcfg.replan_period_s and (sent is None or sent.started is not None):
             t_wall = time.monotonic()
-            handover = now + min(_MAX_LEAD_S, lead_wall * pace.speed)
+            # In lockstep no sim time passes while this plans: the lead is the configured one, in sim time.
+            handover = now + (mcfg.lead_s if node.lockstep_ns else min(_MAX_LEAD_S, lead_wall * pace.speed))
             if sent is None:
                 start, joints = rest_state, (q_start, np.zeros(6), np.zeros(6))
             else:
@@ -220,7 +221,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
             head = frame.carry(node.mouth_rest, node.head_rest, np.eye(3))[0]
             if stop_here and float(np.linalg.norm(start.velocity)) < 1e-4 and abs(start.yaw_rate) < 1e-4:
                 last_kind = kind  # at rest already (or about to be, at the hand-over): it waits where it is
-                time.sleep(_POLL_S)
+                node.pause(js)
                 continue
             try:
                 if stop_here:
@@ -278,8 +279,8 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                 latest, latest_wall = node._js, node._js_wall
                 assert latest is not None
                 took = time.monotonic() - t_wall  # s of wall time planning took
-                late = pace.now(time.monotonic(), latest.stamp_ns * 1e-9, latest_wall) - handover
-                if took > 0.7 * lead_wall:
+                late = node.now(latest, latest_wall) - handover
+                if took > 0.7 * lead_wall and not node.lockstep_ns:
                     grown = min(1.0, max(lead_wall * 1.5, 1.5 * took))
                     logger.info(
                         "%s: planning took %.0f ms, the lead was %.0f ms: it is now %.0f ms (sim at %.1fx)",
@@ -332,7 +333,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                 if now - arrived_at >= dwell:
                     _finish(node, epoch, index, np.array(js.position), target, rot)
                     return
-        time.sleep(_POLL_S)
+        node.pause(js)
 
 
 def _finish(node: PlannerNode, epoch: int, index: int, q: Array, target: Array, rot: Array) -> None:

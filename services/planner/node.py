@@ -26,6 +26,8 @@ import zenoh
 from common.errors import DecodeError, ValidationError
 from common.impact import ImpactModel
 from common.keys import Keys
+from common.lockstep import on_grid
+from common.lockstep_link import Participant
 from common.messages import (
     JOINT_NAMES,
     ErrorReport,
@@ -116,7 +118,9 @@ class PlannerNode:
         joint_velocity: Sequence[float] | float = UR5E_JOINT_VELOCITY,
         mouth_rest: tuple[Sequence[float], Sequence[float]] = ((0.57, 0.0, 0.26), (-1.0, 0.0, 0.0)),
         head_rest: Sequence[float] = (0.72, 0.0, 0.31),
+        lockstep_ns: int = 0,
     ) -> None:
+        """``lockstep_ns``: the lockstep grid period (0: real time); :meth:`join_lockstep` takes part."""
         self.session = session
         self.keys = keys
         self.cfg = cfg
@@ -129,6 +133,16 @@ class PlannerNode:
         )
         self._data = robot.new_data()
         self._lock = threading.Lock()
+        # Lockstep (common/lockstep.py): the worker decides only on grid times whose inputs are all in (the
+        # joint state, the frames and the verdict of that time), and acknowledges one only once it has decided
+        # on it; while it works, the sim waits. Guarded by _lock; _changed wakes the worker.
+        self.lockstep_ns = lockstep_ns
+        self._lockstep: Participant | None = None
+        self._changed = threading.Condition(self._lock)
+        self._grid: deque[JointState] = deque(maxlen=1000)  # grid-time joint states received, not yet released
+        self._released = -1  # ns, the newest grid time released to the worker (its _js)
+        self._busy = False  # a job is queued or running: the worker acknowledges (pause), not the callbacks
+        self._auto = 0  # cycles to start at the first released grid time with the monitor's ok (--auto)
         self.seq = Sequencer(n_waypoints=len(cfg.waypoints), require_safety=cfg.require_safety)
         self._epoch = 0
         self._holds = 0
@@ -146,7 +160,7 @@ class PlannerNode:
         self._progress = 0.0
         self.reached: deque[Reached] = deque(maxlen=64)  # the last waypoints reached; bounded: a node runs for days
         self._reached_error = (0.0, 0.0)  # m, rad: the last waypoint reached, on the actual pose
-        self._jobs: queue.Queue[tuple[int, Command] | None] = queue.Queue()
+        self._jobs: queue.Queue[tuple[int, Command, int] | None] = queue.Queue()  # epoch, command, as of (ns)
         # The perceived mouth (perception/person only): the mouth-frame waypoints follow it (issue 13).
         self.mouth_rest = MouthFrame(
             np.array(mouth_rest[0], dtype=np.float64), np.array(mouth_rest[1], dtype=np.float64)
@@ -193,12 +207,19 @@ class PlannerNode:
             self._report(str(sample.key_expr), f"bad joint state ignored: {exc}", len(payload))
             return
         now = time.monotonic()
+        grid = False
         with self._lock:
             why = self._js_filter.check(js, now)
-            if why is None:
+            if why is None and self.lockstep_ns:
+                grid = on_grid(js.stamp_ns, self.lockstep_ns)
+                if grid:
+                    self._grid.append(js)  # released to the worker with the frames and verdict of its time
+            elif why is None:
                 self._js, self._js_wall = js, now
                 self.pace.add(now, js.stamp_ns * 1e-9)
-                if self._active is not None and self._active.mode == "lin" and now - self._tilt_wall >= _TILT_EVERY_S:
+            if why is None:
+                due = self.lockstep_ns > 0 or now - self._tilt_wall >= _TILT_EVERY_S  # lockstep: every state
+                if self._active is not None and self._active.mode == "lin" and due:
                     # Sampled, not every state: at a sim speed of 8 the states come at 2 kHz, and the worker
                     # thread that plans the mouth follower's motions needs the interpreter more.
                     self._tilt_wall = now
@@ -206,6 +227,8 @@ class PlannerNode:
                     self._active.tilts.append(tilt(pose.rotation))
         if why is not None:
             self._report(str(sample.key_expr), f"implausible joint state ignored: {why}", len(payload))
+        if grid:
+            self._advance()
 
     def _on_sim_status(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
@@ -240,7 +263,7 @@ class PlannerNode:
             )
             if why is None:
                 self._person_order.accept(p.stamp_ns, time.monotonic())
-                self._mouth.on_percept(p, time.monotonic())
+                self._mouth.on_percept(p, 0.0 if self.lockstep_ns else time.monotonic())
         if why is not None:
             self._report(str(sample.key_expr), f"implausible person percept ignored: {why}", len(payload))
 
@@ -249,7 +272,7 @@ class PlannerNode:
         with self._lock:
             if t is None:
                 t = self._js.stamp_ns * 1e-9 if self._js is not None else 0.0
-            return self._mouth.estimate(t, time.monotonic())
+            return self._mouth.estimate(t, None if self.lockstep_ns else time.monotonic())  # lockstep: sim time only
 
     def _new_active(self, tid: str, index: int, mode: str, phase: str, duration: float) -> _Active:
         return _Active(tid, index, mode, phase, time.monotonic(), duration)
@@ -264,7 +287,7 @@ class PlannerNode:
         ok = st.state == "ok"
         if ok == self.seq.safety:
             return  # no change (the heartbeat repeats itself)
-        self.apply(Safety(ok=ok, reason="" if ok else f"{st.state}: {st.reason or st.estimator}"))
+        self.apply(Safety(ok=ok, reason="" if ok else f"{st.state}: {st.reason or st.estimator}"), as_of=st.stamp_ns)
 
     def _on_control(self, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""
@@ -291,9 +314,15 @@ class PlannerNode:
 
     # -- the sequencer
 
-    def apply(self, event: Event, epoch: int | None = None) -> tuple[bool, str]:
-        """Feed ``event`` to the sequencer and carry out its commands; ``epoch``: ignore if stale."""
+    def apply(self, event: Event, epoch: int | None = None, *, as_of: int | None = None) -> tuple[bool, str]:
+        """Feed ``event`` to the sequencer and carry out its commands; ``epoch``: ignore if stale.
+
+        ``as_of``: the sim time (ns) the event belongs to; in lockstep a job it starts plans from the state of
+        that grid time or later (default: the newest released).
+        """
         with self._lock:
+            if as_of is None:
+                as_of = self._released
             if epoch is not None and epoch != self._epoch:
                 return False, "stale"
             before = self.seq
@@ -305,10 +334,12 @@ class PlannerNode:
                 if isinstance(cmd, Cancel):
                     self._epoch += 1
                     self._active = None
+                    self._changed.notify_all()
                 elif isinstance(cmd, Hold):
                     self._hold(cmd.reason)
                 else:
-                    self._jobs.put((self._epoch, cmd))
+                    self._busy = True
+                    self._jobs.put((self._epoch, cmd, as_of))
             if tr.seq.state is not before.state:
                 log = logger.warning if tr.seq.state is State.ABORTED else logger.info
                 log("%s -> %s %s", before.state.value, tr.seq.state.value, tr.seq.reason or tr.message)
@@ -339,11 +370,82 @@ class PlannerNode:
 
     def _work(self) -> None:
         while (job := self._jobs.get()) is not None:
-            epoch, cmd = job
+            epoch, cmd, as_of = job
+            if self.lockstep_ns:
+                self._wait_released(as_of)
             if isinstance(cmd, Execute):
                 self._run_segment(epoch, cmd.index, returning=False)
             elif isinstance(cmd, ReturnHome):
                 self._run_segment(epoch, len(self.cfg.waypoints) - 1, returning=True)
+            with self._lock:
+                if self._jobs.empty():
+                    self._busy = False
+                    if self._lockstep is not None and self._released >= 0:
+                        self._lockstep.ack(self._released)  # idle: every grid time released is decided
+
+    # -- lockstep
+
+    def join_lockstep(self, auto_cycles: int = 0) -> None:
+        """Take part in lockstep (the sim then waits for this planner); ``auto_cycles``: start that many cycles at
+        the first grid time the monitor says ok (0: wait for planner/control)."""
+        assert self.lockstep_ns, "join_lockstep needs a lockstep_ns"
+        with self._lock:
+            self._auto = auto_cycles
+        participant = Participant(self.session, self.keys, "planner", on_change=self._advance)
+        with self._lock:
+            self._lockstep = participant
+        self._advance()
+
+    def _advance(self) -> None:
+        """Lockstep: release the grid times whose inputs are all in; start --auto cycles; acknowledge when idle."""
+        with self._lock:
+            if self._lockstep is None:
+                return
+            covered = self._lockstep.upstream_done()
+            released = False
+            while self._grid and self._grid[0].stamp_ns <= covered:
+                js = self._grid.popleft()
+                self._js, self._js_wall, self._released = js, time.monotonic(), js.stamp_ns
+                released = True
+            if not released:
+                return
+            start = self._auto if self._auto and (not self.cfg.require_safety or self.seq.safety is True) else 0
+            self._auto -= start
+            at = self._released
+        if start:
+            ok, message = self.apply(Start(cycles=start), as_of=at)
+            if not ok:
+                logger.error("--auto: start refused: %s", message)
+        with self._lock:
+            if not self._busy and self._lockstep is not None:
+                self._lockstep.ack(self._released)
+            self._changed.notify_all()
+
+    def _wait_released(self, stamp_ns: int) -> None:
+        """Lockstep: wait (up to stale_joint_states of wall time) until the grid time ``stamp_ns`` is released."""
+        with self._changed:
+            self._changed.wait_for(lambda: self._released >= stamp_ns, self.cfg.stale_joint_states)
+
+    def pause(self, seen: JointState) -> None:
+        """The worker has decided on ``seen`` and waits for the next state: 5 ms of wall time, or in lockstep the
+        acknowledgement of ``seen`` and the next grid time released (or a cancel; at most stale_joint_states of
+        wall time, after which the caller finds the state stale). In lockstep the worker thus decides on every
+        grid time exactly once."""
+        if self._lockstep is None:
+            time.sleep(0.005)
+            return
+        with self._changed:
+            epoch = self._epoch
+            self._lockstep.ack(seen.stamp_ns)
+            self._changed.wait_for(
+                lambda: self._released > seen.stamp_ns or self._epoch != epoch, self.cfg.stale_joint_states
+            )
+
+    def now(self, js: JointState, js_wall: float) -> float:
+        """Sim time now, s: in lockstep the released state's (the sim waits), else extrapolated at the sim's pace."""
+        if self.lockstep_ns:
+            return js.stamp_ns * 1e-9
+        return self.pace.now(time.monotonic(), js.stamp_ns * 1e-9, js_wall)
 
     def recent_joint_state(self) -> tuple[JointState | None, float]:
         """The latest joint state and its arrival (monotonic s), waiting up to stale_joint_states for a first one
@@ -447,7 +549,7 @@ class PlannerNode:
                     reason = f"the sim did not take {active.trajectory_id} within {cfg.stale_joint_states:g} s"
                     self._fail(epoch, self.keys.trajectory, reason)
                     return
-                time.sleep(0.005)
+                self.pause(js)
                 continue
             # Sim time since the sim accepted the trajectory: the sim may run in bursts (catching up with
             # --speed), so the time the planner sent it says little.
@@ -464,7 +566,7 @@ class PlannerNode:
                 )
                 self._fail(epoch, self.keys.joint_states, reason)
                 return
-            time.sleep(0.005)  # poll of shared state; the deadline above is in sim time
+            self.pause(js)  # the deadline above is in sim time
 
     def _finish(self, epoch: int, active: _Active, js: JointState, index: int, mode: str) -> None:
         w = self.cfg.waypoints[index]
@@ -531,15 +633,22 @@ class PlannerNode:
             return False
         if self.cfg.require_safety and self.seq.safety is not True:
             return False  # none yet, or starting (its first heartbeats say fault), or latched
+        return self.ik_answers()
+
+    def ik_answers(self) -> bool:
+        """The IK service answers an FK query within 0.5 s."""
         replies = self.session.get(self.keys.ik_fk, payload=b"ping", timeout=0.5)
         return any(True for _ in replies)
 
     def close(self) -> None:
+        if self._lockstep is not None:
+            self._lockstep.close()
         self._control.undeclare()
         for sub in self._subs:
             sub.undeclare()
         with self._lock:
             self._epoch += 1
             self._active = None
+            self._changed.notify_all()
         self._jobs.put(None)
         self._worker.join(timeout=self.cfg.ik_timeout + self.cfg.ik_reply_margin + 1.0)

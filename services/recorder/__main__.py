@@ -16,9 +16,10 @@ from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 
-from common.cli import raise_priority, run_service, service_parser
+from common.cli import add_lockstep_flag, raise_priority, run_service, service_parser
 from common.config import load_config
 from common.keys import Keys
+from common.lockstep import grid_ns
 from common.session import open_session, options_from_args
 from services.recorder.core import RecordingError
 from services.recorder.files import RecordingFile, recover_file
@@ -81,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="rewrite FILE, cut by a kill, as an indexed recording at the same path "
         "(original kept as FILE.cut), print what was recovered and exit",
     )
+    add_lockstep_flag(parser)
     return parser
 
 
@@ -111,7 +113,10 @@ def _record(args: argparse.Namespace, stop: threading.Event) -> None:
     }
     session = open_session(replace(options_from_args(args), timestamping=True))  # receive times: node.py
     try:
-        node = RecorderNode(session, keys)
+        sim = load_config(args.config).sim
+        node = RecorderNode(
+            session, keys, lockstep_ns=grid_ns(sim.lockstep.period_s, sim.timestep) if args.lockstep else 0
+        )
         try:
             derive = None
             if not args.no_3d:
@@ -140,6 +145,7 @@ def _record(args: argparse.Namespace, stop: threading.Event) -> None:
             node.report(keys.everything, str(exc), 0)
             raise
         logger.info("finished %s (%d messages)", path, out.recorder.messages)
+        node.close()
     finally:
         session.close()
 

@@ -19,8 +19,11 @@ from datetime import UTC, datetime
 
 import zenoh
 
+from common.errors import DecodeError, ValidationError
 from common.keys import Keys
-from common.messages import ErrorReport
+from common.lockstep import on_grid
+from common.lockstep_link import Participant
+from common.messages import ErrorReport, JointState
 from services.recorder.core import McapRecorder, RecordingError
 
 logger = logging.getLogger(__name__)
@@ -59,9 +62,13 @@ def receive_ns(sample: zenoh.Sample) -> int:
 class RecorderNode:
     """Records every sample under ``keys.everything``; reports write failures on the bus."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys) -> None:
+    def __init__(self, session: zenoh.Session, keys: Keys, *, lockstep_ns: int = 0) -> None:
+        """``lockstep_ns``: the lockstep grid period (0: not in lockstep): each grid time's joint state is written
+        before the sim may step past it, so a sim faster than real time never outruns the recording."""
         self._session = session
         self._keys = keys
+        self._lockstep_ns = lockstep_ns
+        self._lockstep: Participant | None = None  # declared with the subscriber, after it (run)
         self._queued = 0  # a lower bound of the samples waiting: Zenoh's FIFO cannot be counted
         self._errors = session.declare_publisher(
             keys.errors("recorder"), congestion_control=zenoh.CongestionControl.BLOCK
@@ -74,6 +81,8 @@ class RecorderNode:
     def run(self, recorder: McapRecorder, stop: threading.Event) -> None:
         """Record until ``stop`` is set, then write what was received; raises RecordingError."""
         sub = self._session.declare_subscriber(self._keys.everything, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
+        if self._lockstep_ns:
+            self._lockstep = Participant(self._session, self._keys, "recorder")
         logger.info("recording %s to %s", self._keys.everything, recorder.name)
         progress = _Progress(recorder)
         next_status = time.monotonic()
@@ -112,8 +121,24 @@ class RecorderNode:
             except RecordingError as exc:
                 self.report(key, exc.reason, len(payload))
                 raise
+            if self._lockstep is not None and key == self._keys.joint_states:
+                self._ack(payload)
         self._queued = n if limit is not None and n >= limit else 0  # a full batch: more are waiting
         return n
+
+    def _ack(self, payload: bytes) -> None:
+        """Lockstep: acknowledge a grid time once its joint state is written (a bad one is recorded, not judged)."""
+        assert self._lockstep is not None
+        try:
+            stamp = JointState.decode(payload).stamp_ns
+        except (DecodeError, ValidationError):
+            return
+        if on_grid(stamp, self._lockstep_ns):
+            self._lockstep.ack(stamp)
+
+    def close(self) -> None:
+        if self._lockstep is not None:
+            self._lockstep.close()
 
     def report(self, key: str, reason: str, received_bytes: int) -> None:
         """Publish an ErrorReport on the recorder's errors key (the recorder exits next).

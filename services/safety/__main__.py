@@ -7,9 +7,10 @@ import dataclasses
 import logging
 import threading
 
-from common.cli import raise_priority, run_service, serve, service_parser
+from common.cli import add_lockstep_flag, raise_priority, run_service, serve, service_parser
 from common.config import load_config
 from common.keys import Keys
+from common.lockstep import grid_ns
 from services.safety.config import (
     ESTIMATORS,
     REACTIONS,
@@ -43,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="ignore the perceived head and hand (perception/person): contact estimators only",
     )
+    add_lockstep_flag(p)
     return p
 
 
@@ -60,8 +62,11 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     if args.reaction:
         scfg = dataclasses.replace(scfg, reaction=args.reaction)
     check_safety_config(scfg)
-    raise_priority(scfg.nice, realtime=scfg.realtime_priority)  # a late monitor faults on stale inputs
-    serve(args, stop, lambda session: SafetyNode(cfg, scfg, session, Keys(args.namespace)))
+    # A late monitor faults on stale inputs; in lockstep nothing is late (the sim waits), and a real-time process
+    # that never idles would starve the rest.
+    raise_priority(scfg.nice, realtime=0 if args.lockstep else scfg.realtime_priority)
+    period_ns = grid_ns(cfg.sim.lockstep.period_s, cfg.sim.timestep) if args.lockstep else 0
+    serve(args, stop, lambda session: SafetyNode(cfg, scfg, session, Keys(args.namespace), lockstep_ns=period_ns))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,12 +14,15 @@ real-time priority.
 
 from __future__ import annotations
 
+import contextlib
+import heapq
 import logging
 import os
 import queue
 import threading
 import time
 import uuid
+from collections import deque
 
 import numpy as np
 import zenoh
@@ -28,6 +31,8 @@ from common.collision import SceneChecker
 from common.config import FeedingConfig
 from common.errors import DecodeError, ValidationError
 from common.keys import Keys
+from common.lockstep import on_grid
+from common.lockstep_link import Participant
 from common.messages import (
     ErrorReport,
     JointState,
@@ -46,6 +51,15 @@ from services.sim.trajectory import Limits
 
 logger = logging.getLogger(__name__)
 
+
+def _stamp_or_none(payload: bytes) -> int | None:
+    """The stamp of a sim status, to keep it in order with the joint states; None when it does not decode."""
+    try:
+        return SimStatus.decode(payload).stamp_ns
+    except (DecodeError, ValidationError):
+        return None
+
+
 JS_MAX_AHEAD_S = 0.5
 """s of sim time: a joint state further ahead of the last one is not the live stream (at the speeds the monitor
 runs at, a real gap that long has faulted it on staleness already)."""
@@ -55,7 +69,9 @@ RESYNC_S = 1.0
 
 
 class SafetyNode:
-    def __init__(self, cfg: FeedingConfig, scfg: SafetyConfig, session: zenoh.Session, keys: Keys) -> None:
+    def __init__(
+        self, cfg: FeedingConfig, scfg: SafetyConfig, session: zenoh.Session, keys: Keys, *, lockstep_ns: int = 0
+    ) -> None:
         self.cfg, self.scfg, self.session, self.keys = cfg, scfg, session, keys
         robot = build_robot_model(cfg)
         limits = Limits(
@@ -92,7 +108,15 @@ class SafetyNode:
         self.status_order = StampOrder(strict=False, resync_after_s=RESYNC_S)
         self.person_order = StampOrder(strict=True, resync_after_s=RESYNC_S)
         self.seq = 0
-        self.clock = time.monotonic
+        self.frames: list[tuple[int, int, PersonPercept]] = []  # lockstep: (released ns, seq, frame), a heap
+        self.clock = time.monotonic  # the monitor's clock: wall time, or in lockstep the sim time judged
+        self.wall = time.monotonic  # the plausibility filters' clock (stream resyncs), wall time in every mode
+        # Lockstep (common/lockstep.py): every joint state judged, in order, the frames taken at their release
+        # times once the perception stand-in has acknowledged them, a heartbeat and an ack at each grid time.
+        self.lockstep_ns = lockstep_ns
+        self.sim_now = 0.0  # s, lockstep: the stamp of the state being judged
+        if lockstep_ns:
+            self.clock = lambda: self.sim_now
         self.pub_traj = session.declare_publisher(
             keys.safety_trajectory,  # the sim lets motion on this key (only) through a blocked gate
             reliability=zenoh.Reliability.RELIABLE,
@@ -119,6 +143,11 @@ class SafetyNode:
         # One token per instance: the sim follows the one instance whose token is alive, and its heartbeats
         # name it; a replaced instance's token vanishing does not read as this one dying.
         self.token = session.liveliness().declare_token(keys.safety_alive(self.monitor.instance))
+        self.lockstep = (
+            Participant(session, keys, "safety", on_change=lambda: self.inbox.put(("wake", "", None)))
+            if lockstep_ns
+            else None
+        )
 
     # -- helpers
 
@@ -202,6 +231,55 @@ class SafetyNode:
                     self._send(self.monitor.on_joint_state(js, self.clock()))
                 # else: an older joint state waiting behind a newer one: judge the newest only
 
+    def _work_lockstep(self, stop: threading.Event) -> None:
+        """The worker in lockstep: every joint state judged in order, each once the frames released by its time are in.
+
+        The perception stand-in acknowledges a grid time after it has published the frames due by then; what
+        came from the sim (joint states, sim statuses) waits here until that acknowledgement covers its stamp.
+        The upstream's progress is read before the inbox is drained, so the frames it covers are taken first.
+        """
+        assert self.lockstep is not None
+        pending: deque[tuple[int, str, str, object]] = deque()  # (stamp ns, kind, key, joint state | payload)
+        batch: list[tuple[str, str, object]] = []
+        while not stop.is_set():
+            covered = self.lockstep.upstream_done()  # before the drain: the frames it covers are in the inbox
+            while True:
+                try:
+                    batch.append(self.inbox.get_nowait())
+                except queue.Empty:
+                    break
+            for kind, key, payload in batch:
+                if kind == "js":
+                    js = self._joint_state(key, payload)
+                    if js is not None:
+                        pending.append((js.stamp_ns, "js", key, js))
+                elif kind == "sim":
+                    assert isinstance(payload, bytes)
+                    stamp = _stamp_or_none(payload)
+                    pending.append((stamp if stamp is not None else -1, kind, key, payload))
+                elif kind != "wake":
+                    self._handle(kind, key, payload)
+            took, batch = bool(batch), []
+            released = bool(pending) and pending[0][0] <= covered
+            while pending and pending[0][0] <= covered:
+                stamp, kind, key, item = pending.popleft()
+                if kind == "sim":
+                    assert isinstance(item, bytes)
+                    self._handle_message(kind, key, item)
+                    continue
+                assert isinstance(item, JointState)
+                while self.frames and self.frames[0][0] <= stamp:
+                    self.monitor.on_person(heapq.heappop(self.frames)[2])
+                self.sim_now = stamp * 1e-9
+                self._send(self.monitor.on_joint_state(item, self.clock()))
+                if on_grid(stamp, self.lockstep_ns):
+                    self._send(self.monitor.tick(self.clock()))
+                    self._publish_status()
+                    self.lockstep.ack(stamp)
+            if not took and not released:
+                with contextlib.suppress(queue.Empty):  # nothing to do: sleep until something arrives (an ack wakes)
+                    batch = [self.inbox.get(timeout=0.05)]
+
     def _joint_state(self, key: str, payload: object) -> JointState | None:
         """The joint state in ``payload`` if it decodes and can be a measurement of the arm; else report why."""
         assert isinstance(payload, bytes)
@@ -210,7 +288,7 @@ class SafetyNode:
         except (DecodeError, ValidationError) as exc:
             self._error(key, f"malformed joint state ignored: {exc}", len(payload))
             return None
-        why = self.js_filter.check(js, self.clock())
+        why = self.js_filter.check(js, self.wall())
         if why is not None:
             self._error(key, f"implausible joint state ignored: {why}", len(payload))
             return None
@@ -251,11 +329,11 @@ class SafetyNode:
             except (DecodeError, ValidationError) as exc:
                 self._error(key, f"malformed sim status ignored: {exc}", len(payload))
                 return
-            why = self.status_order.problem(st.stamp_ns, self.clock(), what="sim status")
+            why = self.status_order.problem(st.stamp_ns, self.wall(), what="sim status")
             if why is not None:
                 self._error(key, f"implausible sim status ignored: {why}", len(payload))
                 return
-            self.status_order.accept(st.stamp_ns, self.clock())
+            self.status_order.accept(st.stamp_ns, self.wall())
             # When it began, not when this status was sent: the status of the change itself may be dropped
             # on a congested link (DROP), and a plan started one status late (up to 50 ms of sim time) would
             # read as millimetres of tracking error at speed.
@@ -267,15 +345,18 @@ class SafetyNode:
             except (DecodeError, ValidationError) as exc:
                 self._error(key, f"malformed person percept ignored: {exc}", len(payload))
                 return
-            why = self.person_order.problem(percept.stamp_ns, self.clock(), what="percept") or outside_workspace(
+            why = self.person_order.problem(percept.stamp_ns, self.wall(), what="percept") or outside_workspace(
                 "PersonPercept",
                 {"head_center": percept.head_center, "mouth": percept.mouth, "hand_center": percept.hand_center},
             )
             if why is not None:
                 self._error(key, f"implausible person percept ignored: {why}", len(payload))
                 return
-            self.person_order.accept(percept.stamp_ns, self.clock())
-            self.monitor.on_person(percept)
+            self.person_order.accept(percept.stamp_ns, self.wall())
+            if self.lockstep is not None and percept.released_ns > 0:
+                heapq.heappush(self.frames, (percept.released_ns, percept.seq, percept))
+            else:
+                self.monitor.on_person(percept)
 
     # -- heartbeat timer thread
 
@@ -287,8 +368,13 @@ class SafetyNode:
             self.scfg.reaction,
             self.scfg.heartbeat_hz,
         )
-        worker = threading.Thread(target=self._work, args=(stop,), name="safety-monitor", daemon=True)
+        work = self._work if self.lockstep is None else self._work_lockstep
+        worker = threading.Thread(target=work, args=(stop,), name="safety-monitor", daemon=True)
         worker.start()
+        if self.lockstep is not None:
+            stop.wait()  # heartbeats go with the grid times judged, in sim time (_work_lockstep)
+            worker.join(1.0)
+            return
         next_t = self.clock()
         while not stop.is_set():
             self.inbox.put(("tick", "", None))
@@ -301,6 +387,8 @@ class SafetyNode:
         worker.join(1.0)
 
     def close(self) -> None:
+        if self.lockstep is not None:
+            self.lockstep.close()
         for s in self.subs:
             s.undeclare()
         self.queryable.undeclare()

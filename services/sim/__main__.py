@@ -9,7 +9,9 @@ import threading
 
 from common.cli import raise_priority, run_service, serve, service_parser
 from common.config import load_config, with_compliant_spoon
+from common.errors import ConfigError
 from common.keys import Keys
+from common.lockstep import CONSUMERS
 from common.messages import HEAD_MOTIONS
 from common.session import DEFAULT_HUB
 
@@ -66,7 +68,29 @@ def build_parser() -> argparse.ArgumentParser:
         "--head-seed", type=int, default=None, help="seed of the head motion (default: [sim] head_motion_seed)"
     )
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds (default: run)")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance only as fast as the registered consumers (safety, perception, planner, recorder started with "
+        "--lockstep) judge the states: deterministic, as fast as the machine allows; --speed is ignored "
+        "([sim.lockstep], docs/reliability.md)",
+    )
+    p.add_argument(
+        "--lockstep-wait",
+        type=_consumers,
+        default=(),
+        metavar="NAMES",
+        help="with --lockstep: comma-separated consumers to wait for before the first step (e.g. safety,planner)",
+    )
     return p
+
+
+def _consumers(text: str) -> tuple[str, ...]:
+    names = tuple(n for n in text.split(",") if n)
+    unknown = [n for n in names if n not in CONSUMERS]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown lockstep consumers {unknown}; known: {', '.join(CONSUMERS)}")
+    return names
 
 
 def _body(args: argparse.Namespace, stop: threading.Event) -> None:
@@ -85,10 +109,19 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     # It stands in for the arm's real-time controller: late states read as stale. Real-time only when paced
     # at real time or slower: unpaced (--speed 0) its loop never sleeps, and faster than real time it needs
     # speed x ~15 % of a core (bench/sim.py), so at 4-8x a FIFO sim would take a core from everything else.
-    paced = 0 < args.speed <= 1
+    if args.lockstep_wait and not args.lockstep:
+        raise ConfigError("--lockstep-wait needs --lockstep")
+    paced = 0 < args.speed <= 1 and not args.lockstep
     raise_priority(cfg.sim.nice, realtime=cfg.sim.realtime_priority if paced else 0)
     required = cfg.sim.require_safety if args.require_safety is None else args.require_safety
-    opts = SimOptions(speed=args.speed, viewer=args.viewer, duration=args.duration, require_safety=required)
+    opts = SimOptions(
+        speed=0.0 if args.lockstep else args.speed,
+        viewer=args.viewer,
+        duration=args.duration,
+        require_safety=required,
+        lockstep=args.lockstep,
+        lockstep_wait=args.lockstep_wait,
+    )
     serve(args, stop, lambda session: SimNode(cfg, session, Keys(args.namespace), opts))
 
 

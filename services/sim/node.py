@@ -19,12 +19,14 @@ import zenoh
 from common.config import FeedingConfig
 from common.errors import DecodeError, ValidationError
 from common.keys import Keys
+from common.lockstep import Acks, grid_ns, on_grid
 from common.messages import (
     JOINT_NAMES,
     Contacts,
     ErrorReport,
     JointState,
     JointTrajectory,
+    LockstepAck,
     SafetyStatus,
     SceneCommand,
     SimStatus,
@@ -46,6 +48,8 @@ class SimOptions:
     viewer: bool = False
     duration: float = 0.0  # s of sim time to run; 0 = until stopped
     require_safety: bool = True  # refuse motion until the trusted monitor says ok (False: armed at its first heartbeat)
+    lockstep: bool = False  # advance only as the registered consumers judge (common/lockstep.py); speed is ignored
+    lockstep_wait: tuple[str, ...] = ()  # lockstep consumers to wait for before the first step
 
 
 class SimNode:
@@ -111,6 +115,19 @@ class SimNode:
         self.motion_start = 0.0
         if cfg.sim.head_motion:
             self._play(draw(cfg.sim.head_motion, cfg.sim.head_motion_seed))
+        # Lockstep: acknowledgements and registrations arrive on Zenoh threads, the loop thread owns the barrier.
+        self.period_ns = grid_ns(cfg.sim.lockstep.period_s, cfg.sim.timestep)
+        self.barrier = Acks(expected=opts.lockstep_wait)
+        self.lockstep_q: queue.SimpleQueue[tuple[str, frozenset[str] | int]] = queue.SimpleQueue()
+        self.consumers: set[str] = set()  # touched only on the liveliness callback thread
+        self.lockstep_subs = []
+        if opts.lockstep:
+            self.lockstep_subs = [
+                session.declare_subscriber(keys.lockstep_ack_any, self._on_lockstep_ack),
+                session.liveliness().declare_subscriber(
+                    keys.lockstep_consumer_any, self._on_lockstep_consumer, history=True
+                ),
+            ]
 
     # -- zenoh callbacks (other threads): enqueue only
 
@@ -125,6 +142,10 @@ class SimNode:
 
     def _handle_scene(self, dt: float) -> None:
         """Apply scene commands; move the head towards its target at the commanded speed."""
+        self._take_scene_commands()
+        self._move_head(dt)
+
+    def _take_scene_commands(self) -> None:
         while True:
             try:
                 key, payload = self.scene_inbox.get_nowait()
@@ -155,6 +176,9 @@ class SimNode:
             elif cmd.hand_center is not None:
                 self.world.set_hand(np.array(cmd.hand_center), tracked=not cmd.hand_untracked, speed=cmd.hand_speed)
             logger.info("scene command: %s", cmd)
+
+    def _move_head(self, dt: float) -> None:
+        """One step of the head: the scripted motion playing, or towards the commanded pose at its speed."""
         if self.motion is not None:
             target = self.motion.target(self.world.time - self.motion_start)
             neck = self.cfg.scene.neck
@@ -191,6 +215,89 @@ class SimNode:
             self.motion = None
             self.world.set_head_pitch(0.0)
 
+    def _on_lockstep_ack(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        try:
+            ack = LockstepAck.decode(payload)
+        except (DecodeError, ValidationError) as exc:
+            self._error(str(sample.key_expr), f"malformed lockstep ack ignored: {exc}", len(payload))
+            return
+        if ack.consumer != str(sample.key_expr).rsplit("/", 1)[-1]:
+            self._error(
+                str(sample.key_expr), f"lockstep ack names {ack.consumer!r}, not its key: ignored", len(payload)
+            )
+            return
+        self.lockstep_q.put((ack.consumer, ack.stamp_ns))
+
+    def _on_lockstep_consumer(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.consumers.add(name)
+        else:
+            self.consumers.discard(name)
+        self.lockstep_q.put(("", frozenset(self.consumers)))
+
+    def _take_lockstep(self, timeout: float | None) -> bool:
+        """Feed what arrived to the barrier, waiting up to ``timeout`` s for a first item; whether any came."""
+        try:
+            item = self.lockstep_q.get(timeout=timeout) if timeout else self.lockstep_q.get_nowait()
+        except queue.Empty:
+            return False
+        while True:
+            name, value = item
+            if isinstance(value, frozenset):
+                if value != self.barrier.registered:
+                    logger.info("lockstep consumers: %s", ", ".join(sorted(value)) or "none")
+                self.barrier.register(value)
+            else:
+                self.barrier.ack(name, value)
+            try:
+                item = self.lockstep_q.get_nowait()
+            except queue.Empty:
+                return True
+
+    def _await_start(self, stop: threading.Event) -> None:
+        """Lockstep: wait for the consumers told to expect (``--lockstep-wait``) before the first step."""
+        want = set(self.opts.lockstep_wait)
+        deadline = time.monotonic() + self.cfg.sim.lockstep.start_timeout_s
+        while not stop.is_set() and not want <= self.barrier.registered:
+            if time.monotonic() > deadline:
+                logger.warning(
+                    "lockstep: %s not registered after %.0f s of wall time: starting without waiting for them",
+                    ", ".join(sorted(want - self.barrier.registered)),
+                    self.cfg.sim.lockstep.start_timeout_s,
+                )
+                return
+            self._take_lockstep(0.1)
+        logger.info("lockstep: starting with %s", ", ".join(sorted(self.barrier.registered)) or "no consumer")
+
+    def _await_consumers(self, stop: threading.Event) -> None:
+        """Lockstep, at a grid time: wait until every registered consumer has acknowledged it.
+
+        One that takes longer than ``timeout_s`` of wall time holds the arm (the safety monitor through
+        the gate, as a lost heartbeat); the sim goes on waiting, held.
+        """
+        t = self.world.stamp_ns
+        timeout = self.cfg.sim.lockstep.timeout_s
+        since = time.monotonic()
+        held = False
+        self._take_lockstep(None)
+        while (missing := self.barrier.missing(t)) and not stop.is_set():
+            waited = time.monotonic() - since
+            if waited > timeout and not held:
+                held = True
+                names = ", ".join(missing)
+                logger.warning(
+                    "lockstep: %s silent for %.1f s of wall time at sim time %.3f s: holding", names, waited, t * 1e-9
+                )
+                if "safety" in missing:
+                    self._gate_event(watchdog.Tick(waited))
+                reason = f"lockstep: {names} did not judge sim time {t * 1e-9:.3f} s within {timeout:g} s: holding"
+                self.executor.hold(self.world.time, self.world.q(), reason=reason)
+                self.executor.trajectory_id, self.executor.phase, self.executor.waypoint = "lockstep", "hold", ""
+                self._publish_status()
+            self._take_lockstep(0.05)
+
     def _on_safety_alive(self, sample: zenoh.Sample) -> None:
         instance = str(sample.key_expr).rsplit("/", 1)[-1]
         if sample.kind == zenoh.SampleKind.PUT:
@@ -211,7 +318,11 @@ class SimNode:
         self.heartbeats.put((time.monotonic(), watchdog.Heartbeat(st.state, st.instance, st.resets, st.reason), age))
 
     def _handle_safety(self) -> None:
-        """Feed liveliness changes, heartbeats and the wall-clock age to the gate; hold when it says so."""
+        """Feed liveliness changes, heartbeats and the heartbeats' age to the gate; hold when it says so.
+
+        The age is wall time, or in lockstep sim time (the sim waits for the monitor at every grid time).
+        """
+        lockstep = self.opts.lockstep
         while True:
             try:
                 wall, event, verdict_age = self.heartbeats.get_nowait()
@@ -219,13 +330,14 @@ class SimNode:
                 break
             self._gate_event(event)
             if isinstance(event, watchdog.Heartbeat) and event.instance == self.gate.trusted:
-                self.last_heartbeat, self.safety_reason = wall, event.reason
+                self.last_heartbeat, self.safety_reason = (self.world.time if lockstep else wall), event.reason
                 if verdict_age is not None:
                     old = self.verdict_age_ns
                     self.verdict_age_ns = verdict_age if old is None else max(old, verdict_age)
             elif isinstance(event, watchdog.Alive) and self.gate.trusted is None:
                 self.last_heartbeat = None  # nobody followed: the age of a stranger's heartbeats means nothing
-        age = None if self.last_heartbeat is None else time.monotonic() - self.last_heartbeat
+        now = self.world.time if lockstep else time.monotonic()
+        age = None if self.last_heartbeat is None else now - self.last_heartbeat
         self._gate_event(watchdog.Tick(age))
 
     def _gate_event(self, event: watchdog.GateEvent) -> None:
@@ -358,18 +470,32 @@ class SimNode:
         sim0 = w.time
         rtf_wall, rtf_sim = wall0, sim0
         last_view = wall0
+        lockstep = self.opts.lockstep
+        if lockstep:
+            self._await_start(stop)
+            wall0 = rtf_wall = time.perf_counter()
         logger.info(
             "sim running: %.0f Hz physics, joint_states at %.0f Hz, speed %s",
             1 / dt,
             1 / (dt * self.publish_every),
-            self.opts.speed or "max",
+            f"lockstep ({self.period_ns / 1e6:g} ms grid)" if lockstep else (self.opts.speed or "max"),
         )
         self._publish_state()
         self._publish_status()
         while not stop.is_set():
-            self._handle_safety()
-            self._handle_scene(dt)
-            self._handle_inbox()
+            if lockstep:
+                # Commands are taken only at grid times, once every consumer has judged the state of that time
+                # (and sent what it had to say about it first): each takes effect at the same sim time every run.
+                if on_grid(w.stamp_ns, self.period_ns):
+                    self._await_consumers(stop)
+                    self._handle_safety()
+                    self._take_scene_commands()
+                    self._handle_inbox()
+                self._move_head(dt)
+            else:
+                self._handle_safety()
+                self._handle_scene(dt)
+                self._handle_inbox()
             q, qd, qdd = ex.reference(w.time + dt)  # the state after this step is at t + dt
             w.step(q, qd, qdd)
             if w.steps % self.publish_every == 0:
@@ -389,7 +515,7 @@ class SimNode:
             if self.opts.duration and w.time >= self.opts.duration:
                 logger.info("reached --duration %.1f s of sim time", self.opts.duration)
                 break
-            if self.opts.speed > 0:
+            if self.opts.speed > 0 and not lockstep:
                 ahead = (w.time - sim0) / self.opts.speed - (time.perf_counter() - wall0)
                 if ahead > 0.001:
                     stop.wait(ahead)
@@ -407,6 +533,8 @@ class SimNode:
         return mujoco.viewer.launch_passive(self.world.model, self.world.data)
 
     def close(self) -> None:
+        for sub in self.lockstep_subs:
+            sub.undeclare()
         self.sub_traj.undeclare()
         self.sub_safety.undeclare()
         self.sub_scene.undeclare()

@@ -67,8 +67,10 @@ def test_the_fuzzer_covers_every_key_a_service_declares() -> None:
         text = (REPO / "services" / service / "node.py").read_text()
         declared |= set(re.findall(r"declare_(?:subscriber|queryable)\(\s*keys\.(\w+)", text))
     # The sim's liveliness subscriber: a token carries no payload to fuzz (the trust gate's tests cover strangers).
+    # The lockstep acknowledgements are declared only with --lockstep (a wildcard of one key per consumer): their
+    # bad input is tested in tests/integration/test_lockstep.py.
     assert "safety_alive_any" in declared
-    assert declared - {"safety_alive_any"} == {t.attribute for t in TARGETS}
+    assert declared - {"safety_alive_any", "lockstep_ack_any", "lockstep_consumer_any"} == {t.attribute for t in TARGETS}
 
 
 @pytest.mark.parametrize("target", TARGETS, ids=lambda t: t.name)

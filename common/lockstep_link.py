@@ -1,0 +1,113 @@
+"""A lockstep consumer's side on the bus (common/lockstep.py): its token, its acknowledgements, its upstream.
+
+A node that takes part declares one :class:`Participant`: the liveliness token that makes the
+sim wait for it, the publisher of its :class:`~common.messages.LockstepAck`, and the progress of
+the consumers it reads (:func:`common.lockstep.upstream`), so that it judges a grid time only
+once their outputs for it are in. The ack goes out on the same session and at the same priority
+as the node's outputs, after them, so whoever reads both has the outputs first.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+
+import zenoh
+
+from common.errors import DecodeError, ValidationError
+from common.keys import Keys
+from common.lockstep import Acks, upstream
+from common.messages import LockstepAck
+
+logger = logging.getLogger(__name__)
+
+
+class Participant:
+    """One lockstep consumer, ``name`` (one of :data:`common.lockstep.CONSUMERS`)."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        name: str,
+        *,
+        priority: zenoh.Priority = zenoh.Priority.REAL_TIME,
+        on_change: Callable[[], None] | None = None,
+    ) -> None:
+        """``on_change``: called (on a Zenoh thread) after an upstream consumer acknowledged, came or went."""
+        self.name = name
+        self._on_change = on_change
+        self.acked = -1  # ns, the latest grid time acknowledged
+        self._upstream = Acks(upstream(name))
+        self._alive: set[str] = set()  # touched on the liveliness callback thread only
+        self.changed = threading.Condition()  # notified when an upstream consumer acknowledges or leaves
+        self._pub = session.declare_publisher(
+            keys.lockstep_ack(name),
+            reliability=zenoh.Reliability.RELIABLE,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=priority,
+            express=True,
+            allowed_destination=zenoh.Locality.REMOTE,  # for the others: never to this session's own subscribers
+        )
+        self._subs = []
+        if self._upstream.among:
+            self._subs.append(session.declare_subscriber(keys.lockstep_ack_any, self._on_ack))
+            self._subs.append(
+                session.liveliness().declare_subscriber(keys.lockstep_consumer_any, self._on_alive, history=True)
+            )
+        self._token = session.liveliness().declare_token(keys.lockstep_consumer(name))
+
+    def ack(self, stamp_ns: int) -> None:
+        """Everything up to ``stamp_ns`` is judged and its outputs sent (an older or repeated time is not sent)."""
+        if stamp_ns > self.acked:
+            self.acked = stamp_ns
+            self._pub.put(LockstepAck(stamp_ns=stamp_ns, consumer=self.name).encode())
+
+    def upstream_done(self) -> int:
+        """The latest grid time every upstream consumer registered now has acknowledged, ns (none: EVERY)."""
+        with self.changed:
+            return self._upstream.covered()
+
+    def upstream_missing(self, stamp_ns: int) -> list[str]:
+        """The upstream consumers, registered now, that have not acknowledged ``stamp_ns`` yet."""
+        with self.changed:
+            return self._upstream.missing(stamp_ns)
+
+    def wait_upstream(self, stamp_ns: int, timeout_s: float) -> list[str]:
+        """Wait up to ``timeout_s`` of wall time for the upstream consumers to acknowledge ``stamp_ns``; who did not."""
+        with self.changed:
+            self.changed.wait_for(lambda: not self._upstream.missing(stamp_ns), timeout_s)
+            return self._upstream.missing(stamp_ns)
+
+    def _on_ack(self, sample: zenoh.Sample) -> None:
+        try:
+            ack = LockstepAck.decode(sample.payload.to_bytes())
+        except (DecodeError, ValidationError) as exc:
+            logger.warning("%s: malformed lockstep ack ignored: %s", sample.key_expr, exc)
+            return
+        if ack.consumer != str(sample.key_expr).rsplit("/", 1)[-1]:
+            logger.warning("%s: lockstep ack names %r, not its key: ignored", sample.key_expr, ack.consumer)
+            return
+        with self.changed:
+            self._upstream.ack(ack.consumer, ack.stamp_ns)
+            self.changed.notify_all()
+        if self._on_change is not None:
+            self._on_change()
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._alive.add(name)
+        else:
+            self._alive.discard(name)
+        with self.changed:
+            self._upstream.register(self._alive)
+            self.changed.notify_all()
+        if self._on_change is not None:
+            self._on_change()
+
+    def close(self) -> None:
+        self._token.undeclare()
+        for sub in self._subs:
+            sub.undeclare()
