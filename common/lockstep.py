@@ -22,7 +22,8 @@ This module is pure: who is registered, who has acknowledged what, and the grid 
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections import deque
+from collections.abc import Iterable, Mapping
 
 from common.errors import ConfigError
 
@@ -67,13 +68,24 @@ class Acks:
     start if it is ``expected``: one that joins a running sim may have missed the state of the grid
     time it would be waited for, so it is waited for from its first acknowledgement on. One that
     leaves is forgotten; back, it counts again from its first acknowledgement.
+
+    Zenoh keeps no order between keys: an acknowledgement may arrive before the outputs it vouches
+    for. Each says how many it has sent on each output key; of the ``watched`` keys (those this
+    reader receives), the reader counts arrivals (:meth:`arrived`), and takes an acknowledgement as
+    given only once as many have arrived.
     """
 
-    def __init__(self, among: Iterable[str] | None = None, *, expected: Iterable[str] = ()) -> None:
+    def __init__(
+        self, among: Iterable[str] | None = None, *, expected: Iterable[str] = (), watched: Iterable[str] = ()
+    ) -> None:
         self.among = None if among is None else frozenset(among)  # None: any consumer
         self.expected = set(expected)  # waited for before their first acknowledgement (the ones started with us)
+        self.watched = frozenset(watched)
         self.registered: frozenset[str] = frozenset()
         self.done: dict[str, int] = {}
+        self.got: dict[str, int] = {}  # messages arrived per watched key
+        self.offset: dict[str, int] = {}  # per key, what its sender had sent that this reader never counted
+        self.waiting: dict[str, deque[tuple[int, dict[str, int]]]] = {}  # acks whose outputs are not all in
 
     def register(self, names: Iterable[str]) -> None:
         """The consumers whose tokens are alive now."""
@@ -83,12 +95,33 @@ class Acks:
         gone = self.registered - names
         self.expected -= gone
         self.done = {n: s for n, s in self.done.items() if n in names}
+        self.waiting = {n: q for n, q in self.waiting.items() if n in names}
         self.registered = names
 
-    def ack(self, name: str, stamp_ns: int) -> None:
-        """``name`` has judged everything up to ``stamp_ns`` (the latest word counts: a restarted sim starts at 0)."""
-        if self.among is None or name in self.among:
-            self.done[name] = stamp_ns
+    def ack(self, name: str, stamp_ns: int, sent: Mapping[str, int] | None = None) -> None:
+        """``name`` has judged everything up to ``stamp_ns`` and published ``sent`` messages per output key (the
+        latest word counts: a restarted sim starts at 0)."""
+        if self.among is not None and name not in self.among:
+            return
+        need = {k: n for k, n in (sent or {}).items() if k in self.watched}
+        if name not in self.done and not self.waiting.get(name):
+            # Its first word: what it sent before is taken as arrived (a reader that joined late missed some).
+            for k, n in need.items():
+                self.offset[k] = n - self.got.get(k, 0)
+        self.waiting.setdefault(name, deque()).append((stamp_ns, need))
+        self._settle(name)
+
+    def arrived(self, key: str) -> None:
+        """One message arrived on ``key`` (counted if watched)."""
+        if key in self.watched:
+            self.got[key] = self.got.get(key, 0) + 1
+            for name in list(self.waiting):
+                self._settle(name)
+
+    def _settle(self, name: str) -> None:
+        q = self.waiting.get(name)
+        while q and all(self.got.get(k, 0) + self.offset.get(k, 0) >= n for k, n in q[0][1].items()):
+            self.done[name] = q.popleft()[0]
 
     def counted(self) -> list[str]:
         """The consumers waited for now, sorted."""

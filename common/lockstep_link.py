@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import zenoh
 
 from common.errors import DecodeError, ValidationError
 from common.keys import Keys
 from common.lockstep import Acks, upstream
-from common.messages import LockstepAck
+from common.messages import LockstepAck, LockstepSent
 
 logger = logging.getLogger(__name__)
 
@@ -34,12 +34,17 @@ class Participant:
         *,
         priority: zenoh.Priority = zenoh.Priority.REAL_TIME,
         on_change: Callable[[], None] | None = None,
+        outputs: Iterable[str] = (),
+        watched: Iterable[str] = (),
     ) -> None:
-        """``on_change``: called (on a Zenoh thread) after an upstream consumer acknowledged, came or went."""
+        """``outputs``: the keys whose messages its acks vouch for (each put on them is counted with :meth:`sent`);
+        ``watched``: the upstream outputs this node receives (each arrival reported with :meth:`arrived`);
+        ``on_change``: called (on a Zenoh thread) after an upstream consumer acknowledged, came or went."""
         self.name = name
         self._on_change = on_change
         self.acked = -1  # ns, the latest grid time acknowledged
-        self._upstream = Acks(upstream(name))
+        self._sent = dict.fromkeys(outputs, 0)
+        self._upstream = Acks(upstream(name), watched=watched)
         self._alive: set[str] = set()  # touched on the liveliness callback thread only
         self.changed = threading.Condition()  # notified when an upstream consumer acknowledges or leaves
         self._pub = session.declare_publisher(
@@ -47,7 +52,9 @@ class Participant:
             reliability=zenoh.Reliability.RELIABLE,
             congestion_control=zenoh.CongestionControl.BLOCK,
             priority=priority,
-            express=True,
+            # Not express: an express message may overtake the batched ones before it (a trajectory the planner
+            # sent was taken a grid time late), and the ack must come after every output it vouches for.
+            express=False,
             allowed_destination=zenoh.Locality.REMOTE,  # for the others: never to this session's own subscribers
         )
         self._subs = []
@@ -57,12 +64,29 @@ class Participant:
                 session.liveliness().declare_subscriber(keys.lockstep_consumer_any, self._on_alive, history=True)
             )
         self._token = session.liveliness().declare_token(keys.lockstep_consumer(name))
+        self._closed = False
+
+    def sent(self, key: str) -> None:
+        """One message was put on the output ``key`` (call it after the put, before the ack that vouches for it)."""
+        with self.changed:
+            self._sent[key] += 1
+
+    def arrived(self, key: str) -> None:
+        """One message arrived on the upstream output ``key`` (call it once the message is where the node takes it)."""
+        with self.changed:
+            self._upstream.arrived(key)
+            self.changed.notify_all()
+        if self._on_change is not None:
+            self._on_change()
 
     def ack(self, stamp_ns: int) -> None:
         """Everything up to ``stamp_ns`` is judged and its outputs sent (an older or repeated time is not sent)."""
-        if stamp_ns > self.acked:
+        with self.changed:
+            if stamp_ns <= self.acked:
+                return
             self.acked = stamp_ns
-            self._pub.put(LockstepAck(stamp_ns=stamp_ns, consumer=self.name).encode())
+            sent = tuple(LockstepSent(key=k, count=n) for k, n in self._sent.items())
+        self._pub.put(LockstepAck(stamp_ns=stamp_ns, consumer=self.name, sent=sent).encode())
 
     def upstream_done(self) -> int:
         """The latest grid time every upstream consumer registered now has acknowledged, ns (none: EVERY)."""
@@ -90,7 +114,7 @@ class Participant:
             logger.warning("%s: lockstep ack names %r, not its key: ignored", sample.key_expr, ack.consumer)
             return
         with self.changed:
-            self._upstream.ack(ack.consumer, ack.stamp_ns)
+            self._upstream.ack(ack.consumer, ack.stamp_ns, {x.key: x.count for x in ack.sent})
             self.changed.notify_all()
         if self._on_change is not None:
             self._on_change()
@@ -108,6 +132,10 @@ class Participant:
             self._on_change()
 
     def close(self) -> None:
+        """Leave: the token goes (the sim stops waiting for this consumer); a second call does nothing."""
+        if self._closed:
+            return
+        self._closed = True
         self._token.undeclare()
         for sub in self._subs:
             sub.undeclare()

@@ -39,7 +39,8 @@ class PerceptionNode:
         self.pub_person = session.declare_publisher(
             keys.person,
             reliability=zenoh.Reliability.RELIABLE,
-            congestion_control=zenoh.CongestionControl.DROP,
+            # In lockstep every frame must arrive (its readers count them): block rather than drop.
+            congestion_control=zenoh.CongestionControl.BLOCK if lockstep_ns else zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )
@@ -49,7 +50,7 @@ class PerceptionNode:
         # Lockstep: the frames due at a grid time go out before its acknowledgement, on the same priority. Declared
         # after the subscriber (declarations reach the sim in order): once waited for, every truth arrives.
         if lockstep_ns:
-            self.lockstep = Participant(session, keys, "perception")
+            self.lockstep = Participant(session, keys, "perception", outputs=(keys.person,))
 
     def _on_truth(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
@@ -82,6 +83,8 @@ class PerceptionNode:
                 return
             for frame in frames:
                 self.pub_person.put(frame.encode())
+                if self.lockstep is not None:
+                    self.lockstep.sent(self.keys.person)
             if self.lockstep is not None and on_grid(truth.stamp_ns, self.lockstep_ns):
                 self.lockstep.ack(truth.stamp_ns)
 

@@ -303,7 +303,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                         continue  # it would start behind the arm: plan again from a later state
                 else:
                     drops = 0
-                    node.pub_traj.put(traj.encode())
+                    node.put_trajectory(traj)
                     node._active = node._new_active(tid, index, "lin", w.phase, motion.times[-1])
             if too_slow:
                 # Outside the lock: failing takes it (node.apply), and it is not re-entrant. Called under

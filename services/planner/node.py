@@ -248,9 +248,15 @@ class PlannerNode:
             self._sim = st
             active = self._active
             if active is not None and active.started_ns is None and st.trajectory_id == active.trajectory_id:
-                active.started_ns = st.stamp_ns
+                active.started_ns = st.started_ns if st.started_ns > 0 else st.stamp_ns  # when it began
 
     def _on_person(self, sample: zenoh.Sample) -> None:
+        try:
+            self._take_person(sample)
+        finally:
+            self._arrived(self.keys.person)  # taken: an ack that counts it may release its grid time
+
+    def _take_person(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
         try:
             p = PersonPercept.decode(payload)
@@ -278,6 +284,12 @@ class PlannerNode:
         return _Active(tid, index, mode, phase, time.monotonic(), duration)
 
     def _on_safety(self, sample: zenoh.Sample) -> None:
+        try:
+            self._take_safety(sample)
+        finally:
+            self._arrived(self.keys.safety_status)
+
+    def _take_safety(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
         try:
             st = SafetyStatus.decode(payload)
@@ -363,7 +375,7 @@ class PlannerNode:
             joint_names=JOINT_NAMES,
             points=(TrajectoryPoint(positions=js.position, velocities=(0.0,) * 6, time_from_start=0.0),),
         )
-        self.pub_traj.put(traj.encode())
+        self.put_trajectory(traj)
         logger.info("hold sent (%s)", reason)
 
     # -- the worker
@@ -391,7 +403,14 @@ class PlannerNode:
         assert self.lockstep_ns, "join_lockstep needs a lockstep_ns"
         with self._lock:
             self._auto = auto_cycles
-        participant = Participant(self.session, self.keys, "planner", on_change=self._advance)
+        participant = Participant(
+            self.session,
+            self.keys,
+            "planner",
+            on_change=self._advance,
+            outputs=(self.keys.trajectory,),
+            watched=(self.keys.person, self.keys.safety_status),
+        )
         with self._lock:
             self._lockstep = participant
         self._advance()
@@ -420,6 +439,16 @@ class PlannerNode:
             if not self._busy and self._lockstep is not None:
                 self._lockstep.ack(self._released)
             self._changed.notify_all()
+
+    def put_trajectory(self, traj: JointTrajectory) -> None:
+        """Send ``traj`` to the sim (in lockstep counted, so the next acknowledgement vouches for it)."""
+        self.pub_traj.put(traj.encode())
+        if self._lockstep is not None:
+            self._lockstep.sent(self.keys.trajectory)
+
+    def _arrived(self, key: str) -> None:
+        if self._lockstep is not None:
+            self._lockstep.arrived(key)
 
     def _wait_released(self, stamp_ns: int) -> None:
         """Lockstep: wait (up to stale_joint_states of wall time) until the grid time ``stamp_ns`` is released."""
@@ -506,7 +535,7 @@ class PlannerNode:
                 return  # cancelled while planning: send nothing
             latest = self._js or js
             traj = to_trajectory(seg, trajectory_id=tid, stamp_ns=latest.stamp_ns, phase=w.phase)
-            self.pub_traj.put(traj.encode())
+            self.put_trajectory(traj)
             self._active = _Active(tid, index, mode, w.phase, time.monotonic(), seg.path.timing.duration)
         logger.info(
             "sent %s: %s %s, %d points, %.2f s (limited by %s, peak %.3f rad/s, tool %.3f m/s, body model %.2f)",

@@ -114,6 +114,7 @@ class SafetyNode:
         # Lockstep (common/lockstep.py): every joint state judged, in order, the frames taken at their release
         # times once the perception stand-in has acknowledged them, a heartbeat and an ack at each grid time.
         self.lockstep_ns = lockstep_ns
+        self.lockstep: Participant | None = None  # declared last, once everything it vouches for is set up
         self.sim_now = 0.0  # s, lockstep: the stamp of the state being judged
         if lockstep_ns:
             self.clock = lambda: self.sim_now
@@ -127,7 +128,8 @@ class SafetyNode:
         self.pub_status = session.declare_publisher(
             keys.safety_status,
             reliability=zenoh.Reliability.RELIABLE,
-            congestion_control=zenoh.CongestionControl.DROP,
+            # In lockstep the sim and the planner count the verdicts: every one must arrive.
+            congestion_control=zenoh.CongestionControl.BLOCK if lockstep_ns else zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )
@@ -144,7 +146,14 @@ class SafetyNode:
         # name it; a replaced instance's token vanishing does not read as this one dying.
         self.token = session.liveliness().declare_token(keys.safety_alive(self.monitor.instance))
         self.lockstep = (
-            Participant(session, keys, "safety", on_change=lambda: self.inbox.put(("wake", "", None)))
+            Participant(
+                session,
+                keys,
+                "safety",
+                on_change=lambda: self.inbox.put(("wake", "", None)),
+                outputs=(keys.safety_status, keys.safety_trajectory),
+                watched=(keys.person,),
+            )
             if lockstep_ns
             else None
         )
@@ -155,6 +164,8 @@ class SafetyNode:
         """Publish holds first, then a status at once if the state changed. Called on the worker thread."""
         for traj in out.trajectories:
             self.pub_traj.put(traj.encode())
+            if self.lockstep is not None:
+                self.lockstep.sent(self.keys.safety_trajectory)
             logger.warning("%s published (%s): %s", traj.id, traj.phase, self.monitor.reason)
         if out.changed:
             self._publish_status()
@@ -162,6 +173,8 @@ class SafetyNode:
     def _publish_status(self) -> None:
         self.pub_status.put(self.monitor.status(self.seq).encode())
         self.seq += 1
+        if self.lockstep is not None:
+            self.lockstep.sent(self.keys.safety_status)
 
     def _error(self, key: str, reason: str, size: int, *, stamp_ns: int | None = None) -> ErrorReport:
         """Log and publish a rejection; ``stamp_ns`` None: the monitor's latest (only on the worker thread)."""
@@ -184,6 +197,8 @@ class SafetyNode:
 
     def _on_person(self, sample: zenoh.Sample) -> None:
         self.inbox.put(("person", str(sample.key_expr), sample.payload.to_bytes()))
+        if self.lockstep is not None:
+            self.lockstep.arrived(self.keys.person)  # in the inbox: an ack counting it may be taken now
 
     def _on_reset(self, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""

@@ -117,8 +117,13 @@ class SimNode:
             self._play(draw(cfg.sim.head_motion, cfg.sim.head_motion_seed))
         # Lockstep: acknowledgements and registrations arrive on Zenoh threads, the loop thread owns the barrier.
         self.period_ns = grid_ns(cfg.sim.lockstep.period_s, cfg.sim.timestep)
-        self.barrier = Acks(expected=opts.lockstep_wait)
-        self.lockstep_q: queue.SimpleQueue[tuple[str, frozenset[str] | int]] = queue.SimpleQueue()
+        # The outputs it waits for with the acks: the planner's and the monitor's motions, the monitor's verdicts.
+        self.watched = (keys.trajectory, keys.safety_trajectory, keys.safety_status)
+        self.barrier = Acks(expected=opts.lockstep_wait, watched=self.watched)
+        # ("", consumers alive) | (consumer, (stamp, sent per key)) | (key, None): a watched output arrived
+        self.lockstep_q: queue.SimpleQueue[tuple[str, frozenset[str] | tuple[int, dict[str, int]] | None]] = (
+            queue.SimpleQueue()
+        )
         self.consumers: set[str] = set()  # touched only on the liveliness callback thread
         self.lockstep_subs = []
         if opts.lockstep:
@@ -133,9 +138,16 @@ class SimNode:
 
     def _on_trajectory(self, sample: zenoh.Sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes(), False))
+        self._arrived(self.keys.trajectory)
 
     def _on_safety_trajectory(self, sample: zenoh.Sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes(), True))
+        self._arrived(self.keys.safety_trajectory)
+
+    def _arrived(self, key: str) -> None:
+        """Lockstep: a watched output is in its queue (an ack that vouches for it may have come first)."""
+        if self.opts.lockstep:
+            self.lockstep_q.put((key, None))
 
     def _on_scene(self, sample: zenoh.Sample) -> None:
         self.scene_inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
@@ -227,7 +239,7 @@ class SimNode:
                 str(sample.key_expr), f"lockstep ack names {ack.consumer!r}, not its key: ignored", len(payload)
             )
             return
-        self.lockstep_q.put((ack.consumer, ack.stamp_ns))
+        self.lockstep_q.put((ack.consumer, (ack.stamp_ns, {x.key: x.count for x in ack.sent})))
 
     def _on_lockstep_consumer(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -249,8 +261,10 @@ class SimNode:
                 if value != self.barrier.registered:
                     logger.info("lockstep consumers: %s", ", ".join(sorted(value)) or "none")
                 self.barrier.register(value)
+            elif value is None:
+                self.barrier.arrived(name)
             else:
-                self.barrier.ack(name, value)
+                self.barrier.ack(name, *value)
             try:
                 item = self.lockstep_q.get_nowait()
             except queue.Empty:
@@ -313,9 +327,11 @@ class SimNode:
         except (DecodeError, ValidationError) as exc:
             # Not a heartbeat: the watchdog will notice the silence; the sender is told why.
             self._error(str(sample.key_expr), f"malformed safety status ignored: {exc}", len(payload))
+            self._arrived(self.keys.safety_status)
             return
         age = self.world.stamp_ns - st.stamp_ns if st.stamp_ns > 0 else None  # the world's clock, read as it runs
         self.heartbeats.put((time.monotonic(), watchdog.Heartbeat(st.state, st.instance, st.resets, st.reason), age))
+        self._arrived(self.keys.safety_status)
 
     def _handle_safety(self) -> None:
         """Feed liveliness changes, heartbeats and the heartbeats' age to the gate; hold when it says so.
