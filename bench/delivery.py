@@ -98,6 +98,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profile", action="append", choices=PROFILES, help="a profile (repeatable; default: all)")
     p.add_argument("--seed", type=int, default=0, help="first seed; trial k of a profile uses seed + k")
     p.add_argument("--speed", type=float, default=1.0, help="sim real-time factor (default: 1)")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the stack in lockstep (as fast as the machine allows, no verdict stale under load; --speed ignored)",
+    )
     p.add_argument("--give-up", type=float, default=20.0, help="[planner.mouth] give_up_s (default: 20)")
     args = p.parse_args(argv)
     profiles = args.profile or list(PROFILES)
@@ -111,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         restarts = 0
         memory: list[list[dict[str, Memory]]] = [[]]  # per stack started: after each trial, each process
         with contextlib.ExitStack() as scope:
-            st = scope.enter_context(stack(config, Path(tmp), speed=args.speed))
+            st = scope.enter_context(stack(config, Path(tmp), speed=args.speed, lockstep=args.lockstep))
             for k in range(args.trials):
                 for profile in profiles:
                     try:
@@ -126,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
                             j = Judged(0.0, math.nan, 0.0, 0, False, (f"trial failed: {exc}",), 0.0, "failed")
                         scope.close()
                         restarts += 1
-                        st = scope.enter_context(stack(config, Path(tmp) / f"restart{restarts}", speed=args.speed))
+                        st = scope.enter_context(
+                            stack(config, Path(tmp) / f"restart{restarts}", speed=args.speed, lockstep=args.lockstep)
+                        )
                         memory.append([])  # a new stack: its own series, from its first trial on
                     else:
                         memory[-1].append({n: read_memory(pr.pid) for n, pr in st.procs.items() if pr.alive()})

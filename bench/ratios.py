@@ -10,9 +10,11 @@ Run:  .venv/bin/python bench/ratios.py [--seconds 10] [--poses 500] [--round-tri
    floor);
 4. the hybrid feeding cycle's duration with Ruckig-timed PTP segments against the same cycle with one
    quintic per segment under the same limits (planned and executed in process, tools/offline);
-5. the lockstep real-time factor with safety on: not built yet (issue 14 req. 4), printed as such.
+5. a whole feeding cycle in lockstep with safety on (bench/lockstep.py): its sim time against its wall time, and
+   the CPU bound of this machine (its cores over the stack's CPU seconds per sim second).
 
-Clocks: ``time.perf_counter`` of this process for 1-3; sim time for 4. Each ratio's two figures come
+Clocks: ``time.perf_counter`` of this process for 1-3; sim time for 4; sim time over ``time.monotonic`` for 5.
+Each ratio's two figures come
 from the same run on the same machine, so the ratio, not the figures, is what compares across machines.
 """
 
@@ -20,7 +22,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -31,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 import ik as ik_bench  # noqa: E402
+import lockstep as lockstep_bench  # noqa: E402
 import sim as sim_bench  # noqa: E402
 import ur_analytic_ik  # noqa: E402
 
@@ -111,7 +116,22 @@ def main() -> int:
         assert not r.refused, r.refused
         cycles.append(sum(m.duration for m in r.segments))
     line("feeding cycle, hybrid (sim s)", cycles[0], cycles[1], "s", "of one quintic per segment")
-    print("  lockstep real-time factor, safety on: not built yet (issue 14 req. 4)")
+    with tempfile.TemporaryDirectory(prefix="ratios-lockstep-") as tmp:
+        sim_s, wall_s, cpu = lockstep_bench.run_cycle(Path(tmp))
+    cores = os.cpu_count() or 1
+    line(
+        "lockstep cycle, safety on (sim s)",
+        sim_s,
+        wall_s,
+        "s",
+        "of wall time: the real-time factor",
+        " (target >= 10x)",
+    )
+    busiest = max(cpu, key=lambda n: cpu[n])
+    print(
+        f"  {'':<34} the stack takes {sum(cpu.values()) / sim_s:.3f} CPU s per sim s "
+        f"({busiest} {cpu[busiest] / sim_s:.3f}): on {cores} cores at most {cores * sim_s / sum(cpu.values()):.2f}x"
+    )
     return 0
 
 

@@ -154,8 +154,12 @@ class Stack:
 
 
 @contextmanager
-def stack(config: Path, logdir: Path, *, speed: float = 1.0) -> Iterator[Stack]:
-    """The whole stack as processes on a fresh loopback hub, ready (safety ok, planner and IK answering)."""
+def stack(config: Path, logdir: Path, *, speed: float = 1.0, lockstep: bool = False) -> Iterator[Stack]:
+    """The whole stack as processes on a fresh loopback hub, ready (safety ok, planner and IK answering).
+
+    ``lockstep``: the sim and every consumer in lockstep (common/lockstep.py; ``speed`` is ignored): as fast as
+    the machine allows, and no verdict can go stale however busy the machine is.
+    """
     hub = f"tcp/127.0.0.1:{free_port()}"
     logdir.mkdir(parents=True, exist_ok=True)
     mcap = logdir / "delivery.mcap"
@@ -164,9 +168,11 @@ def stack(config: Path, logdir: Path, *, speed: float = 1.0) -> Iterator[Stack]:
     bus: zenoh.Session | None = None  # opened once the sim listens
     streams: dict[str, Timed] = {}
     try:
+        step = ["--lockstep"] if lockstep else []
+        waits = ["--lockstep-wait", "perception,safety,recorder,planner"] if lockstep else []
         procs["sim"] = ServiceProcess(
             "services.sim",
-            ["--config", str(config), "--listen", hub, "--speed", f"{speed:g}", "--imperfect"],
+            ["--config", str(config), "--listen", hub, "--speed", f"{speed:g}", "--imperfect", *step, *waits],
             logdir,
             name="sim",
         )
@@ -182,12 +188,14 @@ def stack(config: Path, logdir: Path, *, speed: float = 1.0) -> Iterator[Stack]:
             )
         }
         st = Stack(bus, procs, streams, mcap)
-        st.alive("sim", lambda: streams["js"].count() > 0, 90, "joint states")
-        procs["recorder"] = ServiceProcess("services.recorder", [*common, "--output", str(mcap)], logdir)
+        if not lockstep:  # in lockstep the sim's first step waits for the consumers below
+            st.alive("sim", lambda: streams["js"].count() > 0, 90, "joint states")
+        procs["recorder"] = ServiceProcess("services.recorder", [*common, "--output", str(mcap), *step], logdir)
         procs["ik"] = ServiceProcess("services.ik", common, logdir)
-        procs["perception"] = ServiceProcess("services.perception", common, logdir)
-        procs["safety"] = ServiceProcess("services.safety", common, logdir)
-        procs["planner"] = ServiceProcess("services.planner", common, logdir)
+        procs["perception"] = ServiceProcess("services.perception", [*common, *step], logdir)
+        procs["safety"] = ServiceProcess("services.safety", [*common, *step], logdir)
+        procs["planner"] = ServiceProcess("services.planner", [*common, *step], logdir)
+        st.alive("sim", lambda: streams["js"].count() > 0, 90, "joint states")
         st.alive("planner", lambda: streams["planner"].count() > 0, 90, "planner/status")
         st.alive("planner", lambda: st.ask("status") is not None, 30, "planner/control")
         st.alive("ik", lambda: any(True for _ in bus.get(KEYS.ik_fk, payload=b"ping", timeout=1.0)), 90, "IK")

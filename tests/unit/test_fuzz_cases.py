@@ -70,7 +70,9 @@ def test_the_fuzzer_covers_every_key_a_service_declares() -> None:
     # The lockstep acknowledgements are declared only with --lockstep (a wildcard of one key per consumer): their
     # bad input is tested in tests/integration/test_lockstep.py.
     assert "safety_alive_any" in declared
-    assert declared - {"safety_alive_any", "lockstep_ack_any", "lockstep_consumer_any"} == {t.attribute for t in TARGETS}
+    assert declared - {"safety_alive_any", "lockstep_ack_any", "lockstep_consumer_any"} == {
+        t.attribute for t in TARGETS
+    }
 
 
 @pytest.mark.parametrize("target", TARGETS, ids=lambda t: t.name)

@@ -1,0 +1,87 @@
+"""common.lockstep: who the sim waits for, and when an acknowledgement counts (pure, no bus)."""
+
+from __future__ import annotations
+
+import pytest
+
+from common.errors import ConfigError
+from common.lockstep import CONSUMERS, EVERY, Acks, grid_ns, on_grid, upstream
+
+T = "robot/trajectory"
+
+
+def test_grid_is_a_whole_number_of_steps() -> None:
+    """20 ms at 2 ms steps is the grid; 21 ms is refused with the reason."""
+    assert grid_ns(0.02, 0.002) == 20_000_000
+    assert on_grid(40_000_000, 20_000_000) and not on_grid(44_000_000, 20_000_000)
+    with pytest.raises(ConfigError, match="whole number of sim.timestep"):
+        grid_ns(0.021, 0.002)
+
+
+def test_each_consumer_reads_only_consumers_before_it() -> None:
+    """The safety monitor waits for perception, the planner for both, nobody for the planner or the recorder."""
+    assert upstream("perception") == () and upstream("recorder") == ()
+    assert upstream("safety") == ("perception",)
+    assert set(upstream("planner")) == {"perception", "safety"}
+    assert all(n not in upstream(c) for c in CONSUMERS for n in ("planner", "recorder"))
+    with pytest.raises(ConfigError, match="unknown lockstep consumer"):
+        upstream("viz")
+
+
+def test_an_expected_consumer_is_waited_for_before_its_first_ack() -> None:
+    """Started with the sim: missing at t=0 until it acknowledges; then covered up to its ack."""
+    acks = Acks(expected=("planner",))
+    acks.register({"planner"})
+    assert acks.missing(0) == ["planner"] and acks.covered() == -1
+    acks.ack("planner", 0)
+    assert acks.missing(0) == [] and acks.missing(20) == ["planner"]
+
+
+def test_a_late_joiner_counts_from_its_first_ack_and_a_leaver_is_forgotten() -> None:
+    """A consumer that joins a running sim may have missed the state it would be waited for: not waited for yet."""
+    acks = Acks()
+    acks.register({"perception"})
+    assert acks.missing(100) == [] and acks.covered() == EVERY
+    acks.ack("perception", 120)
+    assert acks.missing(140) == ["perception"]
+    acks.register(set())
+    assert acks.missing(140) == [] and "perception" not in acks.done
+
+
+def test_an_ack_counts_only_once_its_outputs_have_arrived() -> None:
+    """Zenoh may deliver the ack before the trajectory it vouches for: the reader waits for the trajectory."""
+    acks = Acks(expected=("planner",), watched=(T,))
+    acks.register({"planner"})
+    acks.ack("planner", 0, {T: 0})  # its first word: nothing sent yet
+    acks.ack("planner", 20, {T: 1})
+    assert acks.missing(20) == ["planner"]  # the trajectory is not here yet
+    acks.arrived(T)
+    assert acks.missing(20) == []
+
+
+def test_outputs_a_reader_does_not_receive_are_not_waited_for() -> None:
+    """The planner's ack counts safety statuses too; a reader that does not watch them does not wait for them."""
+    acks = Acks(expected=("safety",), watched=(T,))
+    acks.register({"safety"})
+    acks.ack("safety", 0, {"safety/status": 5})
+    assert acks.missing(0) == []
+
+
+def test_a_first_ack_takes_what_was_sent_before_as_arrived() -> None:
+    """A reader that joined late missed messages sent before; from the first ack on, each one must arrive."""
+    acks = Acks(watched=(T,))
+    acks.register({"planner"})
+    acks.ack("planner", 100, {T: 7})  # 7 sent before this reader listened
+    assert acks.covered() == 100
+    acks.ack("planner", 120, {T: 8})
+    assert acks.covered() == 100
+    acks.arrived(T)
+    assert acks.covered() == 120
+
+
+def test_among_limits_the_consumers_counted() -> None:
+    """A reader counts only its upstream (the monitor: perception), whatever else is registered."""
+    acks = Acks(among=upstream("safety"))
+    acks.register({"perception", "planner", "recorder"})
+    acks.ack("planner", 40)
+    assert acks.registered == {"perception"} and "planner" not in acks.done
