@@ -29,6 +29,13 @@ REPLAY_NAMESPACE = "replay"
 """Where ``feeding replay`` publishes unless told otherwise: apart from any live stack's keys."""
 
 
+def _chunk(name: str, what: str) -> str:
+    """``name`` if it is one chunk of a key (letters, digits, '_' or '-'); else ConfigError naming ``what``."""
+    if not name or not _NS_RE.match(name) or "/" in name:
+        raise ConfigError(f"{what} {name!r} must be letters, digits, '_' or '-'")
+    return name
+
+
 @dataclass(frozen=True, slots=True)
 class Keys:
     """Key expressions under ``namespace`` ('' for none)."""
@@ -83,9 +90,7 @@ class Keys:
     # lockstep co-simulation (common/lockstep.py)
     def lockstep_consumer(self, name: str) -> str:
         """Liveliness token of one lockstep consumer: while it is alive, the sim waits for its acknowledgements."""
-        if not name or not _NS_RE.match(name) or "/" in name:
-            raise ConfigError(f"lockstep consumer name {name!r} must be letters, digits, '_' or '-'")
-        return self.join(f"sim/lockstep/consumer/{name}")
+        return self.join(f"sim/lockstep/consumer/{_chunk(name, 'lockstep consumer name')}")
 
     @property
     def lockstep_consumer_any(self) -> str:
@@ -93,9 +98,7 @@ class Keys:
 
     def lockstep_ack(self, name: str) -> str:
         """Where lockstep consumer ``name`` acknowledges the grid times it has judged (LockstepAck)."""
-        if not name or not _NS_RE.match(name) or "/" in name:
-            raise ConfigError(f"lockstep consumer name {name!r} must be letters, digits, '_' or '-'")
-        return self.join(f"sim/lockstep/ack/{name}")
+        return self.join(f"sim/lockstep/ack/{_chunk(name, 'lockstep consumer name')}")
 
     @property
     def lockstep_ack_any(self) -> str:
@@ -156,9 +159,7 @@ class Keys:
 
     def safety_alive(self, instance: str) -> str:
         """Liveliness token of one safety service instance (gone ~ms after it dies; a hang needs the heartbeat)."""
-        if not instance or not _NS_RE.match(instance) or "/" in instance:
-            raise ConfigError(f"safety instance id {instance!r} must be letters, digits, '_' or '-'")
-        return self.join(f"safety/alive/{instance}")
+        return self.join(f"safety/alive/{_chunk(instance, 'safety instance id')}")
 
     @property
     def safety_alive_any(self) -> str:

@@ -23,6 +23,23 @@ from common.messages import LockstepAck, LockstepSent
 logger = logging.getLogger(__name__)
 
 
+def read_ack(sample: zenoh.Sample) -> tuple[LockstepAck | None, str]:
+    """The acknowledgement in ``sample``, or None and why it is refused (undecodable, or naming another consumer
+    than its key does)."""
+    try:
+        ack = LockstepAck.decode(sample.payload.to_bytes())
+    except (DecodeError, ValidationError) as exc:
+        return None, f"malformed lockstep ack ignored: {exc}"
+    if ack.consumer != str(sample.key_expr).rsplit("/", 1)[-1]:
+        return None, f"lockstep ack names {ack.consumer!r}, not its key: ignored"
+    return ack, ""
+
+
+def sent_counts(ack: LockstepAck) -> dict[str, int]:
+    """What ``ack`` says its consumer has sent, per output key."""
+    return {x.key: x.count for x in ack.sent}
+
+
 class Participant:
     """One lockstep consumer, ``name`` (one of :data:`common.lockstep.CONSUMERS`)."""
 
@@ -105,16 +122,12 @@ class Participant:
             return self._upstream.missing(stamp_ns)
 
     def _on_ack(self, sample: zenoh.Sample) -> None:
-        try:
-            ack = LockstepAck.decode(sample.payload.to_bytes())
-        except (DecodeError, ValidationError) as exc:
-            logger.warning("%s: malformed lockstep ack ignored: %s", sample.key_expr, exc)
-            return
-        if ack.consumer != str(sample.key_expr).rsplit("/", 1)[-1]:
-            logger.warning("%s: lockstep ack names %r, not its key: ignored", sample.key_expr, ack.consumer)
+        ack, why = read_ack(sample)
+        if ack is None:
+            logger.warning("%s: %s", sample.key_expr, why)
             return
         with self.changed:
-            self._upstream.ack(ack.consumer, ack.stamp_ns, {x.key: x.count for x in ack.sent})
+            self._upstream.ack(ack.consumer, ack.stamp_ns, sent_counts(ack))
             self.changed.notify_all()
         if self._on_change is not None:
             self._on_change()

@@ -20,13 +20,13 @@ from common.config import FeedingConfig
 from common.errors import DecodeError, ValidationError
 from common.keys import Keys
 from common.lockstep import Acks, grid_ns, on_grid
+from common.lockstep_link import read_ack, sent_counts
 from common.messages import (
     JOINT_NAMES,
     Contacts,
     ErrorReport,
     JointState,
     JointTrajectory,
-    LockstepAck,
     SafetyStatus,
     SceneCommand,
     SimStatus,
@@ -228,18 +228,11 @@ class SimNode:
             self.world.set_head_pitch(0.0)
 
     def _on_lockstep_ack(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
-        try:
-            ack = LockstepAck.decode(payload)
-        except (DecodeError, ValidationError) as exc:
-            self._error(str(sample.key_expr), f"malformed lockstep ack ignored: {exc}", len(payload))
+        ack, why = read_ack(sample)
+        if ack is None:
+            self._error(str(sample.key_expr), why, len(sample.payload.to_bytes()))
             return
-        if ack.consumer != str(sample.key_expr).rsplit("/", 1)[-1]:
-            self._error(
-                str(sample.key_expr), f"lockstep ack names {ack.consumer!r}, not its key: ignored", len(payload)
-            )
-            return
-        self.lockstep_q.put((ack.consumer, (ack.stamp_ns, {x.key: x.count for x in ack.sent})))
+        self.lockstep_q.put((ack.consumer, (ack.stamp_ns, sent_counts(ack))))
 
     def _on_lockstep_consumer(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]
