@@ -19,6 +19,7 @@ from common.errors import DecodeError, ValidationError
 from common.keys import Keys
 from common.lockstep import Acks, upstream
 from common.messages import LockstepAck, LockstepSent
+from common.session import track_token
 
 logger = logging.getLogger(__name__)
 
@@ -133,13 +134,9 @@ class Participant:
             self._on_change()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        name = str(sample.key_expr).rsplit("/", 1)[-1]
-        if sample.kind == zenoh.SampleKind.PUT:
-            self._alive.add(name)
-        else:
-            self._alive.discard(name)
+        alive = track_token(self._alive, sample)
         with self.changed:
-            self._upstream.register(self._alive)
+            self._upstream.register(alive)
             self.changed.notify_all()
         if self._on_change is not None:
             self._on_change()

@@ -170,3 +170,13 @@ def open_session(opts: SessionOptions) -> zenoh.Session:
 def listen_endpoints(opts: SessionOptions) -> str:
     """Where a session from ``opts`` listens, as its config says (for log lines)."""
     return ", ".join(opts.listen) if opts.zenoh_config is None else opts.to_config().get_json("listen/endpoints")
+
+
+def track_token(alive: set[str], sample: zenoh.Sample) -> frozenset[str]:
+    """Apply one liveliness sample to ``alive`` (the last chunks of the tokens alive); the set as it is now."""
+    name = str(sample.key_expr).rsplit("/", 1)[-1]
+    if sample.kind == zenoh.SampleKind.PUT:
+        alive.add(name)
+    else:
+        alive.discard(name)
+    return frozenset(alive)

@@ -31,6 +31,7 @@ from common.messages import (
     SceneCommand,
     SimStatus,
 )
+from common.session import track_token
 from services.sim import watchdog
 from services.sim.core import ExecState, Executor, is_hold
 from services.sim.head_motion import HeadMotion, draw
@@ -235,12 +236,7 @@ class SimNode:
         self.lockstep_q.put((ack.consumer, (ack.stamp_ns, sent_counts(ack))))
 
     def _on_lockstep_consumer(self, sample: zenoh.Sample) -> None:
-        name = str(sample.key_expr).rsplit("/", 1)[-1]
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.consumers.add(name)
-        else:
-            self.consumers.discard(name)
-        self.lockstep_q.put(("", frozenset(self.consumers)))
+        self.lockstep_q.put(("", track_token(self.consumers, sample)))
 
     def _take_lockstep(self, timeout: float | None) -> bool:
         """Feed what arrived to the barrier, waiting up to ``timeout`` s for a first item; whether any came."""
@@ -300,18 +296,12 @@ class SimNode:
                 if "safety" in missing:
                     self._gate_event(watchdog.Tick(waited))
                 reason = f"lockstep: {names} did not judge sim time {t * 1e-9:.3f} s within {timeout:g} s: holding"
-                self.executor.hold(self.world.time, self.world.q(), reason=reason)
-                self.executor.trajectory_id, self.executor.phase, self.executor.waypoint = "lockstep", "hold", ""
-                self._publish_status()
+                self._hold(reason, by="lockstep")
             self._take_lockstep(0.05)
 
     def _on_safety_alive(self, sample: zenoh.Sample) -> None:
-        instance = str(sample.key_expr).rsplit("/", 1)[-1]
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.alive_tokens.add(instance)
-        else:
-            self.alive_tokens.discard(instance)
-        self.heartbeats.put((time.monotonic(), watchdog.Alive(frozenset(self.alive_tokens)), None))
+        alive = track_token(self.alive_tokens, sample)
+        self.heartbeats.put((time.monotonic(), watchdog.Alive(alive), None))
 
     def _on_safety_status(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
@@ -358,9 +348,13 @@ class SimNode:
             )
         for cmd in commands:
             logger.warning("%s", cmd.reason)
-            self.executor.hold(self.world.time, self.world.q(), reason=cmd.reason)
-            self.executor.trajectory_id, self.executor.phase, self.executor.waypoint = "watchdog", "hold", ""
-            self._publish_status()
+            self._hold(cmd.reason, by="watchdog")
+
+    def _hold(self, reason: str, *, by: str) -> None:
+        """Hold the arm where it is now, as trajectory ``by`` (who held it), and say so on sim/status."""
+        self.executor.hold(self.world.time, self.world.q(), reason=reason)
+        self.executor.trajectory_id, self.executor.phase, self.executor.waypoint = by, "hold", ""
+        self._publish_status()
 
     # -- loop thread
 
