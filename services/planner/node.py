@@ -73,6 +73,8 @@ logger = logging.getLogger(__name__)
 
 SERVICE = "planner"
 _TILT_EVERY_S = 0.004  # s of wall time between two spoon-tilt samples of a LIN segment
+_START_MOVED_RAD = 2e-3  # rad: the arm further than this from a plan's start when it is sent: plan again (for up
+# to stale_joint_states; then it is sent, and the sim refuses a start it cannot reach, with its reason)
 JS_RESYNC_S = 2.0  # s of wall time without a plausible joint state: a restarted sim is taken (stale_joint_states)
 Array = npt.NDArray[np.float64]
 
@@ -512,21 +514,35 @@ class PlannerNode:
             return
         self._progress = 0.0
         self.publish_status(index=index, mode=mode)
-        try:
-            seg = plan_segment(
-                self.cfg,
-                self.robot,
-                self.ik,
-                index=index,
-                mode=mode,
-                q_now=np.array(js.position),
-                limit=self._limit(w.phase, returning),
-                checker=self.checker,
-                impact=self.impact,
+        deadline = time.monotonic() + self.cfg.stale_joint_states
+        while True:
+            try:
+                seg = plan_segment(
+                    self.cfg,
+                    self.robot,
+                    self.ik,
+                    index=index,
+                    mode=mode,
+                    q_now=np.array(js.position),
+                    limit=self._limit(w.phase, returning),
+                    checker=self.checker,
+                    impact=self.impact,
+                )
+            except PlanningError as exc:
+                self._fail(epoch, self.keys.ik_query, f"{w.name} ({mode}): {exc}")
+                return
+            with self._lock:
+                latest = self._js or js
+            moved = float(np.max(np.abs(np.subtract(latest.position, js.position))))
+            if moved <= _START_MOVED_RAD or time.monotonic() > deadline:
+                break
+            # The arm is not where the plan starts: states that queued while this process stood still (a
+            # SIGSTOP, a stall) were still coming in. Plan again from the latest, rather than have the sim
+            # refuse a start it cannot reach in the first point's time.
+            logger.info(
+                "%s: the arm moved %.4f rad while planning; planning again from the latest state", w.name, moved
             )
-        except PlanningError as exc:
-            self._fail(epoch, self.keys.ik_query, f"{w.name} ({mode}): {exc}")
-            return
+            js = latest
         cycle = self.seq.cycle
         # Unique per process: a monitor that mirrors trajectories by id must never mistake one for another.
         tid = f"planner-s{self._starts}-c{cycle}-{index}-{w.name}" + ("-return" if returning else "")
