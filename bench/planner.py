@@ -89,13 +89,19 @@ def main() -> None:
             **{ph: dataclasses.replace(planner.limits.of(ph), joint_jerk=0.0) for ph in TASK_PHASES},
         ),
     )
-    print("hybrid cycle, PTP segments timed by Ruckig (time-optimal, jerk-limited) against one quintic each:")
-    for name, cfg in (("ruckig", planner), ("quintic", quintic)):
+    print(
+        "hybrid cycle, time-optimal jerk-limited timing (PTP: Ruckig; LIN: reachability, services/planner/topp.py) "
+        "against one quintic per segment:"
+    )
+    for name, cfg in (("optimal", planner), ("quintic", quintic)):
         r = simulate_cycle(feeding, cfg, robot, ik, strategy="hybrid")
         ptp = sum(m.duration for m in r.segments if m.mode == "ptp")
+        lin = sum(m.duration for m in r.segments if m.mode == "lin")
         total = sum(m.duration for m in r.segments)
         peak = max((m.peak_velocity for m in r.segments), default=0.0)
-        print(f"  {name:<8} cycle {total:6.2f} s, of which PTP {ptp:6.2f} s; peak joint velocity {peak:.3f} rad/s")
+        print(
+            f"  {name:<8} cycle {total:6.2f} s, PTP {ptp:6.2f} s, LIN {lin:6.2f} s; peak joint speed {peak:.3f} rad/s"
+        )
 
 
 def from_recording(path: Path, robot: RobotModel) -> None:

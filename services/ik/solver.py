@@ -328,7 +328,7 @@ class IkSolver:
             # Newton from the seed itself first: a seed near a solution (the previous pose of a path, the
             # arm's own state) converges in 1-3 steps to the solution nearest it; a far one gives up at its
             # first step (REFINE_MAX_STEP), and the analytic branches take over.
-            starts = [q_seed, *self._analytic_starts(target, frame, q_seed, s.analytic_starts)]
+            starts = [q_seed, *self.analytic_branches(target, q_seed, frame=frame, count=s.analytic_starts)]
             for i, start in enumerate(starts):
                 q, perr, rerr, iters, converged = self._refine(start, target, fid)
                 attempts += 1
@@ -422,7 +422,9 @@ class IkSolver:
 
     # -- internals
 
-    def _analytic_starts(self, target: pin.SE3, frame: str, seed: Vector, count: int) -> list[Vector]:
+    def analytic_branches(
+        self, target: pin.SE3, seed: Vector, *, frame: str = TOOL_FRAME, count: int = 8
+    ) -> list[Vector]:
         """The ``count`` closed-form branches for ``target`` nearest ``seed``, nearest first, each at its
         2π-equivalent nearest the seed (rad).
 

@@ -23,6 +23,7 @@ from services.planner.collision import SceneChecker
 from services.planner.path import PlanningError, check_jumps, lin_poses, pose_from_rpy
 from services.planner.task import PhaseLimit, PlannerConfig, Waypoint
 from services.planner.timing import TimedPath, time_joint_line, time_path
+from services.planner.topp import time_path_optimal
 
 Array = npt.NDArray[np.float64]
 
@@ -101,6 +102,21 @@ def plan_segment(
             raise PlanningError(f"ptp to {w.name}: {exc}") from exc
         return Segment(waypoint=w, index=index, mode=mode, path=timed, goal=q[-1].copy(), lin=False)
     p = _tool_positions(robot, data, q)
+    approach = None if impact is None else approach_rates(impact, s, q)
+    if mode == "lin" and limit.joint_jerk > 0 and cfg.fixed_duration <= 0:
+        timed = time_path_optimal(
+            s,
+            q,
+            p,
+            joint_velocity=limit.joint_velocity,
+            joint_acceleration=limit.joint_acceleration,
+            joint_jerk=limit.joint_jerk,
+            tool_speed=np.full(len(q), limit.tool_speed),
+            min_duration=cfg.min_duration,
+            margin=cfg.time_margin,
+            approach=approach,
+        )
+        return Segment(waypoint=w, index=index, mode=mode, path=timed, goal=q[-1].copy(), lin=True)
     timed = time_path(
         s,
         q,
@@ -112,7 +128,7 @@ def plan_segment(
         margin=cfg.time_margin,
         fixed_duration=cfg.fixed_duration,
         q_second=second,
-        approach=None if impact is None else approach_rates(impact, s, q),
+        approach=approach,
     )
     return Segment(waypoint=w, index=index, mode=mode, path=timed, goal=q[-1].copy(), lin=mode == "lin")
 
