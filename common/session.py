@@ -180,3 +180,21 @@ def track_token(alive: set[str], sample: zenoh.Sample) -> frozenset[str]:
     else:
         alive.discard(name)
     return frozenset(alive)
+
+
+FK_PROBE_POSITIONS = (0.0,) * 6
+"""rad: the joint positions of the IK service's health probe (any inside the limits: only the answer counts)."""
+
+
+def fk_probe() -> bytes:
+    """A real ik/fk request, the probe that shows the IK service serving (a garbage payload made it log a
+    warning and publish an error at every check)."""
+    from common.messages import FkRequest
+
+    return FkRequest(positions=FK_PROBE_POSITIONS).encode()
+
+
+def ik_answers(session: zenoh.Session, key: str, timeout: float) -> bool:
+    """The IK service at ``key`` (its ik/fk) answers the probe with a pose within ``timeout`` s (an error reply:
+    no)."""
+    return any(r.ok is not None for r in session.get(key, payload=fk_probe(), timeout=timeout))

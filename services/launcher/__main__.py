@@ -17,8 +17,8 @@ from common.cli import install_stop_handlers, setup_logging
 from common.config import DEFAULT_CONFIG, load_config
 from common.errors import ConfigError, FeedingError
 from common.keys import Keys
-from common.messages import HEAD_MOTIONS, Message
-from common.session import add_session_args
+from common.messages import HEAD_MOTIONS
+from common.session import add_session_args, fk_probe
 
 if TYPE_CHECKING:
     from services.sim.render import SceneState
@@ -339,15 +339,8 @@ def _secure_config(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fk_probe() -> Message:
-    from common.messages import FkRequest
-
-    return FkRequest(positions=(-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0))  # the home pose
-
-
-HEALTH_PROBES: dict[str, Callable[[], Message]] = {Keys().ik_fk: _fk_probe}  # relative keys: --namespace joins them
-"""A valid request per queryable that `feeding health --query` may ask: a garbage payload made the IK service
-log a warning and publish an error at every health check (every 10 s under compose)."""
+HEALTH_PROBES: dict[str, Callable[[], bytes]] = {Keys().ik_fk: fk_probe}  # relative keys: --namespace joins them
+"""A valid request per queryable that `feeding health --query` may ask (common.session.fk_probe)."""
 
 
 def _health(args: argparse.Namespace) -> int:
@@ -364,7 +357,7 @@ def _health(args: argparse.Namespace) -> int:
             if probe is None:
                 print(f"no health probe for {args.query!r}; known queryables: {sorted(HEALTH_PROBES)}", file=sys.stderr)
                 return 2
-            replies = list(session.get(keys.join(args.query), payload=probe().encode(), timeout=args.timeout))
+            replies = list(session.get(keys.join(args.query), payload=probe(), timeout=args.timeout))
             ok = any(r.ok is not None for r in replies)  # an answer, not an error reply
         else:
             got = threading.Event()

@@ -35,7 +35,7 @@ from common.errors import FeedingError, ServiceError
 from common.keys import Keys
 from common.messages import Contacts, JointState, PersonPercept, PlannerStatus, SafetyStatus, decode_any
 from common.model import RobotModel, build_robot_model
-from common.session import SessionOptions, open_session
+from common.session import SessionOptions, ik_answers, open_session
 from services.launcher.children import Child
 from services.launcher.policy import OBSERVER
 from services.launcher.secure import Deployment, SecureSpec, generate
@@ -361,9 +361,8 @@ class Demo:
         self.say(f"report: {out / 'dashboard.png'}, {out / 'metrics.md'}")
 
     def _ik_ready(self, session: zenoh.Session) -> bool:
-        """The IK queryable answers (any reply, even an error, means it is serving)."""
-        replies = session.get(self.keys.ik_fk, payload=b"ping", timeout=0.5)
-        return any(True for _ in replies)
+        """The IK queryable answers a real FK request."""
+        return ik_answers(session, self.keys.ik_fk, 0.5)
 
     def follow_cycle(self) -> None:
         """Print a line per waypoint reached, until the planner is done; raise if it aborts or goes silent."""

@@ -43,6 +43,7 @@ from common.messages import (
 )
 from common.model import RobotModel
 from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder, outside_workspace
+from common.session import ik_answers
 from services.planner.collision import SceneChecker
 from services.planner.follow import Pace, run_mouth_segment
 from services.planner.ik_client import ZenohIk
@@ -682,8 +683,7 @@ class PlannerNode:
 
     def ik_answers(self) -> bool:
         """The IK service answers an FK query within 0.5 s."""
-        replies = self.session.get(self.keys.ik_fk, payload=b"ping", timeout=0.5)
-        return any(True for _ in replies)
+        return ik_answers(self.session, self.keys.ik_fk, 0.5)
 
     def close(self) -> None:
         if self._lockstep is not None:

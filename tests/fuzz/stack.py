@@ -37,6 +37,7 @@ from common.messages import (
     decode_any,
 )
 from common.model import build_robot_model
+from common.session import ik_answers
 from services.recorder.core import RecordingError
 from services.recorder.files import read_messages
 from tests.fuzz.cases import FUZZ_TAG, TARGETS, Case, Context, Target, stream
@@ -250,7 +251,7 @@ class FuzzStack:
 
     def _ik_answers(self) -> bool:
         assert self.session is not None
-        return any(True for _ in self.session.get(KEYS.ik_fk, payload=b"ping", timeout=0.5))
+        return ik_answers(self.session, KEYS.ik_fk, 0.5)
 
     def alive(self) -> dict[str, bool]:
         return {name: p.alive() for name, p in self.procs.items()}

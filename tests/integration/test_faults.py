@@ -33,6 +33,7 @@ from common.messages import (
     SimStatus,
     decode_any,
 )
+from common.session import ik_answers
 from tests.support import REPO, Collector, ServiceProcess, free_port, open_zenoh, wait_for
 
 pytestmark = pytest.mark.integration
@@ -96,7 +97,7 @@ class Stack:
 
     def ik_answers(self) -> bool:
         """The IK queryable serves (any reply, even an error to a bad payload)."""
-        return any(True for _ in self.bus.get(KEYS.ik_fk, payload=b"ping", timeout=1.0))
+        return ik_answers(self.bus, KEYS.ik_fk, 1.0)
 
     def check_alive(self, but: str = "") -> None:
         dead = [n for n, p in self.procs.items() if n != but and not p.alive()]

@@ -27,6 +27,7 @@ from common.messages import (
     decode_any,
 )
 from common.model import build_robot_model
+from common.session import ik_answers
 from services.ik.solver import pose_errors, pose_to_se3
 from tests.integration.conftest import wait_alive
 from tests.support import Collector, ServiceProcess, wait_for
@@ -228,8 +229,9 @@ def test_counters_on_ik_status(ready: ServiceProcess, bus: zenoh.Session) -> Non
 def test_the_health_check_asks_a_real_fk_query_and_causes_no_error(
     ready: ServiceProcess, hub: str, bus: zenoh.Session, errors: Collector
 ) -> None:
-    """`feeding health --query ik/fk` (compose's IK check) sends a valid FK request: ok, and no error about ik/fk
-    on ik/errors; a queryable it has no probe for is refused with the known ones named."""
+    """`feeding health --query ik/fk` (compose's IK check) and the planner's readiness probe send a valid FK
+    request: ok, and no error about ik/fk on ik/errors; a queryable it has no probe for is refused with the known
+    ones named."""
     import subprocess
     import sys
 
@@ -242,6 +244,8 @@ def test_the_health_check_asks_a_real_fk_query_and_causes_no_error(
     assert ok.returncode == 0 and "ik/fk: ok" in ok.stdout, ok.stdout + ok.stderr
     unknown = subprocess.run([*cmd, "--query", "ik/query"], capture_output=True, text=True, timeout=60)
     assert unknown.returncode == 2 and "known queryables: ['ik/fk']" in unknown.stderr, unknown.stderr
+    # The planner's and the demo's readiness probe (common.session.ik_answers): an answer, and no error either.
+    assert ik_answers(bus, KEYS.ik_fk, 10.0)
     # errors are published as they happen: an FK round trip after the check orders them before this point
     ask(bus, FkRequest(positions=tuple(HOME)))
     assert len(about_fk()) == before, about_fk()[before:]

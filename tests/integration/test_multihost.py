@@ -26,6 +26,7 @@ from common.messages import (
     TrajectoryPoint,
     decode_any,
 )
+from common.session import fk_probe
 from tests import netns
 from tests.bus_agent import Agent
 from tests.integration.conftest import wait_alive
@@ -325,7 +326,7 @@ def test_feeding_cycle_across_hosts_holds_when_the_sim_host_is_cut_off_and_resum
                 60,
                 "planner/control",
             )
-            wait_all(services, lambda: any(ctl.get_all(KEYS.ik_fk, b"ping", timeout=1.0)), 60, "the IK service")
+            wait_all(services, lambda: any(ctl.get_all(KEYS.ik_fk, fk_probe(), timeout=1.0)), 60, "the IK service")
             wait_gate_open(ctl, services)
 
             # 2. A feeding cycle through the router: the planner (controller host) commands the sim (sim host).

@@ -31,6 +31,7 @@ from common.messages import (
     decode_any,
 )
 from common.model import build_robot_model
+from common.session import ik_answers
 from services.planner.path import line_deviation, tilt, waypoint_errors
 from services.planner.segments import waypoint_pose
 from services.planner.task import load_planner_config
@@ -82,7 +83,7 @@ class Stack:
 
     def ik_answers(self) -> bool:
         """The IK queryable serves (any reply, even an error to a bad payload)."""
-        return any(True for _ in self.bus.get(KEYS.ik_fk, payload=b"ping", timeout=1.0))
+        return ik_answers(self.bus, KEYS.ik_fk, 1.0)
 
     def control_reply(self, command: str, cycles: int = 0) -> PlannerReply | None:
         payload = PlannerCommand(command=command, cycles=cycles).encode()

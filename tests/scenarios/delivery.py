@@ -35,6 +35,7 @@ from common.messages import (
     SceneCommand,
 )
 from common.model import build_robot_model
+from common.session import ik_answers
 from services.planner.path import tilt
 from services.planner.segments import waypoint_pose
 from services.planner.task import load_planner_config
@@ -198,7 +199,7 @@ def stack(config: Path, logdir: Path, *, speed: float = 1.0, lockstep: bool = Fa
         st.alive("sim", lambda: streams["js"].count() > 0, 90, "joint states")
         st.alive("planner", lambda: streams["planner"].count() > 0, 90, "planner/status")
         st.alive("planner", lambda: st.ask("status") is not None, 30, "planner/control")
-        st.alive("ik", lambda: any(True for _ in bus.get(KEYS.ik_fk, payload=b"ping", timeout=1.0)), 90, "IK")
+        st.alive("ik", lambda: ik_answers(bus, KEYS.ik_fk, 1.0), 90, "IK")
         st.alive(
             "safety",
             lambda: any(isinstance(m, SafetyStatus) and m.state == "ok" for m in streams["safety"].snapshot()),
