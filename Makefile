@@ -26,7 +26,7 @@ test: $(STAMP)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/python -m pytest $(ARGS)
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check common services tests bench
+	$(VENV)/bin/ruff check common services tools tests bench
 	$(VENV)/bin/mypy
 
 bench: $(STAMP)

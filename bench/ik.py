@@ -42,11 +42,12 @@ sys.path.insert(0, str(ROOT))
 import ur_analytic_ik  # noqa: E402
 
 from common.config import DEFAULT_CONFIG, load_config  # noqa: E402
+from common.geometry import se3_to_quaternion  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.messages import FkRequest, IkPose, IkReply, IkRequest, Message, decode_any  # noqa: E402
 from common.model import build_robot_model  # noqa: E402
 from services.ik.seeds import load_ik_config  # noqa: E402
-from services.ik.solver import IkSolver, se3_to_quaternion  # noqa: E402
+from services.ik.solver import IkSolver  # noqa: E402
 from tests.support import ServiceProcess, free_port, open_test_session  # noqa: E402
 
 TRAC_IK = "TRAC-IK UR5 (traclabs/trac_ik README): 99.17 % success, 0.37 ms mean; KDL 16.5 %, 4.2 ms"

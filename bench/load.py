@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common.config import DEFAULT_CONFIG, load_config  # noqa: E402
 from common.messages import JointState, SafetyStatus, SimStatus  # noqa: E402
-from services.recorder.files import read_messages  # noqa: E402
+from common.recording.files import read_messages  # noqa: E402
 from services.safety.config import load_safety_config  # noqa: E402
 from tests.fuzz.stack import KEYS, FuzzStack  # noqa: E402
 from tests.soak.measure import coverage, cpu_seconds, gaps_ms, spread, verdict  # noqa: E402

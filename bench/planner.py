@@ -28,11 +28,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from common.config import DEFAULT_CONFIG, load_config  # noqa: E402
 from common.messages import JointState, JointTrajectory, decode_any  # noqa: E402
 from common.model import RobotModel, build_robot_model  # noqa: E402
+from common.recording.files import read_messages  # noqa: E402
 from services.ik.seeds import load_ik_config  # noqa: E402
-from services.planner.measure import measure_segments  # noqa: E402
-from services.planner.offline import simulate_cycle  # noqa: E402
 from services.planner.task import STRATEGIES, TASK_PHASES, load_planner_config  # noqa: E402
-from services.recorder.files import read_messages  # noqa: E402
+from tools.measure import measure_segments  # noqa: E402
+from tools.offline import simulate_cycle  # noqa: E402
 
 
 def main() -> None:

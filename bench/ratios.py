@@ -43,8 +43,8 @@ from common.config import DEFAULT_CONFIG, load_config  # noqa: E402
 from common.model import build_robot_model  # noqa: E402
 from services.ik.seeds import load_ik_config  # noqa: E402
 from services.ik.solver import IkSolver  # noqa: E402
-from services.planner.offline import simulate_cycle  # noqa: E402
 from services.planner.task import TASK_PHASES, load_planner_config  # noqa: E402
+from tools.offline import simulate_cycle  # noqa: E402
 
 
 def line(name: str, value: float, anchor: float, unit: str, what: str, target: str = "") -> None:

@@ -42,11 +42,11 @@ def judge_cost_ms(n: int = 2000, *, no_speed: bool = False) -> float:
     from common.config import load_config
     from common.messages import JOINT_NAMES, JointState, PersonPercept
     from common.model import build_robot_model
+    from common.trajectory import Limits
     from services.safety.config import load_safety_config
     from services.safety.core import Monitor
     from services.safety.proximity import person_guard
     from services.safety.speed import speed_check
-    from services.sim.trajectory import Limits
 
     cfg = load_config()
     scfg = dataclasses.replace(load_safety_config(cfg.source), startup_s=0.0)

@@ -51,8 +51,8 @@ def bench_bare(cfg, seconds: float) -> float:  # type: ignore[no-untyped-def]
 
 
 def bench_loop(cfg, seconds: float) -> float:  # type: ignore[no-untyped-def]
+    from common.trajectory import Limits
     from services.sim.core import Executor
-    from services.sim.trajectory import Limits
 
     w = SimWorld(cfg)
     lim = Limits(w.lower, w.upper, np.array(cfg.sim.velocity_limits), cfg.sim.start_tolerance, 16)

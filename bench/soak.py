@@ -37,8 +37,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common.cli import MEMORY_TRACE_ENV  # noqa: E402
-from services.recorder.core import RecordingError  # noqa: E402
-from services.recorder.files import is_finished, read_messages  # noqa: E402
+from common.recording.core import RecordingError  # noqa: E402
+from common.recording.files import is_finished, read_messages  # noqa: E402
 from tests.fuzz.stack import KEYS, SERVICES, FuzzStack  # noqa: E402
 from tests.soak.measure import Memory, memory_growth, memory_table, read_memory, spread, verdict  # noqa: E402
 from tests.soak.probe import CycleResult, Probe, grant_reset, interruptible, run_cycle  # noqa: E402

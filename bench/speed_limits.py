@@ -2,7 +2,7 @@
 
 Run:  .venv/bin/python bench/speed_limits.py
 
-For the at_mouth and near_person poses ([demo] waypoints) and every body part of the
+For the at_mouth and near_person poses (tests/scenarios/definitions.py) and every body part of the
 configured person: the region (common/body.py: k, m_H and the ISO/TS 15066 limits), the
 spoon tip's reflected mass m_R along its approach direction (the unit vector from the tip
 to the part's nearest point; Pinocchio's operational-space inertia), v_pfl = F/sqrt(μk) at
@@ -25,10 +25,11 @@ from common.body import REGIONS  # noqa: E402
 from common.config import load_config  # noqa: E402
 from common.impact import impact_model, load_speed_limits  # noqa: E402
 from common.model import build_robot_model  # noqa: E402
+from tests.scenarios.definitions import AT_MOUTH, NEAR_PERSON  # noqa: E402
 
 POSES = {
-    "at_mouth": np.array([-3.7073, -1.8555, 2.4236, -0.568, -5.2781, 1.5708]),  # tip (0.55, 0, 0.26)
-    "near_person": np.array([-3.876, -2.064, 2.533, -0.470, -5.447, 1.571]),  # tip (0.50, 0, 0.26)
+    "at_mouth": np.array(AT_MOUTH),  # tip (0.55, 0, 0.26)
+    "near_person": np.array(NEAR_PERSON),  # tip (0.50, 0, 0.26)
 }
 
 

@@ -26,10 +26,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from common.config import load_config  # noqa: E402
 from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint  # noqa: E402
 from common.model import build_robot_model  # noqa: E402
+from common.trajectory import Limits  # noqa: E402
 from services.safety.estimators import Kinematics  # noqa: E402
 from services.sim.core import Executor  # noqa: E402
 from services.sim.physics import SimWorld  # noqa: E402
-from services.sim.trajectory import Limits  # noqa: E402
 
 AT_MOUTH = np.array([-3.7073, -1.8555, 2.4236, -0.568, -5.2781, 1.5708])  # [demo] at_mouth: tip at (0.55, 0, 0.26)
 

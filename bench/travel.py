@@ -33,10 +33,10 @@ from common.model import build_robot_model  # noqa: E402
 from services.ik.seeds import load_ik_config  # noqa: E402
 from services.ik.solver import IkSolver  # noqa: E402
 from services.planner.collision import SceneChecker  # noqa: E402
-from services.planner.local_ik import LocalIk  # noqa: E402
 from services.planner.path import PlanningError  # noqa: E402
 from services.planner.segments import plan_segment, waypoint_pose  # noqa: E402
 from services.planner.task import load_planner_config  # noqa: E402
+from tools.local_ik import LocalIk  # noqa: E402
 
 Array = npt.NDArray[np.float64]
 TWO_PI = 2.0 * math.pi

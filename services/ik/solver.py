@@ -51,6 +51,7 @@ import pinocchio as pin
 import ur_analytic_ik
 
 from common.errors import ConfigError
+from common.geometry import pose_to_se3, se3_to_quaternion, se3_to_rpy
 from common.messages import FkReply, FkRequest, IkReply, IkRequest, IkResult
 from common.model import FLANGE_FRAME, TOOL_FRAME, RobotModel
 
@@ -129,48 +130,6 @@ class PathSolution:
 
 
 # --------------------------------------------------------------------------- poses
-
-
-def pose_to_se3(
-    position: Sequence[float],
-    *,
-    rpy: Sequence[float] | None = None,
-    quaternion: Sequence[float] | None = None,
-) -> pin.SE3:
-    """Pose from position (m) and rpy (rad, R = Rz·Ry·Rx) or a quaternion (w, x, y, z).
-
-    The quaternion is normalised.
-    """
-    if (rpy is None) == (quaternion is None):
-        raise ValueError("give exactly one of rpy or quaternion")
-    if rpy is not None:
-        rot = pin.rpy.rpyToMatrix(float(rpy[0]), float(rpy[1]), float(rpy[2]))
-    else:
-        assert quaternion is not None
-        w, x, y, z = (float(v) for v in quaternion)
-        quat = pin.Quaternion(w, x, y, z)
-        quat.normalize()
-        rot = quat.toRotationMatrix()
-    return pin.SE3(rot, np.asarray(position, dtype=np.float64).reshape(3))
-
-
-def se3_to_quaternion(pose: pin.SE3) -> Vector:
-    """Orientation of ``pose`` as (w, x, y, z), w >= 0."""
-    c = pin.Quaternion(pose.rotation).coeffs()  # x, y, z, w
-    q = np.array([c[3], c[0], c[1], c[2]], dtype=np.float64)
-    return -q if q[0] < 0 else q
-
-
-def se3_to_rpy(pose: pin.SE3) -> Vector:
-    """Orientation of ``pose`` as roll, pitch, yaw (rad, R = Rz·Ry·Rx)."""
-    return np.asarray(pin.rpy.matrixToRpy(pose.rotation), dtype=np.float64)
-
-
-def pose_errors(actual: pin.SE3, target: pin.SE3) -> tuple[float, float]:
-    """Distance (m) and rotation angle (rad) from ``actual`` to ``target``."""
-    dp = float(np.linalg.norm(target.translation - actual.translation))
-    dr = float(np.linalg.norm(pin.log3(actual.rotation.T @ target.rotation)))
-    return dp, dr
 
 
 # --------------------------------------------------------------------------- joint-space helpers

@@ -21,7 +21,7 @@ from common.messages import HEAD_MOTIONS
 from common.session import add_session_args, fk_probe
 
 if TYPE_CHECKING:
-    from services.sim.render import SceneState
+    from common.render import SceneState
 
 logger = logging.getLogger(__name__)
 
@@ -227,7 +227,7 @@ def _render(args: argparse.Namespace) -> int:
     notes: list[str] = []
     try:
         # mujoco reads MUJOCO_GL on import, and raises there on a bad value: the import is part of rendering
-        from services.sim.render import CAMERAS, render_frames, render_views
+        from common.render import CAMERAS, render_frames, render_views
 
         cams = tuple(args.camera) if args.camera else CAMERAS
         if args.mcap is None:

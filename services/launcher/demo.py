@@ -46,16 +46,7 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
-class DemoWaypoint:
-    name: str  # waypoint name, shown in progress and sent in the trajectory
-    phase: str  # task phase (paper Table 1)
-    positions: tuple[float, ...]  # rad, six joints
-    duration: float  # s, time to reach it from the previous one
-
-
-@dataclass(frozen=True, slots=True)
 class DemoConfig:
-    waypoints: tuple[DemoWaypoint, ...]  # joint-space waypoints of the former scripted job (bench/tracking.py)
     startup_timeout: float  # s of wall time for every service to come up
 
 
@@ -417,7 +408,7 @@ class Demo:
         self.say(f"logs: {self.log_dir}")
 
     def _describe_recording(self) -> str:
-        from services.recorder.files import recording_info
+        from common.recording.files import recording_info
 
         try:
             info = recording_info(self.mcap)

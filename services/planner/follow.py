@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from common.errors import TrajectoryRejected
+from common.trajectory import Limits, Plan, plan_trajectory
 from services.planner.mouth import Approach, GiveUp, Go, MouthFrame, Wait
 from services.planner.online import (
     JointMotion,
@@ -37,7 +38,6 @@ from services.planner.online import (
 from services.planner.path import PlanningError, pose_from_rpy, tilt, waypoint_errors
 from services.planner.sequencer import GiveUp as GiveUpEvent
 from services.planner.sequencer import SegmentDone
-from services.sim.trajectory import Limits, Plan, plan_trajectory
 
 if TYPE_CHECKING:
     from services.planner.node import PlannerNode

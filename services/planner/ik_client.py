@@ -15,9 +15,9 @@ import pinocchio as pin
 import zenoh
 
 from common.errors import FeedingError
+from common.geometry import se3_to_quaternion
 from common.keys import Keys
 from common.messages import ErrorReport, IkPose, IkReply, IkRequest
-from services.ik.solver import se3_to_quaternion
 from services.planner.path import PlanningError
 
 Array = npt.NDArray[np.float64]

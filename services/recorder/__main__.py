@@ -20,9 +20,9 @@ from common.cli import add_lockstep_flag, raise_priority, run_service, service_p
 from common.config import load_config
 from common.keys import Keys
 from common.lockstep import grid_ns
+from common.recording.core import RecordingError
+from common.recording.files import RecordingFile, recover_file
 from common.session import open_session, options_from_args
-from services.recorder.core import RecordingError
-from services.recorder.files import RecordingFile, recover_file
 from services.recorder.node import RecorderNode
 
 logger = logging.getLogger(__name__)
@@ -120,7 +120,7 @@ def _record(args: argparse.Namespace, stop: threading.Event) -> None:
         try:
             derive = None
             if not args.no_3d:
-                from services.viz.scene3d import TypedRecording
+                from common.recording.scene3d import TypedRecording
 
                 derive = TypedRecording(load_config(args.config), keys)
             out = RecordingFile(path, metadata=metadata, derive=derive)

@@ -2,7 +2,7 @@
 
 Samples wait in Zenoh's own FIFO channel (Rust, no Python on the receive path), and the thread that
 calls :meth:`RecorderNode.run` pulls them from it, writes them into the
-:class:`~services.recorder.core.McapRecorder` and closes chunks on time. So Zenoh's receive thread
+:class:`~common.recording.core.McapRecorder` and closes chunks on time. So Zenoh's receive thread
 never waits on the disk or on Python's GIL. With a Python callback it did: on two cores under load
 the callback thread got the GIL too seldom, the samples backed up in the link, and the sim's DROP
 publisher dropped thousands of joint states for the recorder alone (bench/load.py, docs/reliability.md).
@@ -24,7 +24,7 @@ from common.keys import Keys
 from common.lockstep import on_grid
 from common.lockstep_link import Participant
 from common.messages import ErrorReport, JointState
-from services.recorder.core import McapRecorder, RecordingError
+from common.recording.core import McapRecorder, RecordingError
 
 logger = logging.getLogger(__name__)
 

@@ -23,8 +23,8 @@ import zenoh
 
 from common.cli import run_service, service_parser
 from common.keys import REPLAY_NAMESPACE, Keys
+from common.recording.files import RecordedMessage, read_messages, recording_info
 from common.session import open_session, options_from_args
-from services.recorder.files import RecordedMessage, read_messages, recording_info
 from services.recorder.replay_keys import ReplayPlan, due_s, plan_replay
 
 logger = logging.getLogger(__name__)

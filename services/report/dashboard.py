@@ -14,12 +14,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from common.body import PAPER_FORCE_LIMIT_N  # noqa: E402
 from common.messages import JOINT_NAMES, Contacts, HeadPose, Message, PlannerStatus, SafetyStatus  # noqa: E402
 from services.report.metrics import Segment, jerk_10hz, joint_arrays, trip_times  # noqa: E402
 
 WIDTH_PX, HEIGHT_PX, DPI = 1600, 2300, 100
 PHASE_COLOURS = {"transport": "#dde8f7", "approach": "#fdebd0", "contact": "#f9d5d3", "retract": "#e3f4e1"}
-THRESHOLD_N = 25.0  # paper §2.5
 
 
 def _shade(ax: plt.Axes, segments: list[Segment], label: bool) -> None:
@@ -125,7 +125,7 @@ def draw(
         ax.legend(loc="upper right", fontsize=8)
     else:
         ax.text(0.5, 0.5, "no safety/status in this recording", transform=ax.transAxes, ha="center", color="grey")
-    ax.axhline(THRESHOLD_N, color="red", ls="--", lw=1)
+    ax.axhline(PAPER_FORCE_LIMIT_N, color="red", ls="--", lw=1)
     ax.set_ylabel("estimated force [N]")
 
     too_few = (
@@ -142,7 +142,7 @@ def draw(
         ax.plot(np.array([m.stamp_ns for m in ss]) * 1e-9, [m.force_n for m in ss], lw=1.0, label="estimated (raw)")
     if not cs and not ss:
         ax.text(0.5, 0.5, "no contact data in this recording", transform=ax.transAxes, ha="center", color="grey")
-    ax.axhline(THRESHOLD_N, color="red", ls="--", lw=1)
+    ax.axhline(PAPER_FORCE_LIMIT_N, color="red", ls="--", lw=1)
     ax.set_ylabel("force [N]")
     if cs or ss:
         ax.legend(loc="upper right", fontsize=8)

@@ -43,8 +43,8 @@ from common.messages import (
     SimStatus,
     decode_any,
 )
-from services.recorder.core import JSON_SUFFIX, RecordingError
-from services.recorder.files import RecordedMessage, is_finished, read_intact, read_messages
+from common.recording.core import JSON_SUFFIX, RecordingError
+from common.recording.files import RecordedMessage, is_finished, read_intact, read_messages
 
 logger = logging.getLogger(__name__)
 

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from common.body import PAPER_FORCE_LIMIT_N
 from common.messages import Contacts, IkStatus, JointState, Message, SafetyStatus, SimStatus
 from common.model import RobotModel
 from services.report.paper import paper_threshold, paper_value
@@ -313,7 +314,7 @@ def compute(
                 "N",
                 float(max(m.person_n for m in cs)),
                 "",
-                25.0,
+                PAPER_FORCE_LIMIT_N,
             )
         )
         rep.metrics.append(
@@ -332,7 +333,7 @@ def compute(
                 "N",
                 None,
                 "",
-                25.0,
+                PAPER_FORCE_LIMIT_N,
                 "no sim/truth/contacts in the recording",
             )
         )

@@ -1,7 +1,7 @@
 """The scene at recorded moments: the arm, the head and the hand where a recording says they were.
 
 ``feeding render RUN.mcap --at T`` and the report's trip images both draw from
-here. Pure (numpy); the drawing itself is services/sim/render.py.
+here. Pure (numpy); the drawing itself is common/render.py.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ import numpy.typing as npt
 from common.config import FeedingConfig
 from common.errors import ConfigError
 from common.messages import HeadPose, SafetyStatus, SceneCommand
+from common.render import SceneState
 from services.report.load import KNOWN, Recording
 from services.report.metrics import joint_arrays, trip_times
-from services.sim.render import SceneState
 
 logger = logging.getLogger(__name__)
 
@@ -111,7 +111,7 @@ def render_trips(rec: Recording, cfg: FeedingConfig, out_dir: Path) -> tuple[lis
     if not frames:
         return [], notes
     try:
-        from services.sim.render import SceneRenderer, write_png  # looked up at call time (tests replace it)
+        from common.render import SceneRenderer, write_png  # looked up at call time (tests replace it)
 
         paths = []
         w, h = TRIP_SIZE

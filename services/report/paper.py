@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from common.body import PAPER_FORCE_LIMIT_N
+
 
 @dataclass(frozen=True, slots=True)
 class PaperRow:
@@ -18,7 +20,7 @@ class PaperRow:
 PAPER: dict[str, PaperRow] = {
     "total_time_s": PaperRow("Total Execution Time", "82.51 s", 120.0, "Table 2, §3.2.1"),
     "peak_joint_velocity": PaperRow("Peak Joint Velocity", "0.148 rad/s", 0.5, "Table 2, §3.2.2"),
-    "peak_estimated_force": PaperRow("Peak Interaction Force", "19.12 N", 25.0, "Table 2, §3.2.3"),
+    "peak_estimated_force": PaperRow("Peak Interaction Force", "19.12 N", PAPER_FORCE_LIMIT_N, "Table 2, §3.2.3"),
     "mean_estimated_force": PaperRow("Average Tracking Force", "5.72 N", 10.0, "Table 2, §3.2.3"),
     "safety_violations": PaperRow("Safety Violations (nominal)", "0", 0.0, "Table 2"),
     "feeding_orientation_deviation": PaperRow("Orientation Deviation (feeding phase)", "< 2°", 5.0, "Table 2, §3.4"),

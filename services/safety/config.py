@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from common.config import load_section
+from common.config import load_config, load_section
 from common.errors import ConfigError
 
 ESTIMATORS: tuple[str, ...] = ("paper", "tracking", "momentum")
@@ -112,7 +112,6 @@ class SafetyConfig:
     startup_s: float  # s of wall time reported as fault after start, so the sim sees fault -> ok
     still_velocity: float  # rad/s: reset needs every joint slower than this
     reset_fraction: float  # reset needs every filtered estimate below this fraction of its threshold
-    safety_radius: float  # m, safety sphere around the head centre (paper §2.7: 0.22)
     nice: int  # scheduling priority increment at start (negative: ahead of the other services), where permitted
     realtime_priority: int  # SCHED_FIFO priority at start where permitted (common.cli.raise_priority); 0: nice only
     speed_check: bool  # judge approach speeds against the body-model limit ([speed_limits], services/safety/speed.py)
@@ -121,6 +120,9 @@ class SafetyConfig:
     momentum: MomentumEstimatorConfig
     retract: RetractConfig
     proximity: ProximityConfig
+    safety_radius: float = (
+        0.0  # m, the safety sphere around the head centre: [scene.person] safety_radius (load_safety_config)
+    )
 
 
 def check_safety_config(cfg: SafetyConfig) -> SafetyConfig:
@@ -176,4 +178,6 @@ def paper_monitor(cfg: SafetyConfig) -> SafetyConfig:
 
 
 def load_safety_config(path: Path | str) -> SafetyConfig:
-    return check_safety_config(load_section(path, "safety", SafetyConfig))
+    """The [safety] table, with the safety sphere of the scene's person ([scene.person] safety_radius: one place)."""
+    cfg = load_section(path, "safety", SafetyConfig)
+    return check_safety_config(dataclasses.replace(cfg, safety_radius=load_config(path).scene.person.safety_radius))

@@ -23,6 +23,7 @@ import numpy.typing as npt
 from common.collision import SceneChecker
 from common.messages import JOINT_NAMES, JointState, JointTrajectory, PersonPercept, SafetyStatus, TrajectoryPoint
 from common.model import RobotModel
+from common.trajectory import Limits
 from services.safety import reaction
 from services.safety.config import SafetyConfig
 from services.safety.estimators import (
@@ -36,7 +37,6 @@ from services.safety.estimators import (
 from services.safety.proximity import Alert, PersonGuard, Spoon, TrackEstimate
 from services.safety.reference import ReferenceTracker
 from services.safety.speed import SpeedCheck, SpeedVerdict
-from services.sim.trajectory import Limits
 
 Array = npt.NDArray[np.float64]
 

@@ -43,11 +43,11 @@ from common.messages import (
 )
 from common.model import build_robot_model
 from common.plausible import JointStateFilter, StampOrder, outside_workspace
+from common.trajectory import Limits
 from services.safety.config import SafetyConfig
 from services.safety.core import Monitor, Outgoing
 from services.safety.proximity import person_guard
 from services.safety.speed import speed_check
-from services.sim.trajectory import Limits
 
 logger = logging.getLogger(__name__)
 

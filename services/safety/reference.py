@@ -3,7 +3,7 @@
 The sim's executor plans a trajectory from the arm's state at the step it accepts it
 and publishes ``sim/status`` at once with that step's stamp. The monitor keeps the
 trajectories it has seen by id and, when the status says one is executing, plans it
-the same way (the same interpolator, services.sim.trajectory) from the joint state at
+the same way (the same interpolator, common.trajectory) from the joint state at
 that stamp. Holding, rejected: the reference is the position the arm had then.
 """
 
@@ -16,7 +16,7 @@ import numpy.typing as npt
 
 from common.errors import TrajectoryRejected
 from common.messages import JointTrajectory
-from services.sim.trajectory import Limits, Plan, hold_plan, plan_trajectory, start_velocity
+from common.trajectory import Limits, Plan, hold_plan, plan_trajectory, start_velocity
 
 Array = npt.NDArray[np.float64]
 

@@ -25,7 +25,7 @@ import numpy.typing as npt
 
 from common.errors import TrajectoryRejected
 from common.messages import JOINT_NAMES, JointTrajectory
-from services.sim.trajectory import Limits, Plan, hold_plan, plan_trajectory, start_velocity
+from common.trajectory import Limits, Plan, hold_plan, plan_trajectory, start_velocity
 
 Array = npt.NDArray[np.float64]
 

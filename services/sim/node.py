@@ -32,12 +32,12 @@ from common.messages import (
     SimStatus,
 )
 from common.session import track_token
+from common.trajectory import Limits
 from services.sim import watchdog
 from services.sim.core import ExecState, Executor, is_hold
 from services.sim.head_motion import HeadMotion, draw
 from services.sim.physics import SimWorld
 from services.sim.scene_command import scene_command_problem
-from services.sim.trajectory import Limits
 from services.sim.truth import head_truth
 
 logger = logging.getLogger(__name__)

@@ -24,7 +24,7 @@ from common.config import FeedingConfig
 from common.errors import FeedingError
 from common.keys import Keys
 from common.messages import Contacts, JointState, Message, SafetyStatus, decode_any, message_types
-from services.viz.scene3d import JOINTS_TOPIC, SCENE_TOPIC, TF_TOPIC, Scene3D
+from common.recording.scene3d import JOINTS_TOPIC, SCENE_TOPIC, TF_TOPIC, Scene3D
 
 logger = logging.getLogger(__name__)
 

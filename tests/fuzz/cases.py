@@ -1,7 +1,7 @@
 """Seeded fuzz cases for every key a service subscribes to and every queryable (pure: numpy and the contract).
 
 Every case is an input its receivers must refuse: the generators mutate real field sets of the
-message classes of ``common/messages.py`` (missing, extra, wrongly typed fields, NaN and
+message classes of ``common/messages/`` (missing, extra, wrongly typed fields, NaN and
 infinities, wrong lengths, 10 MB payloads) or build messages that decode but say something no
 live input can (stamps that go back, joints out of limits or far from where the arm is, poses
 10 km away, unknown joint, phase, seed or command names). Nothing here is a valid command: a

@@ -37,9 +37,9 @@ from common.messages import (
     decode_any,
 )
 from common.model import build_robot_model
+from common.recording.core import RecordingError
+from common.recording.files import read_messages
 from common.session import ik_answers
-from services.recorder.core import RecordingError
-from services.recorder.files import read_messages
 from tests.fuzz.cases import FUZZ_TAG, TARGETS, Case, Context, Target, stream
 from tests.support import ServiceProcess, free_port, open_test_session, wait_for
 

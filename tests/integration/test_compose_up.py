@@ -28,10 +28,10 @@ import zenoh
 from common.config import DEFAULT_CONFIG
 from common.keys import Keys
 from common.messages import JointState, PlannerCommand, PlannerReply, PlannerStatus, SafetyResetReply, SimStatus
+from common.recording.files import recording_info
 from services.launcher.__main__ import COMPOSE_UID, main
 from services.launcher.policy import OBSERVER, OPERATOR
 from services.planner.task import load_planner_config
-from services.recorder.files import recording_info
 from tests import containers
 from tests.support import Collector, free_port, wait_for
 

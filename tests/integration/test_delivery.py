@@ -73,7 +73,7 @@ def test_a_head_that_turns_away_for_good_ends_in_a_safe_retreat_with_a_reason(st
 def test_the_dashboard_shows_the_mouth_target_as_it_moved(st: Stack, tmp_path: Path) -> None:
     """The recording so far (the drift among it): planner/status carried the target along with the mouth, and the
     dashboard draws both (its last panel)."""
-    from services.recorder.files import read_cut_messages
+    from common.recording.files import read_cut_messages
     from services.report import write_report
 
     with open(st.mcap, "rb") as f:

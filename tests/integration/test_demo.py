@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from services.recorder.files import is_finished, recording_info
+from common.recording.files import is_finished, recording_info
 from tests.support import REPO, wait_for
 
 pytestmark = pytest.mark.integration

@@ -14,6 +14,7 @@ import pytest
 import zenoh
 
 from common.config import load_config
+from common.geometry import pose_errors, pose_to_se3
 from common.keys import Keys
 from common.messages import (
     JOINT_NAMES,
@@ -28,7 +29,6 @@ from common.messages import (
 )
 from common.model import build_robot_model
 from common.session import ik_answers
-from services.ik.solver import pose_errors, pose_to_se3
 from tests.integration.conftest import wait_alive
 from tests.support import Collector, ServiceProcess, wait_for
 

@@ -29,7 +29,7 @@ from common.messages import (
     SimStatus,
     TrajectoryPoint,
 )
-from services.recorder.files import read_messages
+from common.recording.files import read_messages
 from tests.integration.test_demo import DemoRun
 from tests.support import REPO, Collector, ServiceProcess, free_port, open_test_session, wait_for
 

@@ -25,7 +25,7 @@ from mcap.reader import make_reader
 
 from common.keys import REPLAY_NAMESPACE, Keys
 from common.messages import JOINT_NAMES, ErrorReport, JointState, decode_any
-from services.recorder.files import RecordedMessage, read_cut_messages, read_messages
+from common.recording.files import RecordedMessage, read_cut_messages, read_messages
 from tests.support import (
     REPO,
     Collector,

@@ -36,7 +36,7 @@ from common.messages import (
     TrajectoryPoint,
     decode_any,
 )
-from services.recorder.core import McapRecorder
+from common.recording.core import McapRecorder
 from tests.integration.conftest import wait_alive
 from tests.support import ServiceProcess, free_port, open_zenoh, wait_for
 

@@ -9,7 +9,7 @@ import zenoh
 from common.config import load_config
 from common.keys import Keys
 from common.messages import JOINT_NAMES, ErrorReport, JointState, JointTrajectory, SimStatus, TrajectoryPoint
-from services.sim.trajectory import Limits, plan_trajectory
+from common.trajectory import Limits, plan_trajectory
 from tests.integration.conftest import wait_alive
 from tests.support import Collector, ServiceProcess
 

@@ -11,7 +11,7 @@ import zenoh
 
 from common.keys import Keys
 from common.messages import JOINT_NAMES, JointState, JointTrajectory, SimStatus, TrajectoryPoint, decode_any
-from services.recorder.files import read_cut_messages, read_messages
+from common.recording.files import read_cut_messages, read_messages
 from tests.integration.conftest import wait_alive
 from tests.support import Collector, ServiceProcess
 

@@ -45,7 +45,6 @@ from common.scene import hand_rest
 from services.ik.seeds import load_ik_config
 from services.ik.solver import IkSolver
 from services.planner.collision import SceneChecker
-from services.planner.local_ik import LocalIk
 from services.planner.path import PlanningError
 from services.planner.segments import plan_segment, to_trajectory
 from services.planner.task import PlannerConfig, load_planner_config
@@ -53,6 +52,7 @@ from services.safety.estimators import Kinematics
 from services.sim.physics import SimWorld
 from tests.scenarios.definitions import Scenario
 from tests.scenarios.runner import CONTACT_ONSET_N, run
+from tools.local_ik import LocalIk
 
 Array = npt.NDArray[np.float64]
 

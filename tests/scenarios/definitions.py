@@ -1,7 +1,7 @@
 """The scenarios, as small data: where the arm starts, what it is commanded, what the scene does.
 
-Joint waypoints come from ``[demo].waypoints`` / ``[ik.seeds]`` of config/feeding.toml
-(the paper's §2.6 sequence), so the scenarios follow the configured scene.
+The named joint configurations below (the paper's §2.6 sequence: [ik.seeds] plate and mouth, the
+sim's home) are the scenarios' and bench/tracking.py's, checked against the scene by the scenario tests.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from common.messages import JointTrajectory
 if TYPE_CHECKING:
     from services.sim.physics import SimWorld
 
-# Named joint configurations used below (rad, UR order): the config's demo waypoints.
+# Named joint configurations used below (rad, UR order).
 HOME = (-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
 ABOVE_PLATE = (-2.034, -0.978, 2.114, -1.136, -3.605, 1.571)
 NEAR_PERSON = (-3.876, -2.064, 2.533, -0.470, -5.447, 1.571)

@@ -24,6 +24,7 @@ from common.collision import SceneChecker
 from common.config import FeedingConfig, load_config
 from common.messages import JOINT_NAMES, JointState, JointTrajectory, TrajectoryPoint
 from common.model import build_robot_model
+from common.trajectory import Limits
 from services.perception.config import PerceptionConfig, load_perception_config
 from services.perception.core import Perception
 from services.safety.config import SafetyConfig, load_safety_config
@@ -33,7 +34,6 @@ from services.safety.proximity import person_guard
 from services.safety.speed import speed_check
 from services.sim.core import Executor
 from services.sim.physics import SimWorld
-from services.sim.trajectory import Limits
 from services.sim.truth import head_truth
 from tests.scenarios.definitions import SCENARIOS, Move, Scenario
 

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from common.config import load_config
+from common.geometry import pose_errors, pose_to_se3
 from common.messages import FkRequest, IkReply, IkRequest, decode_any
 from common.model import RobotModel, build_robot_model
-from services.ik.solver import IkSolver, SolverSettings, answer_fk, answer_ik, pose_errors, pose_to_se3
+from services.ik.solver import IkSolver, SolverSettings, answer_fk, answer_ik
 from tests.support import StepClock
 
 HOME = np.array([-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])

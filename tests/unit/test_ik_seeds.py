@@ -12,11 +12,12 @@ import pytest
 
 from common.config import DEFAULT_CONFIG, load_config
 from common.errors import ConfigError, ValidationError
+from common.geometry import pose_to_se3, se3_to_rpy
 from common.messages import JOINT_NAMES, IkRequest, JointState
 from common.model import RobotModel, build_robot_model
 from common.scene import build_model, index_scene
 from services.ik.seeds import IkConfig, choose_seed, load_ik_config
-from services.ik.solver import IkSolver, SolverSettings, pose_to_se3, se3_to_rpy
+from services.ik.solver import IkSolver, SolverSettings
 
 POSE = {"position": [0.5, 0.0, 0.3], "rpy": [0.0, 0.0, 0.0]}
 

@@ -10,17 +10,9 @@ import pytest
 import ur_analytic_ik
 
 from common.config import load_config
+from common.geometry import pose_errors, pose_to_se3, se3_to_quaternion, se3_to_rpy
 from common.model import RobotModel, build_robot_model
-from services.ik.solver import (
-    IkSolver,
-    SolverSettings,
-    into_limits,
-    nearest_equivalent,
-    pose_errors,
-    pose_to_se3,
-    se3_to_quaternion,
-    se3_to_rpy,
-)
+from services.ik.solver import IkSolver, SolverSettings, into_limits, nearest_equivalent
 from tests.support import StepClock
 
 HOME = np.array([-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])

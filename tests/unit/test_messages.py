@@ -1,13 +1,15 @@
-"""Message contract: round trips for every type and every validation failure."""
+"""Message contract: a round trip for every registered type, every validation failure."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import msgpack
 import numpy as np
 import pytest
 
+from common.docs import markdown_tables
 from common.errors import DecodeError, ValidationError
 from common.messages import (
     JOINT_NAMES,
@@ -20,7 +22,6 @@ from common.messages import (
     SimStatus,
     TrajectoryPoint,
     decode_any,
-    markdown_tables,
     message_types,
 )
 
@@ -81,23 +82,72 @@ SAMPLES: list[Message] = [
 ]
 
 
-def test_every_registered_type_has_a_sample() -> None:
-    """The round-trip samples cover every message type of the contract."""
-    assert {type(m).TYPE for m in SAMPLES} >= {
-        "JointState",
-        "TrajectoryPoint",
-        "JointTrajectory",
-        "Contacts",
-        "SimStatus",
-        "ErrorReport",
-    }
-    core = {"JointState", "TrajectoryPoint", "JointTrajectory", "Contacts", "SimStatus", "ErrorReport"}
-    assert core <= set(message_types())
+# Field values a generated sample of each type would get wrong (cross-field rules), by type.
+SAMPLE_FIXES: dict[str, dict[str, object]] = {
+    "Contacts": {"region_n": (0.5, 0.25)},  # one per region_names
+    "IkPose": {"quaternion": None},  # rpy or quaternion, not both
+    "IkRequest": {"position": None, "rpy": None, "quaternion": None, "seed_name": ""},  # a path; one seed
+    "IkStatus": {"calls": 2},  # successes + failures
+    "SafetyStatus": {"estimator_filtered_n": (1.0, 2.0)},  # one per estimator_names
+    "HeadPose": {  # unit vectors
+        "quaternion": (1.0, 0.0, 0.0, 0.0),
+        "facing": (-1.0, 0.0, 0.0),
+        "tool_axis": (1.0, 0.0, 0.0),
+    },
+    "PersonPercept": {"lost": ""},  # nothing lost while the face is visible
+}
+
+
+def _value(f: dataclasses.Field[object]) -> object:
+    """A valid value of a field, from its metadata: every field set, none left at its default."""
+    md = f.metadata
+    kind = md["kind"]
+    if kind == "int":
+        return max(md["minimum"] or 0, 1)
+    if kind == "float":
+        lo, hi = md["minimum"], md["maximum"]
+        return (lo + hi) / 2 if lo is not None and hi is not None else lo + 0.5 if lo is not None else 0.25
+    if kind == "str":
+        return md["choices"][-1] if md["choices"] else f"{f.name}-1"
+    if kind == "bool":
+        return True
+    if kind == "floats":
+        return tuple(0.125 * (i + 1) for i in range(md["length"] or 3))
+    if kind == "strs":
+        n = md["length"] or 2
+        return JOINT_NAMES if n == len(JOINT_NAMES) else tuple(f"{f.name}-{i}" for i in range(n))
+    if kind == "msgs":
+        return (generated(message_types()[md["item"]]),) * max(md["min_len"], 1)
+    raise AssertionError(f"no sample for a {kind} field")
+
+
+def generated(cls: type[Message]) -> Message:
+    """A sample of ``cls`` with every field set (SAMPLE_FIXES where fields depend on each other)."""
+    kw = {f.name: _value(f) for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    kw.update(SAMPLE_FIXES.get(cls.TYPE, {}))
+    return cls(**kw)
+
+
+@pytest.mark.parametrize("name", sorted(message_types()))
+def test_every_registered_type_round_trips(name: str) -> None:
+    """Every message type of the contract, every field set: encode then decode gives an equal message."""
+    msg = generated(message_types()[name])
+    payload = msg.encode()
+    assert type(msg).decode(payload) == msg
+    assert decode_any(payload) == msg
+    assert type(msg).from_dict(msg.to_dict()) == msg
+
+
+def test_sample_fixes_name_only_registered_types_and_fields() -> None:
+    types = message_types()
+    for name, fix in SAMPLE_FIXES.items():
+        assert name in types, name
+        assert set(fix) <= {f.name for f in dataclasses.fields(types[name])}, (name, fix)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).TYPE)
 def test_round_trip(msg: Message) -> None:
-    """encode then decode gives an equal message, through the typed and the generic decoder."""
+    """Hand-written samples (realistic values, defaults left out): the same round trip."""
     payload = msg.encode()
     assert type(msg).decode(payload) == msg
     assert decode_any(payload) == msg

@@ -16,13 +16,13 @@ from common.model import build_robot_model
 from common.scene import mouth_rest
 from services.ik.seeds import load_ik_config
 from services.ik.solver import IkSolver
-from services.planner.local_ik import LocalIk
 from services.planner.mouth import Approach, GiveUp, Go, MouthFrame, MouthTracker, Wait
 from services.planner.online import TipState, generate, plan_motion, tool_yaw
 from services.planner.segments import waypoint_pose
 from services.planner.sequencer import GiveUp as GiveUpEvent
 from services.planner.sequencer import SegmentDone, Sequencer, Start, State, transition
 from services.planner.task import load_planner_config
+from tools.local_ik import LocalIk
 
 CONFIG = "config/feeding.toml"
 CFG = load_planner_config(CONFIG)

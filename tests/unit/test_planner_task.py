@@ -16,11 +16,11 @@ from common.impact import impact_model, load_speed_limits
 from common.model import RobotModel, build_robot_model
 from services.ik.seeds import load_ik_config
 from services.ik.solver import IkSolver
-from services.planner.local_ik import LocalIk
-from services.planner.offline import simulate_cycle
 from services.planner.path import tilt, waypoint_errors
 from services.planner.segments import plan_segment, waypoint_pose
 from services.planner.task import PhaseLimit, PlannerConfig, load_planner_config
+from tools.local_ik import LocalIk
+from tools.offline import simulate_cycle
 
 PAPER_WAYPOINTS = ["home", "safe_height", "at_plate", "pre_person", "near_person", "at_mouth", "retract", "return_home"]
 

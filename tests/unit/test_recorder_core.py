@@ -1,4 +1,4 @@
-"""services.recorder.core, .files and replay's pure helpers: MCAP writing, chunks, recovery."""
+"""common.recording.core, .files and replay's pure helpers: MCAP writing, chunks, recovery."""
 
 from __future__ import annotations
 
@@ -13,14 +13,14 @@ from mcap.reader import make_reader
 from mcap.records import Message as McapMessage
 
 from common.messages import JOINT_NAMES, JointState, TrajectoryPoint, decode_any
-from services.recorder.core import (
+from common.recording.core import (
     CHUNK_SIZE,
     MAX_CHUNK_AGE_NS,
     CutReader,
     McapRecorder,
     RecordingError,
 )
-from services.recorder.files import (
+from common.recording.files import (
     RecordedMessage,
     RecordingFile,
     backup_path,

@@ -11,7 +11,7 @@ import pytest
 
 from common.keys import Keys
 from common.messages import JOINT_NAMES, Contacts, IkStatus, JointState, SafetyStatus, SimStatus
-from services.recorder.core import McapRecorder, RecordingError
+from common.recording.core import McapRecorder, RecordingError
 from services.report import write_report
 from services.report.dashboard import HEIGHT_PX, WIDTH_PX
 

@@ -31,8 +31,8 @@ from common.messages import (
     SimStatus,
     TrajectoryPoint,
 )
+from common.recording.core import RecordingError
 from services.launcher.__main__ import recorded_frames
-from services.recorder.core import RecordingError
 from services.report import write_report
 from services.report.dashboard import HEIGHT_PX, WIDTH_PX
 from services.report.load import EXPECTED, KNOWN, NOTED_IF_MISSING, load_recording
@@ -183,7 +183,7 @@ def recording(path: Path, keys: frozenset[str] = ALL, *, namespace: str = "", fi
     """A recording by the recorder's own writer holding only ``keys`` (short names), and an error report."""
     ns = Keys(namespace)
     with open(path, "wb") as f:
-        from services.recorder.core import McapRecorder
+        from common.recording.core import McapRecorder
 
         rec = McapRecorder(f, name=str(path), chunk_size=4096, metadata={"namespace": namespace})
         for name, msg, ms in MESSAGES:
@@ -369,7 +369,7 @@ def test_a_key_kept_only_as_its_json_copy_is_read_from_it(tmp_path: Path) -> Non
 def test_undecodable_and_mistyped_payloads_are_counted_and_skipped(tmp_path: Path) -> None:
     """Garbage bytes and a message of the wrong type on a key are skipped with a note each; the rest is read."""
     path = tmp_path / "run.mcap"
-    from services.recorder.core import McapRecorder
+    from common.recording.core import McapRecorder
 
     with open(path, "wb") as f:
         rec = McapRecorder(f, name=str(path))
@@ -390,7 +390,7 @@ def test_undecodable_and_mistyped_payloads_are_counted_and_skipped(tmp_path: Pat
 def test_two_namespaces_read_the_larger_and_name_the_other(tmp_path: Path) -> None:
     """Keys of two robots in one file: the one with more messages is read, the other named in a note."""
     path = tmp_path / "run.mcap"
-    from services.recorder.core import McapRecorder
+    from common.recording.core import McapRecorder
 
     with open(path, "wb") as f:
         rec = McapRecorder(f, name=str(path))

@@ -85,7 +85,7 @@ def test_no_trip_no_images_and_a_failed_render_is_a_note(tmp_path: Path, monkeyp
         def __init__(self, *_a: object, **_k: object) -> None:
             raise RuntimeError("no OpenGL context")
 
-    import services.sim.render as render
+    import common.render as render
 
     monkeypatch.setattr(render, "SceneRenderer", Broken)
     paths, notes = moments.render_trips(recording(trip=True), cfg, tmp_path)

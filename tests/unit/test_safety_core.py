@@ -10,6 +10,7 @@ import pytest
 from common.config import load_config
 from common.messages import JOINT_NAMES, JointState, JointTrajectory, PersonPercept, SafetyStatus, TrajectoryPoint
 from common.model import build_robot_model
+from common.trajectory import Limits
 from services.safety.config import load_safety_config
 from services.safety.core import (
     Fresh,
@@ -24,7 +25,6 @@ from services.safety.core import (
 )
 from services.safety.proximity import person_guard
 from services.sim import watchdog
-from services.sim.trajectory import Limits
 
 S = MonitorState
 CFG = load_config()

@@ -7,8 +7,8 @@ import numpy as np
 from common.config import load_config
 from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint
 from common.model import build_robot_model
+from common.trajectory import Limits
 from services.safety.reference import ReferenceTracker
-from services.sim.trajectory import Limits
 
 CFG = load_config()
 ROBOT = build_robot_model(CFG)

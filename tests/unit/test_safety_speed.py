@@ -10,11 +10,11 @@ import pytest
 from common.config import load_config
 from common.messages import JOINT_NAMES, JointState
 from common.model import build_robot_model
+from common.trajectory import Limits
 from services.safety.config import load_safety_config
 from services.safety.core import Monitor, MonitorState
 from services.safety.estimators import Kinematics
 from services.safety.speed import SpeedCheck, speed_check
-from services.sim.trajectory import Limits
 
 CFG = load_config()
 SCFG = load_safety_config(CFG.source)

@@ -7,8 +7,8 @@ import pytest
 
 from common.errors import TrajectoryRejected
 from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint
+from common.trajectory import Limits, plan_trajectory
 from services.sim.core import ExecState, Executor
-from services.sim.trajectory import Limits, plan_trajectory
 
 LIMITS = Limits(
     lower=np.array([-6.28, -6.28, -3.14, -6.28, -6.28, -6.28]),
@@ -59,7 +59,7 @@ def test_quintic_when_accelerations_given() -> None:
 def test_quintic_segments_built_at_once_match_the_one_at_a_time_build() -> None:
     """A many-point planner trajectory (every point with velocity and acceleration) gives the same segments as
     the per-segment build, and the same first rejection for a point that needs too much speed."""
-    from services.sim import trajectory as tr
+    from common import trajectory as tr
 
     rng = np.random.default_rng(0)
     n = 120

@@ -22,8 +22,8 @@ import numpy.typing as npt
 from common.config import FeedingConfig
 from common.keys import Keys
 from common.messages import JointState, Message
+from common.recording.core import Derived
 from common.scene import build_model, index_scene
-from services.recorder.core import Derived
 
 TF_TOPIC = "/tf"
 SCENE_TOPIC = "/scene"

@@ -22,7 +22,7 @@ from mcap.records import Message as McapMessage
 from mcap.well_known import MessageEncoding
 from mcap.writer import MCAP0_MAGIC
 
-from services.recorder.core import (
+from common.recording.core import (
     CHUNK_SIZE,
     METADATA_NAME,
     CutReader,

@@ -17,16 +17,16 @@ import numpy as np
 from common.config import FeedingConfig
 from common.impact import impact_model, load_speed_limits
 from common.model import RobotModel
+from common.trajectory import Limits
 from services.ik.seeds import IkConfig
 from services.ik.solver import IkSolver
 from services.planner.collision import SceneChecker
-from services.planner.local_ik import LocalIk
 from services.planner.path import PlanningError, line_deviation, tilt, waypoint_errors
 from services.planner.segments import plan_segment, to_trajectory, waypoint_pose
 from services.planner.task import PlannerConfig
 from services.sim.core import Executor
 from services.sim.physics import SimWorld
-from services.sim.trajectory import Limits
+from tools.local_ik import LocalIk
 
 
 @dataclass(frozen=True, slots=True)

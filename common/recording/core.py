@@ -19,7 +19,7 @@ file, not in memory (:class:`SpilledChunkIndexes`), so memory does not grow with
 
 Recovery reads a cut file record by record (the default
 readers refuse it), stops at the first record that is cut or fails its CRC, and copies what came
-before into a new, indexed file (``services.recorder.files`` does that for files on disk).
+before into a new, indexed file (``common.recording.files`` does that for files on disk).
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ METADATA_NAME = "feeding"
 
 LIBRARY = "feeding-recorder (mcap-python)"
 
-RAW_CHANNEL_METADATA = {"envelope": "feeding msgpack envelope {type, v, data}, common/messages.py"}
+RAW_CHANNEL_METADATA = {"envelope": "feeding msgpack envelope {type, v, data}, common/messages/base.py"}
 
 _SEQ_MASK = 0xFFFF_FFFF  # MCAP sequence numbers are uint32
 
