@@ -166,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
         print(line)
     print()
     print(
-        f"{sum(len(v) for v in results.values())} trials in {wall:.0f} s wall at --speed {args.speed:g}, "
+        f"{sum(len(v) for v in results.values())} trials in {wall:.0f} s wall "
+        f"{'in lockstep' if args.lockstep else f'at --speed {args.speed:g}'}, "
         f"{restarts} stack restart(s) after a trial the stack did not come back from"
     )
     series = max(memory, key=len)  # the longest-lived stack's

@@ -14,13 +14,14 @@ After the last point the reference holds the last position.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from common.errors import TrajectoryRejected
-from common.messages import JOINT_NAMES, JointTrajectory
+from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint
 
 Array = npt.NDArray[np.float64]
 
@@ -245,3 +246,17 @@ def _check_samples(seg: Segment, index: int, limits: Limits) -> None:
 def hold_plan(q: Array) -> Plan:
     """Hold ``q`` from now on."""
     return Plan(segments=(), final=np.array(q, dtype=np.float64))
+
+
+def hold_trajectory(trajectory_id: str, source: str, q: Sequence[float] | Array, stamp_ns: int) -> JointTrajectory:
+    """The hold: one point at ``q`` with zero velocity at time_from_start 0 (the sim holds where the arm is; it
+    refuses a point further than its start tolerance from the current state)."""
+    return JointTrajectory(
+        id=trajectory_id,
+        source=source,
+        phase="hold",
+        waypoint="",
+        stamp_ns=stamp_ns,
+        joint_names=JOINT_NAMES,
+        points=(TrajectoryPoint(positions=tuple(float(x) for x in q), velocities=(0.0,) * 6, time_from_start=0.0),),
+    )

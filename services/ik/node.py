@@ -24,7 +24,6 @@ import zenoh
 from common.errors import DecodeError, ValidationError
 from common.keys import Keys
 from common.messages import (
-    ErrorReport,
     FkRequest,
     IkReply,
     IkRequest,
@@ -32,6 +31,7 @@ from common.messages import (
     Message,
 )
 from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter
+from common.rejects import Rejects
 from services.ik.seeds import IkConfig, choose_seed
 from services.ik.solver import IkSolver, answer_fk, answer_ik
 from services.ik.stats import IkStats
@@ -64,6 +64,13 @@ class IkNode:
         self._latest: JointState | None = None  # replaced whole by the subscriber thread; read by the worker
         self._queries: queue.Queue[tuple[str, zenoh.Query] | None] = queue.Queue()  # None stops the worker
         self._errors = session.declare_publisher(keys.errors(SERVICE))
+        self.rejects = Rejects(
+            self._errors,
+            SERVICE,
+            lambda: self._latest.stamp_ns if self._latest is not None else 0,
+            logger,
+            log_format="rejected input on %s: %s",
+        )
         self._stats = IkStats()
         self._stats_lock = threading.Lock()  # the worker counts, the owner's thread publishes too
         self._status = session.declare_publisher(keys.ik_status)
@@ -96,14 +103,12 @@ class IkNode:
 
     def _on_joint_state(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
-        try:
-            state = JointState.decode(payload)
-        except (DecodeError, ValidationError) as exc:
-            self._report(str(sample.key_expr), str(exc), len(payload))
+        state = self.rejects.decoded(JointState, payload, str(sample.key_expr), "malformed joint state ignored")
+        if state is None:
             return
         why = self._js_filter.check(state, time.monotonic())
         if why is not None:
-            self._report(str(sample.key_expr), f"implausible joint state ignored: {why}", len(payload))
+            self.rejects.report(str(sample.key_expr), f"implausible joint state ignored: {why}", len(payload))
             return
         self._latest = state
 
@@ -127,13 +132,13 @@ class IkNode:
                 reply = self._solve(request)
         except (DecodeError, ValidationError) as exc:
             self._count_refused(key, str(exc))
-            query.reply_err(self._report(key, str(exc), len(payload)).encode())
+            query.reply_err(self.rejects.report(key, str(exc), len(payload)).encode())
             return
         except Exception as exc:  # noqa: BLE001 - the service answers and keeps serving, whatever happens
             logger.exception("internal error answering %s", key)
             self._count_refused(key, f"internal error: {exc!r}")
             query.reply_err(
-                self._report(
+                self.rejects.report(
                     key,
                     f"internal error in the IK service: {exc!r}; please report it",
                     len(payload),
@@ -165,16 +170,3 @@ class IkNode:
         budget_ms = request.timeout_ms or self._config.timeout_ms
         deadline = self._solver.now() + budget_ms / 1000.0
         return answer_ik(self._solver, request, seed=seed, seed_used=seed_used, deadline=deadline)
-
-    def _report(self, key: str, reason: str, size: int) -> ErrorReport:
-        logger.warning("rejected input on %s: %s", key, reason)
-        latest = self._latest
-        report = ErrorReport.about(
-            stamp_ns=latest.stamp_ns if latest is not None else 0,
-            service=SERVICE,
-            key=key,
-            reason=reason,
-            received_bytes=size,
-        )
-        self._errors.put(report.encode())
-        return report

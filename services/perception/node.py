@@ -13,12 +13,13 @@ import time
 
 import zenoh
 
-from common.errors import DecodeError, ValidationError
+from common.errors import ValidationError
 from common.keys import Keys
 from common.lockstep import on_grid
 from common.lockstep_link import Participant
-from common.messages import ErrorReport, HeadPose
+from common.messages import HeadPose
 from common.plausible import StampOrder, outside_workspace
+from common.rejects import Rejects
 from services.perception.config import PerceptionConfig
 from services.perception.core import Perception
 
@@ -45,6 +46,7 @@ class PerceptionNode:
             express=True,
         )
         self.pub_errors = session.declare_publisher(keys.errors("perception"), reliability=zenoh.Reliability.RELIABLE)
+        self.rejects = Rejects(self.pub_errors, "perception", lambda: self.last_stamp_ns, logger)
         self.lockstep: Participant | None = None
         self.sub_truth = session.declare_subscriber(keys.truth_head, self._on_truth)
         # Lockstep: the frames due at a grid time go out before its acknowledgement, on the same priority. Declared
@@ -54,10 +56,8 @@ class PerceptionNode:
 
     def _on_truth(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
-        try:
-            truth = HeadPose.decode(payload)
-        except (DecodeError, ValidationError) as exc:
-            self._error(str(sample.key_expr), f"malformed head truth ignored: {exc}", len(payload))
+        truth = self.rejects.decoded(HeadPose, payload, str(sample.key_expr), "malformed head truth ignored")
+        if truth is None:
             return
         with self.lock:
             # An old truth would make the camera start over (its schedule follows the stamps), a far one
@@ -72,14 +72,16 @@ class PerceptionNode:
                 },
             )
             if why is not None:
-                self._error(str(sample.key_expr), f"implausible head truth ignored: {why}", len(payload))
+                self.rejects.report(str(sample.key_expr), f"implausible head truth ignored: {why}", len(payload))
                 return
             self.order.accept(truth.stamp_ns, time.monotonic())
             self.last_stamp_ns = truth.stamp_ns
             try:
                 frames = self.core.on_truth(truth)
             except ValidationError as exc:  # a decodable truth no frame can come from (a zero quaternion, say)
-                self._error(str(sample.key_expr), f"head truth gives no valid frame, ignored: {exc}", len(payload))
+                self.rejects.report(
+                    str(sample.key_expr), f"head truth gives no valid frame, ignored: {exc}", len(payload)
+                )
                 return
             for frame in frames:
                 self.pub_person.put(frame.encode())
@@ -87,13 +89,6 @@ class PerceptionNode:
                     self.lockstep.sent(self.keys.person)
             if self.lockstep is not None and on_grid(truth.stamp_ns, self.lockstep_ns):
                 self.lockstep.ack(truth.stamp_ns)
-
-    def _error(self, key: str, reason: str, size: int) -> None:
-        logger.warning("%s: %s", key, reason)
-        report = ErrorReport.about(
-            stamp_ns=self.last_stamp_ns, service="perception", key=key, reason=reason, received_bytes=size
-        )
-        self.pub_errors.put(report.encode())
 
     def run(self, stop: threading.Event) -> None:
         c = self.cfg

@@ -29,8 +29,6 @@ from common.keys import Keys
 from common.lockstep import on_grid
 from common.lockstep_link import Participant
 from common.messages import (
-    JOINT_NAMES,
-    ErrorReport,
     JointState,
     JointTrajectory,
     PersonPercept,
@@ -39,11 +37,12 @@ from common.messages import (
     PlannerStatus,
     SafetyStatus,
     SimStatus,
-    TrajectoryPoint,
 )
 from common.model import RobotModel
 from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder, outside_workspace
+from common.rejects import Rejects
 from common.session import ik_answers
+from common.trajectory import hold_trajectory
 from services.planner.collision import SceneChecker
 from services.planner.follow import Pace, run_mouth_segment
 from services.planner.ik_client import ZenohIk
@@ -184,6 +183,9 @@ class PlannerNode:
         )
         self.pub_status = session.declare_publisher(keys.planner_status)
         self.pub_errors = session.declare_publisher(keys.errors(SERVICE), reliability=zenoh.Reliability.RELIABLE)
+        self.rejects = Rejects(
+            self.pub_errors, SERVICE, lambda: self._js.stamp_ns if self._js is not None else 0, logger
+        )
         self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self._worker.start()
         self._subs = [
@@ -204,10 +206,8 @@ class PlannerNode:
 
     def _on_joint_state(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
-        try:
-            js = JointState.decode(payload)
-        except (DecodeError, ValidationError) as exc:
-            self._report(str(sample.key_expr), f"bad joint state ignored: {exc}", len(payload))
+        js = self.rejects.decoded(JointState, payload, str(sample.key_expr), "bad joint state ignored")
+        if js is None:
             return
         now = time.monotonic()
         grid = False
@@ -229,23 +229,21 @@ class PlannerNode:
                     pose = self.robot.frame_pose(self._data, np.array(js.position))
                     self._active.tilts.append(tilt(pose.rotation))
         if why is not None:
-            self._report(str(sample.key_expr), f"implausible joint state ignored: {why}", len(payload))
+            self.rejects.report(str(sample.key_expr), f"implausible joint state ignored: {why}", len(payload))
         if grid:
             self._advance()
 
     def _on_sim_status(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
-        try:
-            st = SimStatus.decode(payload)
-        except (DecodeError, ValidationError) as exc:
-            self._report(str(sample.key_expr), f"bad sim status ignored: {exc}", len(payload))
+        st = self.rejects.decoded(SimStatus, payload, str(sample.key_expr), "bad sim status ignored")
+        if st is None:
             return
         with self._lock:
             why = self._sim_order.problem(st.stamp_ns, time.monotonic(), what="sim status")
             if why is None:
                 self._sim_order.accept(st.stamp_ns, time.monotonic())
         if why is not None:
-            self._report(str(sample.key_expr), f"implausible sim status ignored: {why}", len(payload))
+            self.rejects.report(str(sample.key_expr), f"implausible sim status ignored: {why}", len(payload))
             return
         with self._lock:
             self._sim = st
@@ -261,10 +259,8 @@ class PlannerNode:
 
     def _take_person(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
-        try:
-            p = PersonPercept.decode(payload)
-        except (DecodeError, ValidationError) as exc:
-            self._report(str(sample.key_expr), f"bad person percept ignored: {exc}", len(payload))
+        p = self.rejects.decoded(PersonPercept, payload, str(sample.key_expr), "bad person percept ignored")
+        if p is None:
             return
         with self._lock:
             why = self._person_order.problem(p.stamp_ns, time.monotonic(), what="person percept") or outside_workspace(
@@ -274,7 +270,7 @@ class PlannerNode:
                 self._person_order.accept(p.stamp_ns, time.monotonic())
                 self._mouth.on_percept(p, 0.0 if self.lockstep_ns else time.monotonic())
         if why is not None:
-            self._report(str(sample.key_expr), f"implausible person percept ignored: {why}", len(payload))
+            self.rejects.report(str(sample.key_expr), f"implausible person percept ignored: {why}", len(payload))
 
     def mouth_estimate(self, t: float | None = None) -> MouthEstimate:
         """The perceived mouth at sim time ``t`` s (default: the latest joint state's)."""
@@ -294,10 +290,8 @@ class PlannerNode:
 
     def _take_safety(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
-        try:
-            st = SafetyStatus.decode(payload)
-        except (DecodeError, ValidationError) as exc:
-            self._report(str(sample.key_expr), f"bad safety status ignored: {exc}", len(payload))
+        st = self.rejects.decoded(SafetyStatus, payload, str(sample.key_expr), "bad safety status ignored")
+        if st is None:
             return
         ok = st.state == "ok"
         if ok == self.seq.safety:
@@ -309,7 +303,7 @@ class PlannerNode:
         try:
             cmd = PlannerCommand.decode(payload)
         except (DecodeError, ValidationError) as exc:
-            report = self._report(self.keys.planner_control, f"malformed command: {exc}", len(payload))
+            report = self.rejects.report(self.keys.planner_control, f"malformed command: {exc}", len(payload))
             query.reply_err(report.encode())
             return
         events: dict[str, Event] = {
@@ -369,16 +363,7 @@ class PlannerNode:
         if js is None:
             return
         self._holds += 1
-        traj = JointTrajectory(
-            id=f"planner-hold-{self._holds}",
-            source=SERVICE,
-            phase="hold",
-            waypoint="",
-            stamp_ns=js.stamp_ns,
-            joint_names=JOINT_NAMES,
-            points=(TrajectoryPoint(positions=js.position, velocities=(0.0,) * 6, time_from_start=0.0),),
-        )
-        self.put_trajectory(traj)
+        self.put_trajectory(hold_trajectory(f"planner-hold-{self._holds}", SERVICE, js.position, js.stamp_ns))
         logger.info("hold sent (%s)", reason)
 
     # -- the worker
@@ -499,7 +484,7 @@ class PlannerNode:
     def _fail(self, epoch: int, key: str, reason: str) -> None:
         if epoch != self._epoch:
             return
-        self._report(key, reason)
+        self.rejects.report(key, reason)
         self.apply(SegmentFailed(reason), epoch)
 
     def _run_segment(self, epoch: int, index: int, *, returning: bool) -> None:
@@ -661,15 +646,6 @@ class PlannerNode:
             mouth_target=self.mouth_target if seq.state is State.RUNNING else None,
         )
         self.pub_status.put(status.encode())
-
-    def _report(self, key: str, reason: str, size: int = 0) -> ErrorReport:
-        logger.warning("%s: %s", key, reason)
-        js = self._js
-        report = ErrorReport.about(
-            stamp_ns=js.stamp_ns if js is not None else 0, service=SERVICE, key=key, reason=reason, received_bytes=size
-        )
-        self.pub_errors.put(report.encode())
-        return report
 
     # -- lifecycle
 

@@ -23,7 +23,7 @@ import numpy.typing as npt
 from common.collision import SceneChecker
 from common.messages import JOINT_NAMES, JointState, JointTrajectory, PersonPercept, SafetyStatus, TrajectoryPoint
 from common.model import RobotModel
-from common.trajectory import Limits
+from common.trajectory import Limits, hold_trajectory
 from services.safety import reaction
 from services.safety.config import SafetyConfig
 from services.safety.estimators import (
@@ -422,15 +422,7 @@ class Monitor:
         q = np.array(self.last_js.position, dtype=np.float64)
         t = self.last_js.stamp_ns * 1e-9
         self.holds += 1
-        hold = JointTrajectory(
-            id=f"safety-hold-{self.holds}",
-            source="safety",
-            phase="hold",
-            waypoint="",
-            stamp_ns=self.last_js.stamp_ns,
-            joint_names=JOINT_NAMES,
-            points=(TrajectoryPoint(positions=tuple(q), velocities=(0.0,) * 6, time_from_start=0.0),),
-        )
+        hold = hold_trajectory(f"safety-hold-{self.holds}", "safety", q, self.last_js.stamp_ns)
         self.reference.hold_now(t, q)
         out = [hold]
         if cmd.retract and self.cfg.retract.distance > 0:

@@ -34,7 +34,6 @@ from common.keys import Keys
 from common.lockstep import on_grid
 from common.lockstep_link import Participant
 from common.messages import (
-    ErrorReport,
     JointState,
     JointTrajectory,
     PersonPercept,
@@ -43,6 +42,7 @@ from common.messages import (
 )
 from common.model import build_robot_model
 from common.plausible import JointStateFilter, StampOrder, outside_workspace
+from common.rejects import Rejects
 from common.trajectory import Limits
 from services.safety.config import SafetyConfig
 from services.safety.core import Monitor, Outgoing
@@ -134,6 +134,10 @@ class SafetyNode:
             express=True,
         )
         self.pub_errors = session.declare_publisher(keys.errors("safety"), reliability=zenoh.Reliability.RELIABLE)
+        # Stamped with the monitor's latest joint state (read on the worker thread, where every rejection is made).
+        self.rejects = Rejects(
+            self.pub_errors, "safety", lambda: self.monitor.last_js.stamp_ns if self.monitor.last_js else 0, logger
+        )
         self.subs = [
             session.declare_subscriber(keys.joint_states, self._on_joint_state),
             session.declare_subscriber(keys.trajectory, self._on_trajectory),
@@ -176,14 +180,6 @@ class SafetyNode:
         if self.lockstep is not None:
             self.lockstep.sent(self.keys.safety_status)
 
-    def _error(self, key: str, reason: str, size: int, *, stamp_ns: int | None = None) -> ErrorReport:
-        """Log and publish a rejection; ``stamp_ns`` None: the monitor's latest (only on the worker thread)."""
-        logger.warning("%s: %s", key, reason)
-        stamp = stamp_ns if stamp_ns is not None else (self.monitor.last_js.stamp_ns if self.monitor.last_js else 0)
-        report = ErrorReport.about(stamp_ns=stamp, service="safety", key=key, reason=reason, received_bytes=size)
-        self.pub_errors.put(report.encode())
-        return report
-
     # -- callbacks (Zenoh threads): enqueue only
 
     def _on_joint_state(self, sample: zenoh.Sample) -> None:
@@ -206,7 +202,7 @@ class SafetyNode:
             # A reset has no parameters: a payload is someone else's request sent here, and must not clear a latch.
             reason = f"safety/reset takes an empty request, got {len(payload)} bytes: nothing was reset"
             # Refused here, on Zenoh's thread, without a look at the monitor (the worker's alone): stamp 0.
-            query.reply_err(self._error(self.keys.safety_reset, reason, len(payload), stamp_ns=0).encode())
+            query.reply_err(self.rejects.report(self.keys.safety_reset, reason, len(payload), stamp_ns=0).encode())
             return
         done, cancelled = threading.Event(), threading.Event()
         answer: list[SafetyResetReply] = []
@@ -298,14 +294,12 @@ class SafetyNode:
     def _joint_state(self, key: str, payload: object) -> JointState | None:
         """The joint state in ``payload`` if it decodes and can be a measurement of the arm; else report why."""
         assert isinstance(payload, bytes)
-        try:
-            js = JointState.decode(payload)
-        except (DecodeError, ValidationError) as exc:
-            self._error(key, f"malformed joint state ignored: {exc}", len(payload))
+        js = self.rejects.decoded(JointState, payload, key, "malformed joint state ignored")
+        if js is None:
             return None
         why = self.js_filter.check(js, self.wall())
         if why is not None:
-            self._error(key, f"implausible joint state ignored: {why}", len(payload))
+            self.rejects.report(key, f"implausible joint state ignored: {why}", len(payload))
             return None
         return js
 
@@ -331,22 +325,18 @@ class SafetyNode:
 
     def _handle_message(self, kind: str, key: str, payload: bytes) -> None:
         if kind == "traj":
-            try:
-                traj = JointTrajectory.decode(payload)
-            except (DecodeError, ValidationError) as exc:
-                # The sim refuses it too (and holds); the mirror says so for its own part: nothing mirrored.
-                self._error(key, f"malformed trajectory not mirrored: {exc}", len(payload))
+            # The sim refuses a malformed one too (and holds); the mirror says so for its own part: nothing mirrored.
+            traj = self.rejects.decoded(JointTrajectory, payload, key, "malformed trajectory not mirrored")
+            if traj is None:
                 return
             self.monitor.on_trajectory(traj)
         elif kind == "sim":
-            try:
-                st = SimStatus.decode(payload)
-            except (DecodeError, ValidationError) as exc:
-                self._error(key, f"malformed sim status ignored: {exc}", len(payload))
+            st = self.rejects.decoded(SimStatus, payload, key, "malformed sim status ignored")
+            if st is None:
                 return
             why = self.status_order.problem(st.stamp_ns, self.wall(), what="sim status")
             if why is not None:
-                self._error(key, f"implausible sim status ignored: {why}", len(payload))
+                self.rejects.report(key, f"implausible sim status ignored: {why}", len(payload))
                 return
             self.status_order.accept(st.stamp_ns, self.wall())
             # When it began, not when this status was sent: the status of the change itself may be dropped
@@ -355,17 +345,15 @@ class SafetyNode:
             began = st.started_ns if st.state in ("executing", "holding") and st.started_ns > 0 else st.stamp_ns
             self.monitor.on_sim_status(began * 1e-9, st.state, st.trajectory_id)
         else:
-            try:
-                percept = PersonPercept.decode(payload)
-            except (DecodeError, ValidationError) as exc:
-                self._error(key, f"malformed person percept ignored: {exc}", len(payload))
+            percept = self.rejects.decoded(PersonPercept, payload, key, "malformed person percept ignored")
+            if percept is None:
                 return
             why = self.person_order.problem(percept.stamp_ns, self.wall(), what="percept") or outside_workspace(
                 "PersonPercept",
                 {"head_center": percept.head_center, "mouth": percept.mouth, "hand_center": percept.hand_center},
             )
             if why is not None:
-                self._error(key, f"implausible person percept ignored: {why}", len(payload))
+                self.rejects.report(key, f"implausible person percept ignored: {why}", len(payload))
                 return
             self.person_order.accept(percept.stamp_ns, self.wall())
             if self.lockstep is not None and percept.released_ns > 0:

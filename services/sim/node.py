@@ -24,13 +24,13 @@ from common.lockstep_link import read_ack, sent_counts
 from common.messages import (
     JOINT_NAMES,
     Contacts,
-    ErrorReport,
     JointState,
     JointTrajectory,
     SafetyStatus,
     SceneCommand,
     SimStatus,
 )
+from common.rejects import Rejects
 from common.session import track_token
 from common.trajectory import Limits
 from services.sim import watchdog
@@ -95,6 +95,7 @@ class SimNode:
         self.pub_contacts = session.declare_publisher(keys.truth_contacts, congestion_control=drop)
         self.pub_status = session.declare_publisher(keys.sim_status)
         self.pub_errors = session.declare_publisher(keys.errors("sim"), reliability=zenoh.Reliability.RELIABLE)
+        self.rejects = Rejects(self.pub_errors, "sim", lambda: self.world.stamp_ns, logger)
         self.pub_head = session.declare_publisher(keys.truth_head, congestion_control=drop)
         self.sub_traj = session.declare_subscriber(keys.trajectory, self._on_trajectory)
         # The monitor's own motions (its holds and retract) come on its own key: in secure mode only the
@@ -164,15 +165,13 @@ class SimNode:
                 key, payload = self.scene_inbox.get_nowait()
             except queue.Empty:
                 break
-            try:
-                cmd = SceneCommand.decode(payload)
-            except (DecodeError, ValidationError) as exc:
-                self._error(key, f"malformed scene command ignored: {exc}", len(payload))
+            cmd = self.rejects.decoded(SceneCommand, payload, key, "malformed scene command ignored")
+            if cmd is None:
                 continue
             neck = self.cfg.scene.neck
             why = scene_command_problem(cmd, neck_range=neck.range, yaw_range=neck.yaw_range)
             if why is not None:
-                self._error(key, f"scene command refused, nothing changed: {why}", len(payload))
+                self.rejects.report(key, f"scene command refused, nothing changed: {why}", len(payload))
                 continue
             if cmd.head_offset is not None or cmd.head_yaw is not None:
                 self._stop_motion()
@@ -231,7 +230,7 @@ class SimNode:
     def _on_lockstep_ack(self, sample: zenoh.Sample) -> None:
         ack, why = read_ack(sample)
         if ack is None:
-            self._error(str(sample.key_expr), why, len(sample.payload.to_bytes()))
+            self.rejects.report(str(sample.key_expr), why, len(sample.payload.to_bytes()))
             return
         self.lockstep_q.put((ack.consumer, (ack.stamp_ns, sent_counts(ack))))
 
@@ -305,11 +304,8 @@ class SimNode:
 
     def _on_safety_status(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
-        try:
-            st = SafetyStatus.decode(payload)
-        except (DecodeError, ValidationError) as exc:
-            # Not a heartbeat: the watchdog will notice the silence; the sender is told why.
-            self._error(str(sample.key_expr), f"malformed safety status ignored: {exc}", len(payload))
+        st = self.rejects.decoded(SafetyStatus, payload, str(sample.key_expr), "malformed safety status ignored")
+        if st is None:  # not a heartbeat: the watchdog will notice the silence; the sender is told why
             self._arrived(self.keys.safety_status)
             return
         age = self.world.stamp_ns - st.stamp_ns if st.stamp_ns > 0 else None  # the world's clock, read as it runs
@@ -371,7 +367,7 @@ class SimNode:
             except (DecodeError, ValidationError) as exc:
                 reason = f"malformed trajectory rejected: {exc}"
                 ex.reject(t, w.q(), reason)
-                self._error(key, reason, len(payload))
+                self.rejects.report(key, reason, len(payload))
                 self._publish_status()
                 continue
             if not is_hold(traj, w.q(), self.limits.start_tolerance) and not watchdog.accepts(
@@ -381,7 +377,9 @@ class SimNode:
                     self.gate.state, self.safety_reason
                 )
                 ex.reject(t, w.q(), reason, traj.id)
-                self._error(key, f"trajectory {traj.id!r} from {traj.source!r} rejected: {reason}", len(payload))
+                self.rejects.report(
+                    key, f"trajectory {traj.id!r} from {traj.source!r} rejected: {reason}", len(payload)
+                )
                 self._publish_status()
                 continue
             outcome = ex.command(traj, t, w.q(), w.qd())
@@ -396,17 +394,10 @@ class SimNode:
                     outcome.reason or outcome.state.value,
                 )
             else:
-                self._error(
+                self.rejects.report(
                     key, f"trajectory {traj.id!r} from {traj.source!r} rejected: {outcome.reason}", len(payload)
                 )
             self._publish_status()
-
-    def _error(self, key: str, reason: str, size: int) -> None:
-        logger.warning("%s: %s", key, reason)
-        report = ErrorReport.about(
-            stamp_ns=self.world.stamp_ns, service="sim", key=key, reason=reason, received_bytes=size
-        )
-        self.pub_errors.put(report.encode())
 
     def _publish_state(self, *, truth: bool = True) -> None:
         """robot/joint_states; with ``truth``, sim/truth/contacts and sim/truth/head of the same step too."""

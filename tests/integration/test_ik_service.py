@@ -200,7 +200,7 @@ def test_default_seed_then_joint_states(ready: ServiceProcess, bus: zenoh.Sessio
 def test_bad_joint_state_is_reported(ready: ServiceProcess, bus: zenoh.Session, errors: Collector) -> None:
     """An undecodable robot/joint_states sample is reported on ik/errors, and the service goes on."""
     bus.put(KEYS.joint_states, b"junk")
-    wait_for_report(errors, "payload is not msgpack", prefix=True)
+    wait_for_report(errors, "malformed joint state ignored: payload is not msgpack", prefix=True)
     assert isinstance(ask(bus, FkRequest(positions=HOME)), FkReply)
 
 

@@ -451,7 +451,9 @@ def test_two_monitors_at_once_hold_the_arm_until_one_is_left_and_resets(
         _, held = wait_alive(
             second, lambda: sim_status(streams, t_second, lambda s: s.state == "holding"), 30, "sim holding on two"
         )
-        assert "two safety monitors" in held.reason, held.reason
+        # The second's token (liveliness) and its first heartbeat (safety/status) travel on different keys, which
+        # Zenoh does not keep in order: the sim holds on whichever it sees first, both naming a second monitor.
+        assert "two safety monitors" in held.reason or "heartbeat from safety instance" in held.reason, held.reason
         assert_refused_and_still(sim, bus, streams, "while-two")
         second.stop()
         second = None
