@@ -1,6 +1,8 @@
 """Feeding a person who moves (issue 13) over real processes: the spoon follows the mouth, waits, resumes, gives up.
 
-The whole stack runs as processes at real time (tests/scenarios/delivery.py): the sim
+The whole stack runs as processes in lockstep (tests/scenarios/delivery.py; docs/reliability.md: as fast as
+the machine allows, every verdict judged in sim time, so a busy machine slows the test but cannot make a
+consumer's input stale): the sim
 (imperfections on), the IK service, the perception stand-in (the default camera: 30 Hz, 60 ms
 late, 3 mm / 1 deg noise, dropouts), the safety monitor, the recorder and the planner
 (give_up_s shortened to 8 s). The head moves by sim/scene commands sent when the planner heads
@@ -33,7 +35,7 @@ GIVE_UP_S = 8.0
 @pytest.fixture(scope="module")
 def st(logdir: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     config = config_with(tmp_path_factory.mktemp("config"), give_up_s=GIVE_UP_S)
-    with stack(config, logdir) as s:
+    with stack(config, logdir, lockstep=True) as s:
         yield s
 
 
