@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from common.messages import message_types
@@ -46,24 +47,34 @@ def markdown_tables() -> str:
     return "\n".join(out)
 
 
+def with_block(text: str, doc: Path, begin: str, end: str, block: str) -> str:
+    """``text`` (of ``doc``) with what stands between the markers ``begin`` and ``end`` replaced by ``block``."""
+    head, sep, rest = text.partition(begin)
+    if not sep or end not in rest:
+        raise ValueError(f"{doc} lacks the markers {begin!r} ... {end!r}")
+    _, _, tail = rest.partition(end)
+    return f"{head}{begin}\n\n{block.rstrip(chr(10))}\n\n{end}{tail}"
+
+
+def regenerate(doc: Path, render: Callable[[str], str]) -> int:
+    """Write ``render(doc's text)`` to ``doc`` where it differs, and say which; the exit code (0)."""
+    text = doc.read_text(encoding="utf-8")
+    new = render(text)
+    if new != text:
+        doc.write_text(new, encoding="utf-8")
+        print(f"updated {doc}")
+    else:
+        print(f"{doc} is up to date")
+    return 0
+
+
 def render(text: str) -> str:
     """``text`` with the block between the markers replaced by the current tables."""
-    head, sep, rest = text.partition(BEGIN)
-    if not sep or END not in rest:
-        raise ValueError(f"{DOC} lacks the markers {BEGIN!r} ... {END!r}")
-    _, _, tail = rest.partition(END)
-    return f"{head}{BEGIN}\n\n{markdown_tables()}\n{END}{tail}"
+    return with_block(text, DOC, BEGIN, END, markdown_tables())
 
 
 def main() -> int:
-    text = DOC.read_text(encoding="utf-8")
-    new = render(text)
-    if new != text:
-        DOC.write_text(new, encoding="utf-8")
-        print(f"updated {DOC}")
-    else:
-        print(f"{DOC} is up to date")
-    return 0
+    return regenerate(DOC, render)
 
 
 if __name__ == "__main__":

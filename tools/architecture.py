@@ -16,6 +16,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.docs import regenerate, with_block
 from common.keys import Keys
 
 REPO = Path(__file__).resolve().parents[1]
@@ -186,22 +187,11 @@ def render_block() -> str:
 
 def render(text: str) -> str:
     """``text`` with the block between the markers replaced by the current picture."""
-    head, sep, rest = text.partition(BEGIN)
-    if not sep or END not in rest:
-        raise ValueError(f"{DOC} lacks the markers {BEGIN!r} ... {END!r}")
-    _, _, tail = rest.partition(END)
-    return f"{head}{BEGIN}\n\n{render_block()}\n\n{END}{tail}"
+    return with_block(text, DOC, BEGIN, END, render_block())
 
 
 def main() -> int:
-    text = DOC.read_text(encoding="utf-8")
-    new = render(text)
-    if new != text:
-        DOC.write_text(new, encoding="utf-8")
-        print(f"updated {DOC}")
-    else:
-        print(f"{DOC} is up to date")
-    return 0
+    return regenerate(DOC, render)
 
 
 if __name__ == "__main__":
