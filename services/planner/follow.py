@@ -142,7 +142,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                     running = sent
             elif st.trajectory_id not in ours and st.state in ("executing", "holding"):
                 reason = f"preempted by {st.trajectory_id or 'another sender'} ({st.reason or st.state})"
-                node._fail(epoch, node.keys.trajectory, reason)
+                node._fail(epoch, node.keys.trajectory, reason, preempted=True)
                 return
         if sent is not None and sent.started is None and now > sent.handover + _REFUSED_AFTER_S * max(speed, 1.0):
             # Not taken at its start: the sim refused the hand-over (its reason is on sim/errors) and goes on with

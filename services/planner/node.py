@@ -481,11 +481,11 @@ class PlannerNode:
         t, k = self.cfg.limits.transport, self.cfg.abort_speed_scale
         return PhaseLimit(t.joint_velocity * k, t.joint_acceleration * k, t.tool_speed * k, t.joint_jerk * k)
 
-    def _fail(self, epoch: int, key: str, reason: str) -> None:
+    def _fail(self, epoch: int, key: str, reason: str, *, preempted: bool = False) -> None:
         if epoch != self._epoch:
             return
         self.rejects.report(key, reason)
-        self.apply(SegmentFailed(reason), epoch)
+        self.apply(SegmentFailed(reason, preempted), epoch)
 
     def _run_segment(self, epoch: int, index: int, *, returning: bool) -> None:
         if not returning and self.cfg.follows_mouth(index):
@@ -573,7 +573,7 @@ class PlannerNode:
                     return
             elif seen_ours and st is not None and st.state in ("executing", "holding"):
                 reason = f"preempted by {st.trajectory_id or 'another sender'} ({st.reason or st.state})"
-                self._fail(epoch, self.keys.trajectory, reason)
+                self._fail(epoch, self.keys.trajectory, reason, preempted=True)
                 return
             if active.started_ns is None:
                 if time.monotonic() - active.sent_wall > cfg.stale_joint_states:

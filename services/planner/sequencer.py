@@ -58,6 +58,7 @@ class SegmentDone:
 @dataclass(frozen=True, slots=True)
 class SegmentFailed:
     reason: str  # why it was not executed or not completed
+    preempted: bool = False  # another sender's motion took over the sim (the safety hold, say): not our failure
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,6 +115,7 @@ class Sequencer:
     index: int = 0  # waypoint under way
     reached: int = 0  # waypoints reached in this cycle
     reason: str = ""  # why it stopped ('' if it did not)
+    preempted: bool = False  # it stopped because another sender's motion preempted the segment
     safety: bool | None = None  # last safety verdict ok (None: none seen)
 
 
@@ -140,7 +142,7 @@ def transition(seq: Sequencer, event: Event) -> Transition:  # noqa: C901 - one 
         reason = f"safety: {event.reason}" if event.reason else "safety"
         if s in ACTIVE:
             return Transition(replace(tripped, state=State.ABORTED, reason=reason), (Cancel(),), True, reason)
-        if s is State.ABORTED and seq.reason.startswith("preempted"):
+        if s is State.ABORTED and seq.preempted:
             # The safety service's hold preempted the segment just before its verdict arrived: say why.
             return Transition(replace(tripped, reason=reason))
         return Transition(tripped)
@@ -153,7 +155,9 @@ def transition(seq: Sequencer, event: Event) -> Transition:  # noqa: C901 - one 
             return _refuse(seq, "no safety/status seen yet and require_safety is set: start the safety service")
         if event.cycles < 1:
             return _refuse(seq, f"cycles must be at least 1, got {event.cycles}")
-        nxt = replace(seq, state=State.RUNNING, cycle=1, cycles=event.cycles, index=0, reached=0, reason="")
+        nxt = replace(
+            seq, state=State.RUNNING, cycle=1, cycles=event.cycles, index=0, reached=0, reason="", preempted=False
+        )
         return Transition(nxt, (Execute(0),), True, f"started: {event.cycles} cycle(s)")
     if isinstance(event, Pause):
         if s is not State.RUNNING:
@@ -190,7 +194,7 @@ def transition(seq: Sequencer, event: Event) -> Transition:  # noqa: C901 - one 
     if isinstance(event, SegmentFailed):
         if s not in (State.RUNNING, State.RETURNING):
             return Transition(seq)
-        nxt = replace(seq, state=State.ABORTED, reason=event.reason)
+        nxt = replace(seq, state=State.ABORTED, reason=event.reason, preempted=event.preempted)
         hold = () if seq.safety is False else (Hold(event.reason),)  # tripped: the safety service holds
         return Transition(nxt, hold, True, event.reason)
     raise AssertionError(f"unknown event {event!r}")  # a programming error

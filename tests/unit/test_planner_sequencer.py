@@ -107,7 +107,17 @@ def test_commands_out_of_place_are_refused_with_a_message() -> None:
 def test_a_preemption_by_the_safety_hold_is_reported_as_safety() -> None:
     """When the safety hold preempts a segment before the trip arrives, the reason becomes 'safety'."""
     seq = transition(Sequencer(n_waypoints=N), Start(cycles=1)).seq
-    seq = transition(seq, SegmentFailed("preempted by safety-hold-1 (hold commanded by safety)")).seq
+    seq = transition(seq, SegmentFailed("preempted by safety-hold-1 (hold commanded by safety)", preempted=True)).seq
     tr = transition(seq, Safety(ok=False, reason="tripped: momentum 12 N"))
     assert tr.seq.state is State.ABORTED and tr.seq.reason == "safety: tripped: momentum 12 N"
     assert tr.commands == ()
+
+
+def test_the_cause_of_a_failure_is_its_type_not_its_wording() -> None:
+    """A failure of ours whose text happens to say 'preempted' keeps its reason when the trip comes after it."""
+    seq = transition(Sequencer(n_waypoints=N), Start(cycles=1)).seq
+    seq = transition(seq, SegmentFailed("preempted planning budget exceeded")).seq
+    tr = transition(seq, Safety(ok=False, reason="tripped"))
+    assert tr.seq.reason == "preempted planning budget exceeded" and tr.seq.safety is False
+    restarted = transition(transition(tr.seq, Safety(ok=True)).seq, Start(cycles=1)).seq
+    assert restarted.preempted is False
