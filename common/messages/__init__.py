@@ -43,6 +43,7 @@ from common.messages.ik import (
     IK_MAX_PATH_POSES,
     IK_MAX_TIMEOUT_MS,
     IK_QUATERNION_NORM_TOLERANCE,
+    IK_SEED_NAMES,
     FkReply,
     FkRequest,
     IkPose,
@@ -90,6 +91,7 @@ from common.messages.safety import (
 )
 
 __all__ = [
+    "IK_SEED_NAMES",
     "ERROR_KEY_MAX",
     "ERROR_REASON_MAX",
     "Contacts",

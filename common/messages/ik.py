@@ -18,6 +18,9 @@ from common.messages.base import N_JOINTS, Message, _meta, f_bool, f_float, f_fl
 IK_FRAMES: tuple[str, ...] = ("tool", "flange")
 """Frames an IK or FK request may name: the spoon tip (default) or the flange."""
 
+IK_SEED_NAMES: tuple[str, ...] = ("home", "plate", "mouth")
+"""The named seeds of the IK service's [ik.seeds] (paper §2.3 semantic seeding) a request may name."""
+
 IK_MAX_PATH_POSES = 1000
 """Most poses one IK request may carry (a 1 m path at the paper's 1 cm max_step is 100)."""
 
@@ -103,7 +106,7 @@ class IkRequest(Message):
         optional=True,
     )
     seed_name: str = f_str(
-        "named seed from the service's [ik.seeds] (home, plate, mouth); '' for none",
+        f"named seed from the service's [ik.seeds] ({', '.join(IK_SEED_NAMES)}); '' for none",
         max_len=64,
         default="",
     )

@@ -19,6 +19,7 @@ from common.errors import ConfigError, FeedingError
 from common.keys import Keys
 from common.messages import HEAD_MOTIONS
 from common.session import add_session_args, fk_probe
+from services.planner.task import STRATEGIES
 
 if TYPE_CHECKING:
     from common.render import SceneState
@@ -206,7 +207,7 @@ def _add_run_args(d: argparse.ArgumentParser) -> None:
     )
     d.add_argument(
         "--strategy",
-        choices=("hybrid", "joint", "cartesian"),
+        choices=STRATEGIES,
         default="hybrid",
         help="the planner's strategy (paper §3.4; default: hybrid)",
     )

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from common.config import Vec3, load_section
 from common.errors import ConfigError
-from common.messages import PHASES
+from common.messages import IK_SEED_NAMES, PHASES
 from services.planner.mouth import MouthConfig
 
 MODES: tuple[str, ...] = ("ptp", "lin")
@@ -26,8 +26,6 @@ STRATEGIES: tuple[str, ...] = ("hybrid", "joint", "cartesian")
 TASK_PHASES: tuple[str, ...] = ("transport", "approach", "contact", "retract")
 """The phases of the paper's Table 1 a waypoint may belong to."""
 
-SEED_NAMES: tuple[str, ...] = ("home", "plate", "mouth")
-"""The IK service's [ik.seeds] names (paper §2.3 semantic seeding)."""
 
 FRAMES: tuple[str, ...] = ("base", "mouth")
 """Where a waypoint is fixed: the robot's base frame, or the perceived mouth's (issue 13)."""
@@ -149,8 +147,8 @@ class PlannerConfig:
                 raise ConfigError(f"{where}.phase must be one of {list(TASK_PHASES)}, got {w.phase!r}")
             if w.mode not in MODES:
                 raise ConfigError(f"{where}.mode must be one of {list(MODES)}, got {w.mode!r}")
-            if w.seed not in SEED_NAMES:
-                raise ConfigError(f"{where}.seed must be one of {list(SEED_NAMES)}, got {w.seed!r}")
+            if w.seed not in IK_SEED_NAMES:
+                raise ConfigError(f"{where}.seed must be one of {list(IK_SEED_NAMES)}, got {w.seed!r}")
             if w.frame not in FRAMES:
                 raise ConfigError(f"{where}.frame must be one of {list(FRAMES)}, got {w.frame!r}")
             if w.frame == "mouth" and w.mode != "lin":

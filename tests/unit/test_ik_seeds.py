@@ -13,7 +13,7 @@ import pytest
 from common.config import DEFAULT_CONFIG, load_config
 from common.errors import ConfigError, ValidationError
 from common.geometry import pose_to_se3, se3_to_rpy
-from common.messages import JOINT_NAMES, IkRequest, JointState
+from common.messages import IK_SEED_NAMES, JOINT_NAMES, IkRequest, JointState
 from common.model import RobotModel, build_robot_model
 from common.scene import build_model, index_scene
 from services.ik.seeds import IkConfig, choose_seed, load_ik_config
@@ -41,7 +41,7 @@ def test_config_loads_and_checks(config: IkConfig, robot: RobotModel) -> None:
     config.check(robot.lower, robot.upper)
     assert config.timeout_ms == 2000.0
     assert config.solver.position_tolerance == 1e-4 and config.solver.orientation_tolerance == 1e-3
-    assert config.seeds.names() == ("home", "plate", "mouth")
+    assert config.seeds.names() == IK_SEED_NAMES  # the names requests and waypoints may give
     assert config.seeds.home == load_config().sim.initial_positions
     assert config.solver == SolverSettings()  # the unit tests' defaults are the shipped values
 
