@@ -97,7 +97,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
     approach = Approach(mcfg, node.mouth_rest)
     data = node.robot.new_data()
     js, js_wall = node.recent_joint_state()
-    if js is None or time.monotonic() - js_wall > cfg.stale_joint_states:
+    if js is None or node.joint_states_stale(js, js_wall):
         node._fail(epoch, node.keys.joint_states, f"{w.name}: no recent robot/joint_states: is the sim running?")
         return
     q_start = np.array(js.position)
@@ -127,7 +127,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                 return
             js, js_wall, st = node._js, node._js_wall, node._sim
         assert js is not None
-        if time.monotonic() - js_wall > cfg.stale_joint_states:
+        if node.joint_states_stale(js, js_wall):
             node._fail(epoch, node.keys.joint_states, f"no robot/joint_states for {cfg.stale_joint_states:g} s")
             return
         now = node.now(js, js_wall)

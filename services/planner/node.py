@@ -143,6 +143,7 @@ class PlannerNode:
         self._changed = threading.Condition(self._lock)
         self._grid: deque[JointState] = deque(maxlen=1000)  # grid-time joint states received, not yet released
         self._released = -1  # ns, the newest grid time released to the worker (its _js)
+        self._acked = (-1, 0.0)  # lockstep: the newest grid time this planner acknowledged (ns), and when (monotonic s)
         self._busy = False  # a job is queued or running: the worker acknowledges (pause), not the callbacks
         self._auto = 0  # cycles to start at the first released grid time with the monitor's ok (--auto)
         self.seq = Sequencer(n_waypoints=len(cfg.waypoints), require_safety=cfg.require_safety)
@@ -381,7 +382,7 @@ class PlannerNode:
                 if self._jobs.empty():
                     self._busy = False
                     if self._lockstep is not None and self._released >= 0:
-                        self._lockstep.ack(self._released)  # idle: every grid time released is decided
+                        self._ack(self._released)  # idle: every grid time released is decided
 
     # -- lockstep
 
@@ -425,7 +426,7 @@ class PlannerNode:
                 logger.error("--auto: start refused: %s", message)
         with self._lock:
             if not self._busy and self._lockstep is not None:
-                self._lockstep.ack(self._released)
+                self._ack(self._released)
             self._changed.notify_all()
 
     def put_trajectory(self, traj: JointTrajectory) -> None:
@@ -453,10 +454,25 @@ class PlannerNode:
             return
         with self._changed:
             epoch = self._epoch
-            self._lockstep.ack(seen.stamp_ns)
+            self._ack(seen.stamp_ns)
             self._changed.wait_for(
                 lambda: self._released > seen.stamp_ns or self._epoch != epoch, self.cfg.stale_joint_states
             )
+
+    def _ack(self, stamp_ns: int) -> None:
+        """Acknowledge the grid time ``stamp_ns`` (lockstep; under the lock): the sim may go on from it."""
+        assert self._lockstep is not None
+        self._lockstep.ack(stamp_ns)
+        self._acked = (stamp_ns, time.monotonic())
+
+    def joint_states_stale(self, js: JointState, js_wall: float) -> bool:
+        """No joint state for stale_joint_states of wall time: the sim is gone. In lockstep only once this planner
+        has acknowledged ``js``: until then the sim is waiting for it (planning a long segment, say)."""
+        if self._lockstep is None:
+            return time.monotonic() - js_wall > self.cfg.stale_joint_states
+        with self._lock:
+            acked_ns, acked_wall = self._acked
+        return acked_ns >= js.stamp_ns and time.monotonic() - max(js_wall, acked_wall) > self.cfg.stale_joint_states
 
     def now(self, js: JointState, js_wall: float) -> float:
         """Sim time now, s: in lockstep the released state's (the sim waits), else extrapolated at the sim's pace."""
@@ -495,7 +511,7 @@ class PlannerNode:
         w = self.cfg.waypoints[index]
         mode = "ptp" if returning else self.cfg.mode_of(index)
         js, js_wall = self.recent_joint_state()
-        if js is None or time.monotonic() - js_wall > self.cfg.stale_joint_states:
+        if js is None or self.joint_states_stale(js, js_wall):
             self._fail(epoch, self.keys.joint_states, f"{w.name}: no recent robot/joint_states: is the sim running?")
             return
         self._progress = 0.0
@@ -563,7 +579,7 @@ class PlannerNode:
                     return
                 active, js, js_wall, st = self._active, self._js, self._js_wall, self._sim
             assert js is not None
-            if time.monotonic() - js_wall > cfg.stale_joint_states:
+            if self.joint_states_stale(js, js_wall):
                 self._fail(epoch, self.keys.joint_states, f"no robot/joint_states for {cfg.stale_joint_states:g} s")
                 return
             if st is not None and st.trajectory_id == active.trajectory_id:
