@@ -55,11 +55,11 @@ class Candidate:
 class _Answer:
     """The IK client with one fixed answer for safe_height's pose and the IK service's solver for the rest."""
 
-    def __init__(self, local: LocalIk, first: Array) -> None:
-        self.local, self.first = local, first
+    def __init__(self, local: LocalIk, first: pin.SE3, answer: Array) -> None:
+        self.local, self.first, self.answer = local, first, answer
 
     def solve_pose(self, pose: pin.SE3, *, seed_name: str) -> Array:
-        return self.first if seed_name == "plate" else self.local.solve_pose(pose, seed_name=seed_name)
+        return self.answer if pose.isApprox(self.first) else self.local.solve_pose(pose, seed_name=seed_name)
 
     def solve_path(self, poses: list[pin.SE3], *, seed: Array) -> tuple[Array, Array]:
         return self.local.solve_path(poses, seed=seed)
@@ -96,7 +96,7 @@ def main() -> None:
             unique.append(q)
 
     def run(start: Array) -> Candidate:
-        client = _Answer(local, start)
+        client = _Answer(local, target, start)
         q, travel, largest, duration = home.copy(), np.zeros(6), 0.0, 0.0
         for i, w in enumerate(cfg.waypoints):
             try:

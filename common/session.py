@@ -24,6 +24,7 @@ from pathlib import Path
 import zenoh
 
 from common.errors import ConfigError
+from common.messages import FkRequest
 
 logger = logging.getLogger(__name__)
 
@@ -189,8 +190,6 @@ FK_PROBE_POSITIONS = (0.0,) * 6
 def fk_probe() -> bytes:
     """A real ik/fk request, the probe that shows the IK service serving (a garbage payload made it log a
     warning and publish an error at every check)."""
-    from common.messages import FkRequest
-
     return FkRequest(positions=FK_PROBE_POSITIONS).encode()
 
 

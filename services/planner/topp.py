@@ -189,7 +189,7 @@ def time_path_optimal(
     dp, _ = path_derivatives(p, s)
     bounds = rate_bounds(dq, vel, dp, tool, reduced)
     x_max = np.min(np.stack(list(bounds.values())), axis=0)
-    best: tuple[float, float, Array, Array, dict[str, float], dict[str, float], Profile, Array] | None = None
+    candidates: list[_Candidate] = []
     width = 2.0 * acc / jerk  # a full swing of the acceleration, -a to a, within the jerk limit
     for _ in range(WIDTH_TRIES):
         # The window averages the rate over width / 2 either side: where the limit falls (nearer the face), the
@@ -198,29 +198,23 @@ def time_path_optimal(
         profile = reachability(s, dq, ddq, eroded, acc)
         t, path = smoothed(s, profile, width)
         uses = _uses(t, path, s, dq, ddq, dp, vel, acc, jerk, tool, reduced)
-        over = _slowdowns(uses)
-        stretch = max(1.0, *over.values())
-        if best is None or float(t[-1]) * stretch < best[0] * best[1]:
-            best = (float(t[-1]), stretch, t, path, uses, over, profile, eroded)
+        candidates.append(_Candidate(t, path, uses, _slowdowns(uses), profile, eroded))
         # The jerk of the switches falls as the window widens: narrow it to what the limit needs.
         width *= max(uses["joint_jerk"], 0.25)
     # One quintic time-scaling of the whole path, as fast as every limit allows: on a short segment the
-    # smoothing window costs more than the time-optimal rate saves, and then this one is kept.
+    # smoothing window costs more than the time-optimal rate saves, and then this one is kept (a stretch below
+    # 1 speeds its unit-time profile up).
     t1 = np.linspace(0.0, 1.0, max(int(1.0 / SMOOTH_DT), 2) + 1)
     q_path = quintic(t1)[0]
     q_uses = _uses(t1, q_path, s, dq, ddq, dp, vel, acc, jerk, tool, reduced)
-    q_over = _slowdowns(q_uses)
-    assert best is not None
-    _, stretch, t, path, uses, over, profile, eroded = best
-    quintic_t = max(q_over.values())
-    if quintic_t < best[0] * best[1]:
-        stretch, t, path, uses, over = quintic_t, t1, q_path, q_uses, q_over
+    quintic_one = _Candidate(t1, q_path, q_uses, _slowdowns(q_uses), None, x_max, at_least_one=False)
+    best = min([*candidates, quintic_one], key=lambda c: c.duration)
+    t, path, uses, over, stretch = best.t, best.path, best.uses, best.over, best.stretch
     worst = max(over, key=lambda name: over[name])
-    quintic_kept = path is q_path
-    if quintic_kept:
+    if best.profile is None:
         limited_by = f"quintic, {worst}"
     else:
-        limited_by = worst if stretch > 1.0 + 1e-6 else _binding(profile.x, eroded, bounds)
+        limited_by = worst if stretch > 1.0 + 1e-6 else _binding(best.profile.x, best.eroded, bounds)
     if float(t[-1]) * stretch < min_duration:
         stretch, limited_by = min_duration / float(t[-1]), "min_duration"
     tt = t * stretch
@@ -239,6 +233,28 @@ def time_path_optimal(
         peak_approach_use=uses.get("body_model", 0.0) / k / stretch,
     )
     return TimedPath(times, q.copy(), dq * sd[:, None], ddq * (sd**2)[:, None] + dq * sdd[:, None], timing)
+
+
+@dataclass(frozen=True, slots=True)
+class _Candidate:
+    """One profile s(t) tried, and how it fares against the limits."""
+
+    t: Array  # s (m,)
+    path: Array  # s(t) (m,)
+    uses: dict[str, float]  # largest use of each limit
+    over: dict[str, float]  # the stretch each limit needs (:func:`_slowdowns`)
+    profile: Profile | None  # the time-optimal rate it smooths (None: the quintic)
+    eroded: Array  # the rate bound it rode
+    at_least_one: bool = True  # never sped up (a smoothed profile), only slowed
+
+    @property
+    def stretch(self) -> float:
+        need = max(self.over.values())
+        return max(1.0, need) if self.at_least_one else need
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1]) * self.stretch
 
 
 def _slowdowns(uses: dict[str, float]) -> dict[str, float]:
