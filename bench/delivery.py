@@ -24,6 +24,9 @@ memory (VmRSS, VmHWM from /proc) after every trial and prints it as bench/soak.p
 req. 6): after the first trial, at the end, and the least-squares slope over the second half. The
 planner and the recorder also count their live Python objects by type after the first trial and
 after the last (common/cli.py, SIGUSR2), and the types that grew most are printed.
+
+A SIGTERM or Ctrl-C ends the campaign after the trial in flight, and the table then shows the trials done
+(trial k of every profile runs before trial k + 1 of any, so each has about as many).
 """
 
 from __future__ import annotations
@@ -80,6 +83,12 @@ def _row(profile: str, results: list[Judged]) -> tuple[str, bool]:
     return line, ok
 
 
+def _plan(trials: int, profiles: list[str]) -> list[tuple[int, str]]:
+    """The trials in the order they run: trial k of every profile before trial k + 1 of any, so a campaign stopped
+    early has about as many of each."""
+    return [(k, profile) for k in range(trials) for profile in profiles]
+
+
 def _count_path(st: Stack, folder: Path, name: str, n: int) -> Path:
     return folder / f"{COUNTED[name]}-{st.procs[name].pid}-{n}.json"
 
@@ -107,6 +116,12 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     profiles = args.profile or list(PROFILES)
     started = time.monotonic()
+    stopped: list[
+        str
+    ] = []  # a SIGTERM or SIGINT ends the campaign after the trial in flight; the table shows those done
+    interrupted = ""
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda signum, _frame: stopped.append(signal.Signals(signum).name))
     with tempfile.TemporaryDirectory(prefix="delivery-") as tmp:
         config = config_with(Path(tmp), give_up_s=args.give_up)
         counts = Path(tmp) / "objects"
@@ -117,38 +132,41 @@ def main(argv: list[str] | None = None) -> int:
         memory: list[list[dict[str, Memory]]] = [[]]  # per stack started: after each trial, each process
         with contextlib.ExitStack() as scope:
             st = scope.enter_context(stack(config, Path(tmp), speed=args.speed, lockstep=args.lockstep))
-            for k in range(args.trials):
-                for profile in profiles:
-                    try:
-                        j = trial(st, profile, args.seed + k)
-                    except AssertionError as exc:  # the stack did not come back: counted, said, and restarted
-                        print(
-                            f"  {profile} seed {args.seed + k}: trial failed: {exc}; restarting the stack", flush=True
-                        )
-                        if isinstance(exc, NotSettled):  # judged before the stack failed to come back
-                            j = replace(exc.judged, final=f"{exc.judged.final}; then {exc}")
-                        else:
-                            j = Judged(0.0, math.nan, 0.0, 0, False, (f"trial failed: {exc}",), 0.0, "failed")
-                        scope.close()
-                        restarts += 1
-                        st = scope.enter_context(
-                            stack(config, Path(tmp) / f"restart{restarts}", speed=args.speed, lockstep=args.lockstep)
-                        )
-                        memory.append([])  # a new stack: its own series, from its first trial on
+            for k, profile in _plan(args.trials, profiles):
+                if stopped:
+                    interrupted = f"stopped by {stopped[0]} after {sum(map(len, results.values()))} trials"
+                    break
+                try:
+                    j = trial(st, profile, args.seed + k)
+                except AssertionError as exc:  # the stack did not come back: counted, said, and restarted
+                    print(f"  {profile} seed {args.seed + k}: trial failed: {exc}; restarting the stack", flush=True)
+                    if isinstance(exc, NotSettled):  # judged before the stack failed to come back
+                        j = replace(exc.judged, final=f"{exc.judged.final}; then {exc}")
                     else:
-                        memory[-1].append({n: read_memory(pr.pid) for n, pr in st.procs.items() if pr.alive()})
-                        if len(memory[-1]) == 1:
-                            _count_objects(st, counts, 0)
-                    results[profile].append(j)
-                    print(
-                        f"  {profile} seed {args.seed + k}: {'delivered' if j.delivered else 'not delivered'} "
-                        f"({j.delivered_s:.2f} s), mouth moved {j.mouth_moved * 100:.1f} cm, waits {j.waits}, "
-                        f"peak {j.peak_person_n:.1f} N on the person, "
-                        f"{j.final}{', trips: ' + '; '.join(j.trips) if j.trips else ''}",
-                        flush=True,
+                        j = Judged(0.0, math.nan, 0.0, 0, False, (f"trial failed: {exc}",), 0.0, "failed")
+                    scope.close()
+                    restarts += 1
+                    st = scope.enter_context(
+                        stack(config, Path(tmp) / f"restart{restarts}", speed=args.speed, lockstep=args.lockstep)
                     )
+                    memory.append([])  # a new stack: its own series, from its first trial on
+                else:
+                    memory[-1].append({n: read_memory(pr.pid) for n, pr in st.procs.items() if pr.alive()})
+                    if len(memory[-1]) == 1:
+                        _count_objects(st, counts, 0)
+                results[profile].append(j)
+                print(
+                    f"  {profile} seed {args.seed + k}: {'delivered' if j.delivered else 'not delivered'} "
+                    f"({j.delivered_s:.2f} s, at the mouth after {j.time_to_mouth:.1f} s), "
+                    f"mouth moved {j.mouth_moved * 100:.1f} cm, waits {j.waits}, "
+                    f"peak {j.peak_person_n:.1f} N on the person, "
+                    f"{j.final}{', trips: ' + '; '.join(j.trips) if j.trips else ''}",
+                    flush=True,
+                )
             growth: dict[str, list[str]] = {}
-            if all(_count_path(st, counts, name, 0).exists() for name in COUNTED):  # the last stack's first count
+            if not interrupted and all(
+                _count_path(st, counts, name, 0).exists() for name in COUNTED
+            ):  # the last stack's first count
                 _count_objects(st, counts, 1)
                 for name in COUNTED:
                     growth[name] = memory_growth(_count_path(st, counts, name, 0), _count_path(st, counts, name, 1))
@@ -161,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---:|---:|---|---|---:|---|---:|---|")
     all_ok = True
     for profile in profiles:
+        if not results[profile]:
+            continue
         line, ok = _row(profile, results[profile])
         all_ok &= ok
         print(line)
@@ -181,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         for line in lines:
             print(f"  {line}")
     print(f"command: .venv/bin/python bench/delivery.py {' '.join(argv if argv is not None else sys.argv[1:])}")
+    if interrupted:
+        print(f"{interrupted} (of {args.trials} per profile)")
     print("PASS" if all_ok else "FAIL")
     return 0 if all_ok else 1
 
