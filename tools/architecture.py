@@ -115,10 +115,11 @@ def _key(expr: ast.expr, consts: dict[str, str], attrs: dict[str, ast.expr], dep
     return None
 
 
-def _edges_of(path: Path, service: str) -> tuple[set[Edge], set[str]]:
-    """The edges one module declares, and the shared classes of common/ it makes."""
+def _edges_of(path: Path, service: str, package: dict[str, str] | None = None) -> tuple[set[Edge], set[str]]:
+    """The edges one module declares, and the shared classes of common/ it makes; ``package``: the module-level
+    string constants of its service's package (a node names keys with SERVICE from its core)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    consts, attrs, loops = _constants(tree), _attributes(tree), _loops(tree)
+    consts, attrs, loops = (package or {}) | _constants(tree), _attributes(tree), _loops(tree)
     edges, shared = set(), set()
     for node in ast.walk(tree):
         if not isinstance(node, ast.Call):
@@ -147,8 +148,12 @@ def edges() -> list[Edge]:
     """Every edge of every process, sorted."""
     out: set[Edge] = set()
     for service in PROCESSES:
-        for path in sorted((REPO / "services" / service).rglob("*.py")):
-            found, shared = _edges_of(path, service)
+        paths = sorted((REPO / "services" / service).rglob("*.py"))
+        package: dict[str, str] = {}
+        for path in paths:
+            package |= _constants(ast.parse(path.read_text(encoding="utf-8")))
+        for path in paths:
+            found, shared = _edges_of(path, service, package)
             out |= found
             for name in shared:
                 common, _ = _edges_of(_SHARED[name], service)

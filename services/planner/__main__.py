@@ -114,7 +114,7 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
                             f"{cfg.startup_timeout:g} s; start feeding-sim, feeding-ik and feeding-safety "
                             "(same --connect/--namespace)"
                         )
-                ok, message = node.apply(Start(cycles=args.cycles))
+                ok, message = node.planner.apply(Start(cycles=args.cycles))
                 if not ok:
                     raise ServiceError(f"--auto: start refused: {message}")
             period = 1.0 / cfg.status_rate_hz

@@ -38,9 +38,10 @@ from services.planner.online import (
 from services.planner.path import PlanningError, pose_from_rpy, tilt, waypoint_errors
 from services.planner.sequencer import GiveUp as GiveUpEvent
 from services.planner.sequencer import SegmentDone
+from services.planner.supervise import Active, Failed, Input, Reached, sim_verdict, stale_failure
 
 if TYPE_CHECKING:
-    from services.planner.node import PlannerNode
+    from services.planner.core import Planner
 
 logger = logging.getLogger(__name__)
 
@@ -85,7 +86,7 @@ class Pace:
         return stamp + max(wall - stamp_wall, 0.0) * self.speed
 
 
-def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noqa: C901 - one supervised loop
+def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C901 - one supervised loop
     cfg, mcfg = node.cfg, node.cfg.mouth
     w = cfg.waypoints[index]
     limit = cfg.limits.of(w.phase)
@@ -98,12 +99,12 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
     data = node.robot.new_data()
     js, js_wall = node.recent_joint_state()
     if js is None or node.joint_states_stale(js, js_wall):
-        node._fail(epoch, node.keys.joint_states, f"{w.name}: no recent robot/joint_states: is the sim running?")
+        node.fail(epoch, Failed(Input.JOINT_STATES, f"{w.name}: no recent robot/joint_states: is the sim running?"))
         return
     q_start = np.array(js.position)
     pose0 = node.robot.frame_pose(data, q_start)
     rest_state = TipState.at_rest(pose0.translation.copy(), tool_yaw(pose0.rotation))
-    node._progress = 0.0
+    node.show(progress=0.0)
     node.publish_status(index=index, mode="lin")
     frozen: MouthFrame | None = None if follow else (node.mouth_estimate().frame or node.mouth_rest)
     sent: _Sent | None = None  # the last trajectory sent
@@ -120,30 +121,27 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
     drops = 0
     lead_wall = node.lead_wall  # s of wall time; grows when planning takes longer (a loaded machine), kept across
     pace = node.pace
-    base = f"planner-s{node._starts}-c{node.seq.cycle}-{index}-{w.name}"
+    base = node.segment_name(index)
+    tol = node.tol
     while True:
-        with node._lock:
-            if epoch != node._epoch:
-                return
-            js, js_wall, st = node._js, node._js_wall, node._sim
-        assert js is not None
+        current = node.current(epoch)
+        if current is None:
+            return
+        js, js_wall, st, _ = current
         if node.joint_states_stale(js, js_wall):
-            node._fail(epoch, node.keys.joint_states, f"no robot/joint_states for {cfg.stale_joint_states:g} s")
+            node.fail(epoch, stale_failure(tol))
             return
         now = node.now(js, js_wall)
         speed = 1.0 if node.lockstep_ns else pace.speed  # the sim's pace (in lockstep it waits for us)
         if st is not None and sent is not None:
-            if st.trajectory_id == sent.trajectory_id:
-                if st.state == "rejected":
-                    node._fail(epoch, node.keys.trajectory, f"the sim rejected {sent.trajectory_id}: {st.reason}")
-                    return
-                if sent.started is None and st.state == "executing" and st.started_ns > 0:
-                    sent.started = st.started_ns * 1e-9
-                    running = sent
-            elif st.trajectory_id not in ours and st.state in ("executing", "holding"):
-                reason = f"preempted by {st.trajectory_id or 'another sender'} ({st.reason or st.state})"
-                node._fail(epoch, node.keys.trajectory, reason, preempted=True)
+            verdict = sim_verdict(st, sent.trajectory_id, ours, seen=True)
+            if verdict is not None:
+                node.fail(epoch, verdict)
                 return
+            taken = st.trajectory_id == sent.trajectory_id and st.state == "executing" and st.started_ns > 0
+            if taken and sent.started is None:
+                sent.started = st.started_ns * 1e-9
+                running = sent
         if sent is not None and sent.started is None and now > sent.handover + _REFUSED_AFTER_S * max(speed, 1.0):
             # Not taken at its start: the sim refused the hand-over (its reason is on sim/errors) and goes on with
             # the motion it had. Plan the next one from that.
@@ -164,7 +162,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
             decision = approach.step(seen, node.mouth_estimate(seen))
         if isinstance(decision, GiveUp):
             logger.warning("%s: %s", w.name, decision.why)
-            node.waiting = ""
+            node.show(waiting="")
             node.apply(GiveUpEvent(decision.why), epoch)
             return
         stop_here = isinstance(decision, Wait) and decision.standoff is None
@@ -175,7 +173,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
             else:  # the spoon stops where it is (planned below); the target is where the stop ends
                 target = sent.motion.tip.target if sent is not None else rest_state.position
             frame = decision.frame
-            node.waiting = decision.why
+            node.show(waiting=decision.why)
             if waiting_logged != decision.why.split(":")[0]:
                 waiting_logged = decision.why.split(":")[0]
                 logger.info("%s: %s", w.name, decision.why)
@@ -183,7 +181,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
         else:
             frame = decision.frame
             target, rot = frame.carry(node.mouth_rest, p_wp, r_wp)
-            node.waiting = ""
+            node.show(waiting="")
             waiting_logged = ""
         # The target through a low-pass (target_tau_s): a camera's noise must not shake the spoon.
         raw_yaw = tool_yaw(rot)
@@ -195,7 +193,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
             smooth = (smooth[0] + k * (target - smooth[0]), yaw_s, now)
         target, target_yaw = smooth[0].copy(), smooth[1]
         rot = rz(target_yaw) @ tilt_part
-        node.mouth_target = tuple(float(x) for x in target)
+        node.show(mouth_target=tuple(float(x) for x in target))
         # -- re-target
         kind = "stop" if stop_here else "go"
         moved = (
@@ -252,7 +250,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
                         jump_threshold=cfg.jump_threshold,
                     )
             except PlanningError as exc:
-                node._fail(epoch, node.keys.ik_query, f"{w.name} (following the mouth): {exc}")
+                node.fail(epoch, Failed(Input.IK, f"{w.name} (following the mouth): {exc}"))
                 return
             count += 1
             tid = f"{base}-r{count}"
@@ -267,49 +265,42 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
             try:
                 plan = plan_trajectory(traj, motion.positions[0], motion.velocities[0], limits)
             except TrajectoryRejected as exc:
-                node._fail(epoch, node.keys.trajectory, f"{w.name}: the motion planned is not valid: {exc}")
+                node.fail(epoch, Failed(Input.TRAJECTORY, f"{w.name}: the motion planned is not valid: {exc}"))
                 return
             # The sim takes it over at its start_ns from the state it was planned from, queued if it comes
             # early; late, it starts where it would be by now (up to MAX_LATE_S). Planning slower than the lead
             # makes the lead longer.
-            too_slow = ""
-            with node._lock:
-                if epoch != node._epoch:
-                    return
-                latest, latest_wall = node._js, node._js_wall
-                assert latest is not None
-                took = time.monotonic() - t_wall  # s of wall time planning took
-                late = node.now(latest, latest_wall) - handover
-                if took > 0.7 * lead_wall and not node.lockstep_ns:
-                    grown = min(1.0, max(lead_wall * 1.5, 1.5 * took))
-                    logger.info(
-                        "%s: planning took %.0f ms, the lead was %.0f ms: it is now %.0f ms (sim at %.1fx)",
-                        w.name,
-                        took * 1e3,
-                        lead_wall * 1e3,
-                        grown * 1e3,
-                        pace.speed,
+            latest, latest_wall = node.latest_joint_state()
+            assert latest is not None
+            took = time.monotonic() - t_wall  # s of wall time planning took
+            late = node.now(latest, latest_wall) - handover
+            if took > 0.7 * lead_wall and not node.lockstep_ns:
+                grown = min(1.0, max(lead_wall * 1.5, 1.5 * took))
+                logger.info(
+                    "%s: planning took %.0f ms, the lead was %.0f ms: it is now %.0f ms (sim at %.1fx)",
+                    w.name,
+                    took * 1e3,
+                    lead_wall * 1e3,
+                    grown * 1e3,
+                    pace.speed,
+                )
+                lead_wall = node.lead_wall = grown  # the worker's own: only this thread reads or writes it
+            if late > _LATE_DROP_S:
+                drops += 1
+                if drops >= _MAX_DROPS:
+                    too_slow = (
+                        f"{w.name}: planning a motion takes {took * 1e3:.0f} ms, {took * pace.speed:.2f} s of sim "
+                        f"time at the sim's {pace.speed:.1f}x, more than it queues ({_MAX_LEAD_S:g} s): the "
+                        "planner cannot follow the mouth at this sim speed"
                     )
-                    lead_wall = node.lead_wall = grown
-                if late > _LATE_DROP_S:
-                    drops += 1
-                    if drops >= _MAX_DROPS:
-                        too_slow = (
-                            f"{w.name}: planning a motion takes {took * 1e3:.0f} ms, {took * pace.speed:.2f} s of sim "
-                            f"time at the sim's {pace.speed:.1f}x, more than it queues ({_MAX_LEAD_S:g} s): the "
-                            "planner cannot follow the mouth at this sim speed"
-                        )
-                    else:
-                        continue  # it would start behind the arm: plan again from a later state
-                else:
-                    drops = 0
-                    node.put_trajectory(traj)
-                    node._active = node._new_active(tid, index, "lin", w.phase, motion.times[-1])
-            if too_slow:
-                # Outside the lock: failing takes it (node.apply), and it is not re-entrant. Called under
-                # it, this hung the planner for good when planning ran slow (found in a traced soak).
-                node._fail(epoch, node.keys.trajectory, too_slow)
-                return
+                    node.fail(epoch, Failed(Input.TRAJECTORY, too_slow))
+                    return
+                continue  # it would start behind the arm: plan again from a later state
+            drops = 0
+            if not node.send(
+                epoch, traj, Active(tid, w.name, index, "lin", w.phase, time.monotonic(), motion.times[-1])
+            ):
+                return  # cancelled while planning: nothing sent
             ours.add(tid)
             sent = _Sent(tid, motion, plan, handover)
             last_target, last_plan_t, last_kind = (target.copy(), target_yaw), now, kind
@@ -324,7 +315,7 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
         # -- arrived?
         if sent is not None and sent.started is not None and isinstance(decision, Go):
             tau = now - sent.start
-            node._progress = min(max(tau / max(sent.motion.times[-1], 1e-6), 0.0), 1.0)
+            node.show(progress=min(max(tau / max(sent.motion.times[-1], 1e-6), 0.0), 1.0))
             tip = node.robot.frame_pose(data, np.array(js.position)).translation
             if tau >= sent.motion.times[-1] and float(np.linalg.norm(tip - target)) <= mcfg.arrive_tolerance:
                 arrived_at = now if arrived_at is None else arrived_at
@@ -336,22 +327,14 @@ def run_mouth_segment(node: PlannerNode, epoch: int, index: int) -> None:  # noq
         node.pause(js)
 
 
-def _finish(node: PlannerNode, epoch: int, index: int, q: Array, target: Array, rot: Array) -> None:
+def _finish(node: Planner, epoch: int, index: int, q: Array, target: Array, rot: Array) -> None:
     import pinocchio as pin
-
-    from services.planner.node import Reached
 
     w = node.cfg.waypoints[index]
     pose = node.robot.frame_pose(node.robot.new_data(), q)
     perr, rerr = waypoint_errors(pose, pin.SE3(rot, target))
-    with node._lock:
-        if epoch != node._epoch:
-            return
-        active = node._active
-        max_tilt = max(active.tilts, default=tilt(pose.rotation)) if active is not None else tilt(pose.rotation)
-        node._active = None
-        node.reached.append(Reached(w.name, "lin", 0.0, perr, rerr, max_tilt))
-        node._reached_error = (perr, rerr)
+    if node.finish(epoch, Reached(w.name, "lin", 0.0, perr, rerr, tilt(pose.rotation))) is None:
+        return
     logger.info(
         "reached %s (following the mouth): position error %.2f mm, orientation error %.3f deg",
         w.name,
