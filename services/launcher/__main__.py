@@ -75,8 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
             "(rows: Table 2's metrics; columns: the paper's published value, threshold, each run with "
             "pass/fail) in runs/<UTC time>-replicate/ and prints the table. At --speed 1 (the default: the "
             "safety monitor cannot keep its 50 Hz heartbeat faster on a 2-core machine) it takes two "
-            "cycles of wall time plus start-up and reports: measured 125 s on a 2-core machine (paper "
-            "configuration 72 s, its cycle 64 s of sim time; default 40 s, cycle 30 s). On a loaded machine "
+            "cycles of wall time plus start-up and reports (about two minutes on a 2-core machine; "
+            "docs/replication.md has the measured figures). On a loaded machine "
             "the safety monitor may fault (stale joint states) and abort a cycle: the table then says so."
         ),
     )

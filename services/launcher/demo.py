@@ -41,6 +41,7 @@ from services.launcher.policy import OBSERVER
 from services.launcher.secure import Deployment, SecureSpec, generate
 from services.planner.path import tilt
 from services.planner.task import PlannerConfig, load_planner_config
+from services.report.paper import paper_threshold, paper_value
 
 logger = logging.getLogger(__name__)
 
@@ -397,11 +398,18 @@ class Demo:
             + ", ".join(f"{name} {p * 1e3:.2f} mm" for name, p, _ in self.results)
         )
         self.say(f"  worst waypoint error     {worst_p * 1e3:.2f} mm, {np.degrees(worst_r):.2f}° (actual pose, by FK)")
-        self.say(f"  cycle time               {(self.done_ns - start) / 1e9:.2f} s of sim time (paper: 82.51 s)")
-        self.say(f"  peak joint velocity      {w.peak_velocity:.3f} rad/s")
-        self.say(f"  feeding spoon tilt (max) {np.degrees(w.max_lin_tilt):.3f}° from level (paper: < 2°)")
+        cycle = (self.done_ns - start) / 1e9
+        self.say(f"  cycle time               {cycle:.2f} s of sim time (paper: {paper_value('total_time_s')})")
+        self.say(
+            f"  peak joint velocity      {w.peak_velocity:.3f} rad/s "
+            f"(paper: {paper_value('peak_joint_velocity')}, bound < {paper_threshold('peak_joint_velocity'):g} rad/s)"
+        )
+        tilt_deg, paper_tilt = np.degrees(w.max_lin_tilt), paper_value("feeding_orientation_deviation")
+        self.say(f"  feeding spoon tilt (max) {tilt_deg:.3f}° from level (paper: {paper_tilt})")
         self.say(f"  contacts                 {w.contact_samples} samples with contact, max {w.max_contact:.2f} N")
-        self.say(f"  safety trips             {w.safety_trips} (paper: 0 in nominal runs)")
+        self.say(
+            f"  safety trips             {w.safety_trips} (paper: {paper_value('safety_violations')} in nominal runs)"
+        )
         self.say(f"  perception frames        {w.percept_count()} (the safety service's only view of the person)")
         self.say(f"recording: {self.mcap}")
         self.say(f"  {self._describe_recording()}")

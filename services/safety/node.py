@@ -1,71 +1,42 @@
-"""The safety service's Zenoh node: decodes inputs, calls the Monitor, publishes holds and heartbeats.
+"""The safety service's Zenoh node: I/O only. Callbacks put what arrived into the worker's inbox
+(services/safety/worker.py, the one thread that owns the pure Monitor); a timer thread puts a
+heartbeat tick there on *wall* time (in lockstep the worker beats at every grid time instead).
 
-Threads: Zenoh callbacks (joint_states, trajectories, sim/status, perception/person, the
-reset queryable) only put what arrived into one inbox, in arrival order; a timer thread
-puts a heartbeat tick there on *wall* time. One worker thread owns the pure Monitor and
-takes everything from the inbox in order, keeping only the newest of the joint states
-waiting (a monitor that falls behind judges the latest state, not a backlog). So a sim
-status or a trajectory is never judged out of order with the joint states around it, and
-no thread waits on a lock another holds (under SCHED_FIFO there are no time slices, and a
-worker that is never idle would keep a lock from the callbacks that wait on it). A hold is
-published by the worker the moment it judges the trip, before anything else, reliably with
-real-time priority.
+No thread waits on a lock another holds (under SCHED_FIFO there are no time slices, and a worker that
+is never idle would keep a lock from the callbacks that wait on it). A hold is published the moment it
+is judged, before anything else, reliably with real-time priority.
 """
 
 from __future__ import annotations
 
-import contextlib
-import heapq
 import logging
 import os
 import queue
 import threading
 import time
 import uuid
-from collections import deque
 
 import numpy as np
 import zenoh
 
 from common.collision import SceneChecker
 from common.config import FeedingConfig
-from common.errors import DecodeError, ValidationError
 from common.keys import Keys
-from common.lockstep import on_grid
 from common.lockstep_link import Participant
 from common.messages import (
-    JointState,
-    JointTrajectory,
-    PersonPercept,
     SafetyResetReply,
-    SimStatus,
 )
 from common.model import build_robot_model
-from common.plausible import JointStateFilter, StampOrder, outside_workspace
+from common.plausible import JointStateFilter
 from common.rejects import Rejects
 from common.trajectory import Limits
 from services.safety.config import SafetyConfig
 from services.safety.core import Monitor, Outgoing
 from services.safety.proximity import person_guard
 from services.safety.speed import speed_check
+from services.safety.worker import JS_MAX_AHEAD_S, Inbox, MonitorWorker
 
 logger = logging.getLogger(__name__)
-
-
-def _stamp_or_none(payload: bytes) -> int | None:
-    """The stamp of a sim status, to keep it in order with the joint states; None when it does not decode."""
-    try:
-        return SimStatus.decode(payload).stamp_ns
-    except (DecodeError, ValidationError):
-        return None
-
-
-JS_MAX_AHEAD_S = 0.5
-"""s of sim time: a joint state further ahead of the last one is not the live stream (at the speeds the monitor
-runs at, a real gap that long has faulted it on staleness already)."""
-
-RESYNC_S = 1.0
-"""s of wall time with no sim/status (or percept) taken: a new sequence of stamps is taken (a restarted sim)."""
 
 
 class SafetyNode:
@@ -92,32 +63,10 @@ class SafetyNode:
             speed=speed_check(cfg, robot) if scfg.speed_check else None,
             instance=f"{os.getpid()}-{uuid.uuid4().hex[:8]}",
         )
-        # What arrived, in order: (kind, key, payload); kind js | traj | sim | person | tick | reset.
-        self.inbox: queue.SimpleQueue[tuple[str, str, object]] = queue.SimpleQueue()
-        # Forged or replayed joint states never reach the monitor: they would trip it, or plan a retract from
-        # nowhere. Used by the worker only.
-        self.js_filter = JointStateFilter(
-            robot.lower,
-            robot.upper,
-            velocity=cfg.sim.velocity_limits,
-            resync_after_s=scfg.stale_after_s,
-            max_ahead_s=JS_MAX_AHEAD_S,
-        )
-        # Worker only: an old sim status would move the mirror's hold back in time, an old percept would run the
-        # person filter backwards.
-        self.status_order = StampOrder(strict=False, resync_after_s=RESYNC_S)
-        self.person_order = StampOrder(strict=True, resync_after_s=RESYNC_S)
+        self.inbox: Inbox = queue.SimpleQueue()  # what arrived, in order (services/safety/worker.py)
         self.seq = 0
-        self.frames: list[tuple[int, int, PersonPercept]] = []  # lockstep: (released ns, seq, frame), a heap
-        self.clock = time.monotonic  # the monitor's clock: wall time, or in lockstep the sim time judged
-        self.wall = time.monotonic  # the plausibility filters' clock (stream resyncs), wall time in every mode
-        # Lockstep (common/lockstep.py): every joint state judged, in order, the frames taken at their release
-        # times once the perception stand-in has acknowledged them, a heartbeat and an ack at each grid time.
         self.lockstep_ns = lockstep_ns
         self.lockstep: Participant | None = None  # declared last, once everything it vouches for is set up
-        self.sim_now = 0.0  # s, lockstep: the stamp of the state being judged
-        if lockstep_ns:
-            self.clock = lambda: self.sim_now
         self.pub_traj = session.declare_publisher(
             keys.safety_trajectory,  # the sim lets motion on this key (only) through a blocked gate
             reliability=zenoh.Reliability.RELIABLE,
@@ -161,10 +110,20 @@ class SafetyNode:
             if lockstep_ns
             else None
         )
+        js_filter = JointStateFilter(
+            robot.lower,
+            robot.upper,
+            velocity=cfg.sim.velocity_limits,
+            resync_after_s=scfg.stale_after_s,
+            max_ahead_s=JS_MAX_AHEAD_S,
+        )
+        self.worker = MonitorWorker(
+            self.monitor, self.inbox, self, self.rejects, js_filter, lockstep=self.lockstep, lockstep_ns=lockstep_ns
+        )
 
-    # -- helpers
+    # -- Outputs (worker.Outputs), called on the worker thread
 
-    def _send(self, out: Outgoing) -> None:
+    def send(self, out: Outgoing) -> None:
         """Publish holds first, then a status at once if the state changed. Called on the worker thread."""
         for traj in out.trajectories:
             self.pub_traj.put(traj.encode())
@@ -172,9 +131,9 @@ class SafetyNode:
                 self.lockstep.sent(self.keys.safety_trajectory)
             logger.warning("%s published (%s): %s", traj.id, traj.phase, self.monitor.reason)
         if out.changed:
-            self._publish_status()
+            self.status()
 
-    def _publish_status(self) -> None:
+    def status(self) -> None:
         self.pub_status.put(self.monitor.status(self.seq).encode())
         self.seq += 1
         if self.lockstep is not None:
@@ -213,154 +172,6 @@ class SafetyNode:
             return
         query.reply(self.keys.safety_reset, answer[0].encode())
 
-    # -- the worker: the only thread that touches the monitor
-
-    def _work(self, stop: threading.Event) -> None:
-        while not stop.is_set():
-            try:
-                first = self.inbox.get(timeout=0.05)
-            except queue.Empty:
-                continue
-            batch = [first]
-            while True:
-                try:
-                    batch.append(self.inbox.get_nowait())
-                except queue.Empty:
-                    break
-            # Every joint state is decoded and checked, in order (each refusal reported, none dropped unseen);
-            # only the newest plausible one is judged, at its place among the other inputs.
-            states = {
-                i: self._joint_state(key, payload) for i, (kind, key, payload) in enumerate(batch) if kind == "js"
-            }
-            newest_js = max((i for i, js in states.items() if js is not None), default=-1)
-            for i, (kind, key, payload) in enumerate(batch):
-                if kind != "js":
-                    self._handle(kind, key, payload)
-                elif i == newest_js:
-                    js = states[i]
-                    assert js is not None
-                    self._send(self.monitor.on_joint_state(js, self.clock()))
-                # else: an older joint state waiting behind a newer one: judge the newest only
-
-    def _work_lockstep(self, stop: threading.Event) -> None:
-        """The worker in lockstep: every joint state judged in order, each once the frames released by its time are in.
-
-        The perception stand-in acknowledges a grid time after it has published the frames due by then; what
-        came from the sim (joint states, sim statuses) waits here until that acknowledgement covers its stamp.
-        The upstream's progress is read before the inbox is drained, so the frames it covers are taken first.
-        """
-        assert self.lockstep is not None
-        pending: deque[tuple[int, str, str, object]] = deque()  # (stamp ns, kind, key, joint state | payload)
-        batch: list[tuple[str, str, object]] = []
-        while not stop.is_set():
-            covered = self.lockstep.upstream_done()  # before the drain: the frames it covers are in the inbox
-            while True:
-                try:
-                    batch.append(self.inbox.get_nowait())
-                except queue.Empty:
-                    break
-            for kind, key, payload in batch:
-                if kind == "js":
-                    js = self._joint_state(key, payload)
-                    if js is not None:
-                        pending.append((js.stamp_ns, "js", key, js))
-                elif kind == "sim":
-                    assert isinstance(payload, bytes)
-                    stamp = _stamp_or_none(payload)
-                    pending.append((stamp if stamp is not None else -1, kind, key, payload))
-                elif kind != "wake":
-                    self._handle(kind, key, payload)
-            took, batch = bool(batch), []
-            released = bool(pending) and pending[0][0] <= covered
-            while pending and pending[0][0] <= covered:
-                stamp, kind, key, item = pending.popleft()
-                if kind == "sim":
-                    assert isinstance(item, bytes)
-                    self._handle_message(kind, key, item)
-                    continue
-                assert isinstance(item, JointState)
-                while self.frames and self.frames[0][0] <= stamp:
-                    self.monitor.on_person(heapq.heappop(self.frames)[2])
-                self.sim_now = stamp * 1e-9
-                self._send(self.monitor.on_joint_state(item, self.clock()))
-                if on_grid(stamp, self.lockstep_ns):
-                    self._send(self.monitor.tick(self.clock()))
-                    self._publish_status()
-                    self.lockstep.ack(stamp)
-            if not took and not released:
-                with contextlib.suppress(queue.Empty):  # nothing to do: sleep until something arrives (an ack wakes)
-                    batch = [self.inbox.get(timeout=0.05)]
-
-    def _joint_state(self, key: str, payload: object) -> JointState | None:
-        """The joint state in ``payload`` if it decodes and can be a measurement of the arm; else report why."""
-        assert isinstance(payload, bytes)
-        js = self.rejects.decoded(JointState, payload, key, "malformed joint state ignored")
-        if js is None:
-            return None
-        why = self.js_filter.check(js, self.wall())
-        if why is not None:
-            self.rejects.report(key, f"implausible joint state ignored: {why}", len(payload))
-            return None
-        return js
-
-    def _handle(self, kind: str, key: str, payload: object) -> None:
-        if kind == "tick":
-            self._send(self.monitor.tick(self.clock()))
-            self._publish_status()
-        elif kind == "reset":
-            assert isinstance(payload, tuple)
-            answer: list[SafetyResetReply] = payload[0]
-            done: threading.Event = payload[1]
-            if payload[2].is_set():
-                return  # the caller was told the monitor was busy
-            out = self.monitor.reset(self.clock())
-            self._send(out)
-            assert out.reply is not None
-            logger.info("reset requested: %s", out.reply.reason)
-            answer.append(SafetyResetReply(ok=out.reply.ok, state=self.monitor.state.wire, reason=out.reply.reason))
-            done.set()
-        else:
-            assert isinstance(payload, bytes)
-            self._handle_message(kind, key, payload)
-
-    def _handle_message(self, kind: str, key: str, payload: bytes) -> None:
-        if kind == "traj":
-            # The sim refuses a malformed one too (and holds); the mirror says so for its own part: nothing mirrored.
-            traj = self.rejects.decoded(JointTrajectory, payload, key, "malformed trajectory not mirrored")
-            if traj is None:
-                return
-            self.monitor.on_trajectory(traj)
-        elif kind == "sim":
-            st = self.rejects.decoded(SimStatus, payload, key, "malformed sim status ignored")
-            if st is None:
-                return
-            why = self.status_order.problem(st.stamp_ns, self.wall(), what="sim status")
-            if why is not None:
-                self.rejects.report(key, f"implausible sim status ignored: {why}", len(payload))
-                return
-            self.status_order.accept(st.stamp_ns, self.wall())
-            # When it began, not when this status was sent: the status of the change itself may be dropped
-            # on a congested link (DROP), and a plan started one status late (up to 50 ms of sim time) would
-            # read as millimetres of tracking error at speed.
-            began = st.started_ns if st.state in ("executing", "holding") and st.started_ns > 0 else st.stamp_ns
-            self.monitor.on_sim_status(began * 1e-9, st.state, st.trajectory_id)
-        else:
-            percept = self.rejects.decoded(PersonPercept, payload, key, "malformed person percept ignored")
-            if percept is None:
-                return
-            why = self.person_order.problem(percept.stamp_ns, self.wall(), what="percept") or outside_workspace(
-                "PersonPercept",
-                {"head_center": percept.head_center, "mouth": percept.mouth, "hand_center": percept.hand_center},
-            )
-            if why is not None:
-                self.rejects.report(key, f"implausible person percept ignored: {why}", len(payload))
-                return
-            self.person_order.accept(percept.stamp_ns, self.wall())
-            if self.lockstep is not None and percept.released_ns > 0:
-                heapq.heappush(self.frames, (percept.released_ns, percept.seq, percept))
-            else:
-                self.monitor.on_person(percept)
-
     # -- heartbeat timer thread
 
     def run(self, stop: threading.Event) -> None:
@@ -371,20 +182,20 @@ class SafetyNode:
             self.scfg.reaction,
             self.scfg.heartbeat_hz,
         )
-        work = self._work if self.lockstep is None else self._work_lockstep
+        work = self.worker.work if self.lockstep is None else self.worker.work_lockstep
         worker = threading.Thread(target=work, args=(stop,), name="safety-monitor", daemon=True)
         worker.start()
         if self.lockstep is not None:
-            stop.wait()  # heartbeats go with the grid times judged, in sim time (_work_lockstep)
+            stop.wait()  # heartbeats go with the grid times judged, in sim time (MonitorWorker.work_lockstep)
             worker.join(1.0)
             return
-        next_t = self.clock()
+        next_t = time.monotonic()
         while not stop.is_set():
             self.inbox.put(("tick", "", None))
             next_t += period
-            delay = next_t - self.clock()
+            delay = next_t - time.monotonic()
             if delay < 0:
-                next_t = self.clock()  # fell behind (or was stopped): do not burst
+                next_t = time.monotonic()  # fell behind (or was stopped): do not burst
             else:
                 stop.wait(delay)
         worker.join(1.0)

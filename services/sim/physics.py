@@ -14,6 +14,8 @@ set, then ``mj_step2`` integrates.
 
 from __future__ import annotations
 
+import logging
+import os
 from dataclasses import dataclass
 
 import mujoco
@@ -24,6 +26,8 @@ from common.config import FeedingConfig
 from common.messages import HAND_SPEED
 from common.scene import REGION_GROUP, SPOON_TIP_BODY, build_model, hand_rest, index_scene
 from services.sim.tissue import TissueContacts
+
+logger = logging.getLogger(__name__)
 
 Array = npt.NDArray[np.float64]
 IMPLICITFAST = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
@@ -185,6 +189,15 @@ class SimWorld:
         self._effort = d.actuator_force[i.arm_actuators] - implicit
         self._move_hand_anchor(m.opt.timestep)
         self.steps += 1
+
+    def open_viewer(self):  # type: ignore[no-untyped-def]
+        """MuJoCo's passive viewer on this world (--viewer), or None where there is no display."""
+        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            logger.warning("--viewer: no display here (DISPLAY unset); running headless")
+            return None
+        import mujoco.viewer
+
+        return mujoco.viewer.launch_passive(self.model, self.data)
 
     def set_head_offset(self, offset: Array) -> None:
         """Drive the neck: head displacement from rest, m (x, y, z)."""

@@ -122,7 +122,16 @@ def reset(bus: zenoh.Session) -> SafetyResetReply:
 def assert_refused_and_still(
     sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Timed], ident: str, source: str = "test"
 ) -> None:
-    """A trajectory from the test (claiming ``source``) is rejected by the sim's gate and the arm does not move."""
+    """A trajectory from the test (claiming ``source``) is rejected by the sim's gate and the arm does not move.
+
+    Measured from rest: a hold that stopped a motion just now may still be settling (on a loaded machine the
+    test's latest joint state can be from before the hold, the arm at full speed)."""
+    wait_alive(
+        sim,
+        lambda: (m := streams["js"].last()) is not None and float(np.max(np.abs(m.velocity))) < 0.01,  # type: ignore[attr-defined]
+        10,
+        "the arm at rest",
+    )
     q_before = latest_q(streams)
     t0 = time.monotonic()
     move(bus, ident, q_before + 0.2, 1.0, source=source)

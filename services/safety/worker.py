@@ -1,0 +1,243 @@
+"""The safety service's worker: the only thread that touches the pure Monitor (services/safety/core.py).
+
+The node's Zenoh callbacks put what arrived into one inbox, in arrival order, as (kind, key,
+payload) with kind js | traj | sim | person | tick | reset | wake; :meth:`MonitorWorker.work`
+takes everything from it in order, keeping only the newest of the joint states waiting (a
+monitor that falls behind judges the latest state, not a backlog), so a sim status or a
+trajectory is never judged out of order with the joint states around it. In lockstep,
+:meth:`MonitorWorker.work_lockstep` judges every joint state in order instead, each once the
+frames released by its time are in. Every input is decoded and checked here; a refusal is
+logged and reported (common.rejects). What the monitor decides goes out through
+:class:`Outputs`: holds first, the moment a trip is judged.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import logging
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Protocol
+
+from common.errors import DecodeError, ValidationError
+from common.lockstep import on_grid
+from common.messages import JointState, JointTrajectory, PersonPercept, SafetyResetReply, SimStatus
+from common.plausible import JointStateFilter, StampOrder, outside_workspace
+from common.rejects import Rejects
+from services.safety.core import Monitor, Outgoing
+
+logger = logging.getLogger(__name__)
+
+Inbox = queue.SimpleQueue[tuple[str, str, object]]
+
+JS_MAX_AHEAD_S = 0.5
+"""s of sim time: a joint state further ahead of the last one is not the live stream (at the speeds the monitor
+runs at, a real gap that long has faulted it on staleness already)."""
+
+RESYNC_S = 1.0
+"""s of wall time with no sim/status (or percept) taken: a new sequence of stamps is taken (a restarted sim)."""
+
+
+class Outputs(Protocol):
+    def send(self, out: Outgoing) -> None:
+        """Publish the monitor's holds first, then a status at once if its state changed."""
+
+    def status(self) -> None:
+        """Publish the monitor's status (a heartbeat)."""
+
+
+class LockstepLink(Protocol):
+    """The monitor's part in lockstep (common.lockstep_link.Participant)."""
+
+    def upstream_done(self) -> int: ...
+
+    def ack(self, stamp_ns: int) -> None: ...
+
+
+def _stamp_or_none(payload: bytes) -> int | None:
+    """The stamp of a sim status, to keep it in order with the joint states; None when it does not decode."""
+    try:
+        return SimStatus.decode(payload).stamp_ns
+    except (DecodeError, ValidationError):
+        return None
+
+
+class MonitorWorker:
+    def __init__(
+        self,
+        monitor: Monitor,
+        inbox: Inbox,
+        out: Outputs,
+        rejects: Rejects,
+        filter_: JointStateFilter,
+        *,
+        lockstep: LockstepLink | None = None,
+        lockstep_ns: int = 0,
+    ) -> None:
+        self.monitor, self.inbox, self.out, self.rejects = monitor, inbox, out, rejects
+        # Forged or replayed joint states never reach the monitor: they would trip it, or plan a retract from
+        # nowhere.
+        self.js_filter = filter_
+        # An old sim status would move the mirror's hold back in time, an old percept would run the person filter
+        # backwards.
+        self.status_order = StampOrder(strict=False, resync_after_s=RESYNC_S)
+        self.person_order = StampOrder(strict=True, resync_after_s=RESYNC_S)
+        self.frames: list[tuple[int, int, PersonPercept]] = []  # lockstep: (released ns, seq, frame), a heap
+        self.wall: Callable[[], float] = time.monotonic  # the plausibility filters' clock (stream resyncs), wall
+        # Lockstep (common/lockstep.py): every joint state judged, in order, the frames taken at their release
+        # times once the perception stand-in has acknowledged them, a heartbeat and an ack at each grid time.
+        self.lockstep, self.lockstep_ns = lockstep, lockstep_ns
+        self.sim_now = 0.0  # s, lockstep: the stamp of the state being judged
+        # The monitor's clock: wall time, or in lockstep the sim time judged.
+        self.clock: Callable[[], float] = (lambda: self.sim_now) if lockstep is not None else time.monotonic
+
+    def work(self, stop: threading.Event) -> None:
+        """Take the inbox in arrival order (real time), judging the newest joint state waiting at its place."""
+        while not stop.is_set():
+            try:
+                first = self.inbox.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            batch = [first]
+            while True:
+                try:
+                    batch.append(self.inbox.get_nowait())
+                except queue.Empty:
+                    break
+            # Every joint state is decoded and checked, in order (each refusal reported, none dropped unseen);
+            # only the newest plausible one is judged, at its place among the other inputs.
+            states = {
+                i: self._joint_state(key, payload) for i, (kind, key, payload) in enumerate(batch) if kind == "js"
+            }
+            newest_js = max((i for i, js in states.items() if js is not None), default=-1)
+            for i, (kind, key, payload) in enumerate(batch):
+                if kind != "js":
+                    self._handle(kind, key, payload)
+                elif i == newest_js:
+                    js = states[i]
+                    assert js is not None
+                    self.out.send(self.monitor.on_joint_state(js, self.clock()))
+                # else: an older joint state waiting behind a newer one: judge the newest only
+
+    def work_lockstep(self, stop: threading.Event) -> None:
+        """The worker in lockstep: every joint state judged in order, each once the frames released by its time are in.
+
+        The perception stand-in acknowledges a grid time after it has published the frames due by then; what
+        came from the sim (joint states, sim statuses) waits here until that acknowledgement covers its stamp.
+        The upstream's progress is read before the inbox is drained, so the frames it covers are taken first.
+        """
+        assert self.lockstep is not None
+        pending: deque[tuple[int, str, str, object]] = deque()  # (stamp ns, kind, key, joint state | payload)
+        batch: list[tuple[str, str, object]] = []
+        while not stop.is_set():
+            covered = self.lockstep.upstream_done()  # before the drain: the frames it covers are in the inbox
+            while True:
+                try:
+                    batch.append(self.inbox.get_nowait())
+                except queue.Empty:
+                    break
+            for kind, key, payload in batch:
+                if kind == "js":
+                    js = self._joint_state(key, payload)
+                    if js is not None:
+                        pending.append((js.stamp_ns, "js", key, js))
+                elif kind == "sim":
+                    assert isinstance(payload, bytes)
+                    stamp = _stamp_or_none(payload)
+                    pending.append((stamp if stamp is not None else -1, kind, key, payload))
+                elif kind != "wake":
+                    self._handle(kind, key, payload)
+            took, batch = bool(batch), []
+            released = bool(pending) and pending[0][0] <= covered
+            while pending and pending[0][0] <= covered:
+                stamp, kind, key, item = pending.popleft()
+                if kind == "sim":
+                    assert isinstance(item, bytes)
+                    self._handle_message(kind, key, item)
+                    continue
+                assert isinstance(item, JointState)
+                while self.frames and self.frames[0][0] <= stamp:
+                    self.monitor.on_person(heapq.heappop(self.frames)[2])
+                self.sim_now = stamp * 1e-9
+                self.out.send(self.monitor.on_joint_state(item, self.clock()))
+                if on_grid(stamp, self.lockstep_ns):
+                    self.out.send(self.monitor.tick(self.clock()))
+                    self.out.status()
+                    self.lockstep.ack(stamp)
+            if not took and not released:
+                with contextlib.suppress(queue.Empty):  # nothing to do: sleep until something arrives (an ack wakes)
+                    batch = [self.inbox.get(timeout=0.05)]
+
+    def _joint_state(self, key: str, payload: object) -> JointState | None:
+        """The joint state in ``payload`` if it decodes and can be a measurement of the arm; else report why."""
+        assert isinstance(payload, bytes)
+        js = self.rejects.decoded(JointState, payload, key, "malformed joint state ignored")
+        if js is None:
+            return None
+        why = self.js_filter.check(js, self.wall())
+        if why is not None:
+            self.rejects.report(key, f"implausible joint state ignored: {why}", len(payload))
+            return None
+        return js
+
+    def _handle(self, kind: str, key: str, payload: object) -> None:
+        if kind == "tick":
+            self.out.send(self.monitor.tick(self.clock()))
+            self.out.status()
+        elif kind == "reset":
+            assert isinstance(payload, tuple)
+            answer: list[SafetyResetReply] = payload[0]
+            done: threading.Event = payload[1]
+            if payload[2].is_set():
+                return  # the caller was told the monitor was busy
+            out = self.monitor.reset(self.clock())
+            self.out.send(out)
+            assert out.reply is not None
+            logger.info("reset requested: %s", out.reply.reason)
+            answer.append(SafetyResetReply(ok=out.reply.ok, state=self.monitor.state.wire, reason=out.reply.reason))
+            done.set()
+        else:
+            assert isinstance(payload, bytes)
+            self._handle_message(kind, key, payload)
+
+    def _handle_message(self, kind: str, key: str, payload: bytes) -> None:
+        if kind == "traj":
+            # The sim refuses a malformed one too (and holds); the mirror says so for its own part: nothing mirrored.
+            traj = self.rejects.decoded(JointTrajectory, payload, key, "malformed trajectory not mirrored")
+            if traj is None:
+                return
+            self.monitor.on_trajectory(traj)
+        elif kind == "sim":
+            st = self.rejects.decoded(SimStatus, payload, key, "malformed sim status ignored")
+            if st is None:
+                return
+            why = self.status_order.problem(st.stamp_ns, self.wall(), what="sim status")
+            if why is not None:
+                self.rejects.report(key, f"implausible sim status ignored: {why}", len(payload))
+                return
+            self.status_order.accept(st.stamp_ns, self.wall())
+            # When it began, not when this status was sent: the status of the change itself may be dropped
+            # on a congested link (DROP), and a plan started one status late (up to 50 ms of sim time) would
+            # read as millimetres of tracking error at speed.
+            began = st.started_ns if st.state in ("executing", "holding") and st.started_ns > 0 else st.stamp_ns
+            self.monitor.on_sim_status(began * 1e-9, st.state, st.trajectory_id)
+        else:
+            percept = self.rejects.decoded(PersonPercept, payload, key, "malformed person percept ignored")
+            if percept is None:
+                return
+            why = self.person_order.problem(percept.stamp_ns, self.wall(), what="percept") or outside_workspace(
+                "PersonPercept",
+                {"head_center": percept.head_center, "mouth": percept.mouth, "hand_center": percept.hand_center},
+            )
+            if why is not None:
+                self.rejects.report(key, f"implausible person percept ignored: {why}", len(payload))
+                return
+            self.person_order.accept(percept.stamp_ns, self.wall())
+            if self.lockstep is not None and percept.released_ns > 0:
+                heapq.heappush(self.frames, (percept.released_ns, percept.seq, percept))
+            else:
+                self.monitor.on_person(percept)

@@ -1,0 +1,52 @@
+"""What the sim publishes, built from the world and the executor (pure: no Zenoh)."""
+
+from __future__ import annotations
+
+from common.messages import JOINT_NAMES, Contacts, JointState, SimStatus
+from services.sim.core import ExecState, Executor
+from services.sim.physics import SimWorld
+
+
+def joint_state(w: SimWorld, seq: int) -> JointState:
+    """robot/joint_states: the joint sensors' view of the step (with noise when imperfect)."""
+    q, qd, tau = w.measured()
+    return JointState(
+        stamp_ns=w.stamp_ns, seq=seq, name=JOINT_NAMES, position=tuple(q), velocity=tuple(qd), effort=tuple(tau)
+    )
+
+
+def contacts(w: SimWorld, seq: int) -> Contacts:
+    """sim/truth/contacts of the step whose joint state is ``seq`` (ground truth: for judging only)."""
+    c = w.contacts()
+    return Contacts(
+        stamp_ns=w.stamp_ns,
+        seq=seq,
+        person_n=c.person_n,
+        head_n=c.head_n,
+        torso_n=c.torso_n,
+        arms_n=c.arms_n,
+        table_n=c.table_n,
+        other_n=c.other_n,
+        max_n=c.max_n,
+        max_robot_body=c.max_robot_body,
+        max_scene_body=c.max_scene_body,
+        count=c.count,
+        region_names=tuple(c.regions),
+        region_n=tuple(c.regions.values()),
+    )
+
+
+def status(ex: Executor, w: SimWorld, *, rtf: float, speed: float, verdict_age_ns: int | None) -> SimStatus:
+    return SimStatus(
+        stamp_ns=w.stamp_ns,
+        real_time_factor=rtf,
+        speed=speed,
+        state=ex.state.value,
+        trajectory_id=ex.trajectory_id,
+        phase=ex.phase if ex.state is ExecState.EXECUTING or ex.phase == "hold" else "none",
+        waypoint=ex.waypoint,
+        progress=ex.progress(w.time),
+        reason=ex.reason,
+        started_ns=round(ex.t_start * 1e9),
+        verdict_age_ms=None if verdict_age_ns is None else max(0.0, verdict_age_ns / 1e6),
+    )
