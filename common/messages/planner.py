@@ -14,8 +14,10 @@ from common.messages.robot import PHASES
 PLANNER_STATES: tuple[str, ...] = ("idle", "running", "paused", "returning", "done", "aborted")
 """Sequencer states: returning = going home slowly after an abort."""
 
-PLANNER_COMMANDS: tuple[str, ...] = ("start", "pause", "resume", "abort", "status")
-"""Commands on planner/control (status only asks for the current state)."""
+PLANNER_COMMANDS: tuple[str, ...] = ("start", "pause", "resume", "abort", "home", "set", "status")
+"""Commands on planner/control: home takes the arm home slowly from rest (idle, done or aborted); set changes
+the person's preferences (speed_scale, mouth_distance) for the segments planned next; status only asks for the
+current state."""
 
 PLANNER_MODES: tuple[str, ...] = ("", "ptp", "lin")
 """Motion modes: ptp (joint space, paper §2.4.1), lin (Cartesian line, §2.4.2); '' when none."""
@@ -60,6 +62,19 @@ class PlannerStatus(Message):
         length=3,
         optional=True,
     )
+    speed_scale: float = f_float(
+        "the person's speed preference: every segment's joint and tool limits times this (at most 1: the safe limits)",
+        minimum=0.0,
+        maximum=1.0,
+        default=1.0,
+    )
+    mouth_distance: float = f_float(
+        "the person's preference: how far before the lips the spoon stops at the mouth (at_mouth, along the face's "
+        "facing direction: the person's choice, else the configured waypoint's; 0: no such waypoint)",
+        unit="m",
+        minimum=0.0,
+        default=0.0,
+    )
 
 
 @message
@@ -70,6 +85,19 @@ class PlannerCommand(Message):
 
     command: str = f_str("what to do", choices=PLANNER_COMMANDS)
     cycles: int = f_int("for start: feeding cycles to run (0: the planner's --cycles)", default=0)
+    speed_scale: float | None = f_float(
+        "for set: the speed preference, within [planner] speed_scale_min..1 (absent: unchanged)",
+        minimum=0.0,
+        maximum=1.0,
+        optional=True,
+    )
+    mouth_distance: float | None = f_float(
+        "for set: how far before the lips the spoon stops, within [planner] mouth_distance_min..max (absent: "
+        "unchanged)",
+        unit="m",
+        minimum=0.0,
+        optional=True,
+    )
 
 
 @message

@@ -47,7 +47,7 @@ from common.trajectory import hold_trajectory
 from services.planner import execute, follow
 from services.planner.collision import SceneChecker
 from services.planner.follow import Pace
-from services.planner.mouth import MouthEstimate, MouthFrame, MouthTracker
+from services.planner.mouth import MouthEstimate, MouthFrame, MouthTracker, horizontal
 from services.planner.path import tilt
 from services.planner.segments import IkClient
 from services.planner.sequencer import (
@@ -57,6 +57,7 @@ from services.planner.sequencer import (
     Event,
     Execute,
     Hold,
+    Home,
     Pause,
     Resume,
     ReturnHome,
@@ -68,7 +69,7 @@ from services.planner.sequencer import (
     transition,
 )
 from services.planner.supervise import Active, Failed, Input, Reached, Tolerances
-from services.planner.task import PlannerConfig
+from services.planner.task import PhaseLimit, PlannerConfig
 
 logger = logging.getLogger(__name__)
 
@@ -129,6 +130,7 @@ class Planner:
             np.array(mouth_rest[0], dtype=np.float64), np.array(mouth_rest[1], dtype=np.float64)
         )
         self.head_rest = np.array(head_rest, dtype=np.float64)
+        self.mouth_distance_default = self.default_mouth_distance()  # m, at_mouth's configured distance to the lips
         self.lockstep_ns = lockstep_ns
         self.pace = Pace()  # the sim's pace, from joint-state arrivals (the mouth follower's hand-over times)
         self._data = robot.new_data()
@@ -163,6 +165,8 @@ class Planner:
         self.lead_wall = cfg.mouth.lead_s  # s of wall time the follower plans ahead; grows with slow planning
         self._waiting = ""  # what the planner waits for before the spoon goes on ('' none): planner/status
         self._mouth_target: tuple[float, ...] | None = None  # where a mouth-frame segment takes the spoon now
+        self._speed_scale = 1.0  # the person's preferences (planner/control set), for the segments planned next
+        self._mouth_distance = 0.0  # m before the lips at at_mouth; 0: the configured waypoint's
         self._jobs: queue.Queue[tuple[int, Command, int] | None] = queue.Queue()  # epoch, command, as of (ns)
         self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self._worker.start()
@@ -229,9 +233,13 @@ class Planner:
             "pause": Pause(),
             "resume": Resume(),
             "abort": Abort(),
+            "home": Home(),
         }
         event = events.get(cmd.command)
-        if event is None:  # status
+        if cmd.command == "set":
+            ok, message = self._set(cmd)
+            self.publish_status()
+        elif event is None:  # status
             with self._lock:
                 ok, message = True, self.seq.reason
         else:
@@ -239,6 +247,51 @@ class Planner:
         with self._lock:
             state = self.seq.state.value
         return PlannerReply(ok=ok, state=state, message=message)
+
+    def _set(self, cmd: PlannerCommand) -> tuple[bool, str]:
+        """The person's preferences: refused whole if either is outside its configured range."""
+        cfg = self.cfg
+        if cmd.speed_scale is not None and not cfg.speed_scale_min <= cmd.speed_scale <= 1.0:
+            return False, f"speed_scale {cmd.speed_scale:g} is outside {cfg.speed_scale_min:g}..1: nothing changed"
+        lo, hi = cfg.mouth_distance_min, cfg.mouth_distance_max
+        if cmd.mouth_distance is not None and not lo <= cmd.mouth_distance <= hi:
+            return False, f"mouth_distance {cmd.mouth_distance:g} m is outside {lo:g}..{hi:g} m: nothing changed"
+        with self._lock:
+            if cmd.speed_scale is not None:
+                self._speed_scale = cmd.speed_scale
+            if cmd.mouth_distance is not None:
+                self._mouth_distance = cmd.mouth_distance
+            k, d = self._speed_scale, self._mouth_distance or self.mouth_distance_default
+        logger.info("preferences: speed %.0f %%, the spoon stops %.1f cm before the lips", k * 100, d * 100)
+        return True, f"speed {k * 100:.0f} %, the spoon stops {d * 100:.1f} cm before the lips (from the next segment)"
+
+    def default_mouth_distance(self) -> float:
+        """m before the lips the configured at_mouth lies, along the rest mouth's facing (0: no at_mouth)."""
+        for w in self.cfg.waypoints:
+            if w.frame == "mouth" and w.phase == "contact":
+                return float((np.array(w.position) - self.mouth_rest.point) @ horizontal(self.mouth_rest.facing))
+        return 0.0
+
+    def waypoint_position(self, index: int) -> np.ndarray:
+        """Waypoint ``index``'s position for the person at rest, at_mouth moved to the preferred distance."""
+        w = self.cfg.waypoints[index]
+        p = np.array(w.position, dtype=np.float64)
+        with self._lock:
+            want = self._mouth_distance
+        if w.frame != "mouth" or w.phase != "contact" or want == 0.0:
+            return p
+        return p + (want - self.mouth_distance_default) * horizontal(self.mouth_rest.facing)
+
+    def limit(self, phase: str, *, returning: bool = False) -> PhaseLimit:
+        """The limits a segment of ``phase`` is planned under: the configured ones (the slow return's after an abort)
+        times the person's speed preference (at most 1: never above them)."""
+        if returning:
+            t, k = self.cfg.limits.transport, self.cfg.abort_speed_scale
+        else:
+            t, k = self.cfg.limits.of(phase), 1.0
+        with self._lock:
+            k *= self._speed_scale
+        return PhaseLimit(t.joint_velocity * k, t.joint_acceleration * k, t.tool_speed * k, t.joint_jerk * k)
 
     def arrived(self, key: str) -> None:
         """A watched input was taken (lockstep: an acknowledgement that counts it may release its grid time)."""
@@ -511,6 +564,8 @@ class Planner:
                 reason=seq.reason,
                 waiting=self._waiting if seq.state is State.RUNNING else "",
                 mouth_target=self._mouth_target if seq.state is State.RUNNING else None,
+                speed_scale=self._speed_scale,
+                mouth_distance=self._mouth_distance or self.mouth_distance_default,
             )
         self.out.status(status)
 

@@ -26,7 +26,6 @@ from services.planner.supervise import (
     Reached,
     supervise,
 )
-from services.planner.task import PhaseLimit
 
 if TYPE_CHECKING:
     from services.planner.core import Planner
@@ -37,13 +36,6 @@ Array = npt.NDArray[np.float64]
 
 START_MOVED_RAD = 2e-3  # rad: the arm further than this from a plan's start when it is sent: plan again (for up
 # to stale_joint_states; then it is sent, and the sim refuses a start it cannot reach, with its reason)
-
-
-def _limit(p: Planner, phase: str, returning: bool) -> PhaseLimit:
-    if not returning:
-        return p.cfg.limits.of(phase)
-    t, k = p.cfg.limits.transport, p.cfg.abort_speed_scale
-    return PhaseLimit(t.joint_velocity * k, t.joint_acceleration * k, t.tool_speed * k, t.joint_jerk * k)
 
 
 def run_segment(p: Planner, epoch: int, index: int, *, returning: bool) -> None:
@@ -65,7 +57,7 @@ def run_segment(p: Planner, epoch: int, index: int, *, returning: bool) -> None:
                 index=index,
                 mode=mode,
                 q_now=np.array(js.position),
-                limit=_limit(p, w.phase, returning),
+                limit=p.limit(w.phase, returning=returning),
                 checker=p.checker,
                 impact=p.impact,
             )

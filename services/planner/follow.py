@@ -89,10 +89,10 @@ class Pace:
 def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C901 - one supervised loop
     cfg, mcfg = node.cfg, node.cfg.mouth
     w = cfg.waypoints[index]
-    limit = cfg.limits.of(w.phase)
+    limit = node.limit(w.phase)  # times the person's speed preference
     follow = w.phase != "retract"
     r_wp = pose_from_rpy(w.position, w.rpy).rotation
-    p_wp = np.array(w.position, dtype=np.float64)
+    p_wp = node.waypoint_position(index)  # at_mouth at the person's preferred distance
     tilt_part = rz(-tool_yaw(r_wp)) @ r_wp  # the spoon's configured tilt; its heading turns with the face
     limits = Limits(node.robot.lower, node.robot.upper, np.full(6, 10.0), math.inf, 4)  # interpolation only
     approach = Approach(mcfg, node.mouth_rest)

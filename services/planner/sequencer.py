@@ -51,6 +51,11 @@ class Abort:
 
 
 @dataclass(frozen=True, slots=True)
+class Home:
+    """Take the arm home slowly from rest (the caregiver's 'return home' after a stop or a trip)."""
+
+
+@dataclass(frozen=True, slots=True)
 class SegmentDone:
     pass
 
@@ -72,7 +77,9 @@ class GiveUp:
     reason: str  # why the cycle cannot go on (the person did not come back in time): the spoon goes home
 
 
-Event = Start | Pause | Resume | Abort | SegmentDone | SegmentFailed | Safety | GiveUp
+Event = Start | Pause | Resume | Abort | Home | SegmentDone | SegmentFailed | Safety | GiveUp
+
+HOME_REQUESTED = "home requested"
 
 
 # -- commands
@@ -172,6 +179,15 @@ def transition(seq: Sequencer, event: Event) -> Transition:  # noqa: C901 - one 
             return _refuse(seq, f"nothing to abort: the planner is {s.value}")
         nxt = replace(seq, state=State.RETURNING, reason="abort requested")
         return Transition(nxt, (Cancel(), Hold("abort"), ReturnHome()), True, "aborting: returning home slowly")
+    if isinstance(event, Home):
+        if s in ACTIVE:
+            return _refuse(seq, f"the planner is {s.value}: pause or abort it first")
+        if seq.safety is False:
+            return _refuse(seq, "the safety service reports tripped: reset it, then return home")
+        if seq.require_safety and seq.safety is None:
+            return _refuse(seq, "no safety/status seen yet and require_safety is set: start the safety service")
+        nxt = replace(seq, state=State.RETURNING, reason=HOME_REQUESTED, preempted=False)
+        return Transition(nxt, (ReturnHome(),), True, "returning home slowly")
     if isinstance(event, GiveUp):
         if s is not State.RUNNING:
             return Transition(seq)  # a late report of a cancelled segment
@@ -179,6 +195,8 @@ def transition(seq: Sequencer, event: Event) -> Transition:  # noqa: C901 - one 
         return Transition(nxt, (Cancel(), Hold(event.reason), ReturnHome()), True, f"{event.reason}: returning home")
     if isinstance(event, SegmentDone):
         if s is State.RETURNING:
+            if seq.reason == HOME_REQUESTED:
+                return Transition(replace(seq, state=State.IDLE, reason="the arm is home, as asked"))
             home = "aborted on request" if seq.reason == "abort requested" else seq.reason
             return Transition(replace(seq, state=State.ABORTED, reason=f"{home}; the arm is home"))
         if s is not State.RUNNING:

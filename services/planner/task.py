@@ -95,6 +95,9 @@ class PlannerConfig:
     mouth: MouthConfig  # [planner.mouth]: following, waiting for and giving up on the perceived mouth
     waypoints: tuple[Waypoint, ...]  # [[planner.waypoints]], in order (paper §2.6)
     realtime_priority: int = 0  # SCHED_FIFO priority at start where permitted (common.cli.raise_priority); 0: none
+    speed_scale_min: float = 0.5  # the slowest speed preference (planner/control set): limits times this..1
+    mouth_distance_min: float = 0.01  # m, the nearest to the lips the person may ask the spoon to stop
+    mouth_distance_max: float = 0.05  # m, the farthest
 
     def check(self) -> None:
         """Raise ConfigError naming the first bad value."""
@@ -121,6 +124,10 @@ class PlannerConfig:
             raise ConfigError("planner.fixed_duration and planner.time_margin must be >= 0")
         if not 0 <= self.realtime_priority <= 99:
             raise ConfigError(f"planner.realtime_priority {self.realtime_priority} must be in 0..99 (0: none)")
+        if not 0 < self.speed_scale_min <= 1:
+            raise ConfigError(f"planner.speed_scale_min must be in (0, 1], got {self.speed_scale_min}")
+        if not 0 < self.mouth_distance_min <= self.mouth_distance_max:
+            raise ConfigError("planner.mouth_distance_min must be positive and at most planner.mouth_distance_max")
         if self.ptp_points < 2:
             raise ConfigError(f"planner.ptp_points must be at least 2, got {self.ptp_points}")
         if self.ik_timeout > 10.0:

@@ -7,6 +7,7 @@ from services.planner.sequencer import (
     Cancel,
     Execute,
     Hold,
+    Home,
     Pause,
     Resume,
     ReturnHome,
@@ -121,3 +122,23 @@ def test_the_cause_of_a_failure_is_its_type_not_its_wording() -> None:
     assert tr.seq.reason == "preempted planning budget exceeded" and tr.seq.safety is False
     restarted = transition(transition(tr.seq, Safety(ok=True)).seq, Start(cycles=1)).seq
     assert restarted.preempted is False
+
+
+def test_home_from_rest_returns_slowly_then_is_idle() -> None:
+    """'return home' (the feeding app's caregiver button) after a stop: ReturnHome, then idle with the arm home."""
+    seq = transition(transition(Sequencer(n_waypoints=N, safety=True), Start(cycles=1)).seq, Abort()).seq
+    seq = transition(seq, SegmentDone()).seq  # the abort's return
+    assert seq.state is State.ABORTED
+    tr = transition(seq, Home())
+    assert tr.accepted and tr.seq.state is State.RETURNING and tr.commands == (ReturnHome(),)
+    done = transition(tr.seq, SegmentDone()).seq
+    assert done.state is State.IDLE and "home" in done.reason
+
+
+def test_home_is_refused_while_moving_or_tripped() -> None:
+    running = transition(Sequencer(n_waypoints=N, safety=True), Start(cycles=1)).seq
+    tr = transition(running, Home())
+    assert not tr.accepted and tr.commands == () and "pause or abort" in tr.message
+    tripped = transition(Sequencer(n_waypoints=N), Safety(ok=False, reason="tripped"))
+    tr = transition(tripped.seq, Home())
+    assert not tr.accepted and "reset" in tr.message
