@@ -23,6 +23,7 @@ SERVICES: tuple[str, ...] = (
     "replay",
     "launcher",
     "viz",
+    "app",
 )
 
 REPLAY_NAMESPACE = "replay"

@@ -24,6 +24,11 @@ CAMERAS = ("overview", "side")
 
 def write_png(path: Path, rgb: npt.NDArray[np.uint8]) -> None:
     """Write an (h, w, 3) uint8 image as an 8-bit RGB PNG."""
+    path.write_bytes(png_bytes(rgb))
+
+
+def png_bytes(rgb: npt.NDArray[np.uint8], *, level: int = 6) -> bytes:
+    """An (h, w, 3) uint8 image as the bytes of an 8-bit RGB PNG."""
     h, w, ch = rgb.shape
     if ch != 3 or rgb.dtype != np.uint8:
         raise ValueError("write_png needs an (h, w, 3) uint8 array")
@@ -33,8 +38,8 @@ def write_png(path: Path, rgb: npt.NDArray[np.uint8]) -> None:
         return struct.pack(">I", len(body)) + tag + body + struct.pack(">I", zlib.crc32(tag + body) & 0xFFFFFFFF)
 
     png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-    png += chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
-    path.write_bytes(png)
+    png += chunk(b"IDAT", zlib.compress(raw, level)) + chunk(b"IEND", b"")
+    return png
 
 
 def render_views(

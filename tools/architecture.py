@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "architecture.md"
 BEGIN = "<!-- BEGIN GENERATED: python -m tools.architecture -->"
 END = "<!-- END GENERATED -->"
-PROCESSES = ("sim", "perception", "safety", "planner", "ik", "recorder", "viz")
+PROCESSES = ("sim", "perception", "safety", "planner", "ik", "recorder", "viz", "app")
 """The services that run as processes on the bus, in the order of the data flow."""
 
 _CALLS = {

@@ -64,6 +64,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="the person moves: a scripted head motion from the start (feeding-sim --head-motion; docs/scene.md)",
     )
     d.add_argument("--head-seed", type=int, default=0, help="seed of the head motion's parameters (default: 0)")
+    d.add_argument(
+        "--app",
+        type=int,
+        nargs="?",
+        const=8080,
+        metavar="PORT",
+        help="serve the feeding app (feeding-app) on http://127.0.0.1:PORT/ (default 8080) and let the person start "
+        "each bite from it instead of running one cycle; Ctrl-C stops everything and writes the report (docs/app.md)",
+    )
 
     rep = sub.add_parser(
         "replicate",

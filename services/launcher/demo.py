@@ -167,6 +167,9 @@ class Demo:
         self.watch = CycleWatch(build_robot_model(self.feeding), self.planner_cfg)
         self.results: list[tuple[str, float, float]] = []  # waypoint, position error m, orientation error rad
         self.done_ns = 0  # sim time the planner reported done
+        self.app_port: int | None = getattr(args, "app", None)  # --app: the feeding app instead of one cycle
+        if self.app_port is not None and getattr(args, "secure", False):
+            raise ServiceError("--app with --secure: the feeding app has no credential of its own yet (docs/app.md)")
 
     # -- output
 
@@ -248,7 +251,8 @@ class Demo:
         self.children.append(Child("safety", "services.safety", args, self.log_dir))
 
     def start_planner(self) -> None:
-        args = [*self._common("planner"), "--auto", "--cycles", "1", "--strategy", self.args.strategy]
+        auto = [] if self.app_port is not None else ["--auto"]  # with the app, the person starts each bite
+        args = [*self._common("planner"), *auto, "--cycles", "1", "--strategy", self.args.strategy]
         args += self._lockstep_flag()
         if self.args.fixed_duration is not None:
             args += ["--fixed-duration", f"{self.args.fixed_duration:g}"]  # the paper's 8-10 s segments (§3.1)
@@ -328,7 +332,10 @@ class Demo:
                     f"secure: each service has its own credential ({auth}) and the router's access control "
                     f"decides what it may put, serve and ask; credentials in {self.secure.root}"
                 )
-            self.follow_cycle()
+            if self.app_port is None:
+                self.follow_cycle()
+            else:
+                self.serve_app()
         finally:
             for s in subs:
                 s.undeclare()
@@ -355,6 +362,15 @@ class Demo:
     def _ik_ready(self, session: zenoh.Session) -> bool:
         """The IK queryable answers a real FK request."""
         return ik_answers(session, self.keys.ik_fk, 0.5)
+
+    def serve_app(self) -> None:
+        """--app: the feeding app beside the stack, until Ctrl-C (then the report is written as after a cycle)."""
+        child = Child("app", "services.app", [*self._common("app"), "--port", str(self.app_port)], self.log_dir)
+        self.children.append(child)
+        self.say(f"feeding app: open http://127.0.0.1:{self.app_port}/ in a browser; Ctrl-C stops everything")
+        while not self.stop.is_set():
+            self.check_children()
+            self.stop.wait(0.2)
 
     def follow_cycle(self) -> None:
         """Print a line per waypoint reached, until the planner is done; raise if it aborts or goes silent."""
@@ -389,6 +405,11 @@ class Demo:
 
     def summary(self) -> None:
         w = self.watch
+        if not self.done_ns:
+            self.say(f"summary: no cycle completed; waypoints reached {len(self.results)}")
+            self.say(f"recording: {self.mcap}")
+            self.say(f"logs: {self.log_dir}")
+            return
         start = w.first_running_ns or 0
         worst_p = max((r[1] for r in self.results), default=float("nan"))
         worst_r = max((r[2] for r in self.results), default=float("nan"))

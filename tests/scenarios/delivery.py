@@ -85,6 +85,7 @@ class Stack:
     procs: dict[str, ServiceProcess]
     streams: dict[str, Timed]
     mcap: Path
+    hub: str = ""  # the sim's listening endpoint, for more processes to connect to
 
     def ask(self, command: str) -> PlannerReply | None:
         replies = list(self.bus.get(KEYS.planner_control, payload=PlannerCommand(command=command).encode(), timeout=5))
@@ -155,11 +156,14 @@ class Stack:
 
 
 @contextmanager
-def stack(config: Path, logdir: Path, *, speed: float = 1.0, lockstep: bool = False) -> Iterator[Stack]:
+def stack(
+    config: Path, logdir: Path, *, speed: float = 1.0, lockstep: bool = False, keep: tuple[str, ...] | None = None
+) -> Iterator[Stack]:
     """The whole stack as processes on a fresh loopback hub, ready (safety ok, planner and IK answering).
 
     ``lockstep``: the sim and every consumer in lockstep (common/lockstep.py; ``speed`` is ignored): as fast as
-    the machine allows, and no verdict can go stale however busy the machine is.
+    the machine allows, and no verdict can go stale however busy the machine is. ``keep``: the streams kept once
+    it is ready (default all; the 250 Hz ones cost a test process that must also keep up with a browser).
     """
     hub = f"tcp/127.0.0.1:{free_port()}"
     logdir.mkdir(parents=True, exist_ok=True)
@@ -188,7 +192,7 @@ def stack(config: Path, logdir: Path, *, speed: float = 1.0, lockstep: bool = Fa
                 ("safety", KEYS.safety_status),
             )
         }
-        st = Stack(bus, procs, streams, mcap)
+        st = Stack(bus, procs, streams, mcap, hub)
         if not lockstep:  # in lockstep the sim's first step waits for the consumers below
             st.alive("sim", lambda: streams["js"].count() > 0, 90, "joint states")
         procs["recorder"] = ServiceProcess("services.recorder", [*common, "--output", str(mcap), *step], logdir)
@@ -206,6 +210,8 @@ def stack(config: Path, logdir: Path, *, speed: float = 1.0, lockstep: bool = Fa
             90,
             "safety ok",
         )
+        for name in [n for n in streams if keep is not None and n not in keep]:
+            streams.pop(name).close()
         yield st
     finally:
         for name in ("planner", "safety", "perception", "ik", "recorder", "sim"):

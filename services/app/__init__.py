@@ -1,0 +1,1 @@
+"""feeding-app: the web page for the person and the caregiver (docs/app.md)."""

@@ -1,0 +1,85 @@
+"""``feeding-app``: the feeding app, a web page on localhost for the person and the caregiver (docs/app.md)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import threading
+import tomllib
+from pathlib import Path
+
+from common.cli import run_service, service_parser
+from common.config import load_config
+from common.keys import Keys
+from common.session import open_session, options_from_args
+from services.app.bridge import Bridge
+
+logger = logging.getLogger(__name__)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = service_parser(
+        "feeding-app",
+        "The feeding app: a web page (next bite, pause, stop, return home, reset, preferences; operable by one "
+        "switch or the keyboard) linked to the bus by a WebSocket. Open http://HOST:PORT/ in a browser.",
+    )
+    parser.add_argument("--host", default="127.0.0.1", help="address to serve the page on (default: 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8080, help="TCP port of the page (default: 8080; 0: any free)")
+    parser.add_argument("--no-scene", action="store_true", help="no scene view (no offscreen rendering)")
+    return parser
+
+
+def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")  # the scene view renders offscreen, before mujoco is imported
+    import uvicorn
+
+    from services.app.scene_view import SceneView
+    from services.app.web import make_app
+
+    feeding = load_config(args.config)
+    session = open_session(options_from_args(args))
+    try:
+        bridge = Bridge(session, Keys(args.namespace))
+        scene = None if args.no_scene else SceneView(feeding, bridge.scene)
+        limits = _limits(args.config)
+        app = make_app(bridge, scene.png if scene else (lambda: None), limits=limits)
+        server = uvicorn.Server(
+            uvicorn.Config(app, host=args.host, port=args.port, log_level="warning", lifespan="off")
+        )
+        thread = threading.Thread(target=server.run, name="app-http", daemon=True)
+        thread.start()
+        while not server.started and thread.is_alive() and not stop.wait(0.05):
+            pass
+        if server.started:
+            port = server.servers[0].sockets[0].getsockname()[1]
+            logger.info("feeding app on http://%s:%d/", args.host, port)
+            print(f"feeding app: open http://{args.host}:{port}/", flush=True)
+        stop.wait()
+        server.should_exit = True
+        thread.join(timeout=5.0)
+        if scene is not None:
+            scene.close()
+        bridge.close()
+    finally:
+        session.close()
+
+
+def _limits(path: Path) -> dict[str, float]:
+    """The ranges of the person's preferences the page offers: [planner] speed_scale_min, mouth_distance_min and
+    _max (the planner checks every request against them itself)."""
+    with path.open("rb") as f:
+        planner = tomllib.load(f).get("planner", {})
+    return {
+        "speed_min": float(planner.get("speed_scale_min", 1.0)),
+        "distance_min": float(planner.get("mouth_distance_min", 0.02)),
+        "distance_max": float(planner.get("mouth_distance_max", 0.02)),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service("app", build_parser().parse_args(argv), _serve)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

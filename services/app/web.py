@@ -1,0 +1,139 @@
+"""The feeding app's web server (Starlette): the page, its scripts, the scene view, and one WebSocket per page.
+
+Over the WebSocket the server sends ``{"type": "state", ...}`` (services/app/words.py's view) every
+``PUSH_S`` and ``{"type": "reply", "id", "ok", "message"}`` for each command; the page sends
+``{"type": "command", "id", "do": <action>, ...}``. An action outside :data:`ACTIONS`, or a message
+that is not such JSON, gets an error reply and is logged; nothing moves on it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import anyio
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import FileResponse, Response
+from starlette.routing import Route, WebSocketRoute
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from services.app.bridge import Bridge, Reply
+from services.app.words import view
+
+logger = logging.getLogger(__name__)
+
+PAGE = Path(__file__).resolve().parent / "page"
+PUSH_S = 0.1  # s of wall time between two state messages to a page (it counts 1 s of silence as a lost link)
+WS_SOURCE = "the page's WebSocket"  # where a refused page message came from, in the app's error reports
+ACTIONS = ("bite", "pause", "resume", "stop", "home", "reset", "speed", "distance")
+
+
+def _number(msg: dict[str, Any], name: str) -> float:
+    value = msg.get(name)
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise ValueError(f"{name!r} must be a number, got {value!r}")
+    return float(value)
+
+
+def run_action(bridge: Bridge, msg: dict[str, Any]) -> Reply:
+    """Carry out one command from a page (on a worker thread: it waits on the bus)."""
+    do = msg.get("do")
+    if do == "bite":
+        return bridge.planner("start", cycles=1)
+    if do in ("pause", "resume"):
+        return bridge.planner(str(do))
+    if do == "stop":
+        sent = msg.get("sent_at")
+        if isinstance(sent, int | float) and not isinstance(sent, bool):
+            logger.info("stop: sent by the page %.0f ms ago (its clock)", time.time() * 1e3 - sent)
+        return bridge.stop()
+    if do == "home":
+        state = bridge.inputs().planner
+        # Moving (running or paused): the planner's abort returns home slowly; at rest, its home command.
+        return bridge.planner("abort" if state is not None and state.state in ("running", "paused") else "home")
+    if do == "reset":
+        if msg.get("confirmed") is not True:
+            return Reply(False, "a reset needs the caregiver's confirmation")
+        return bridge.reset()
+    if do == "speed":
+        return bridge.planner("set", speed_scale=_number(msg, "value"))
+    if do == "distance":
+        return bridge.planner("set", mouth_distance=_number(msg, "value"))
+    raise ValueError(f"unknown action {do!r}; known: {', '.join(ACTIONS)}")
+
+
+def make_app(bridge: Bridge, scene_png: Callable[[], bytes | None], *, limits: dict[str, float]) -> Starlette:
+    """The app on ``bridge``; ``scene_png``: the latest scene render (None: none yet); ``limits``: the ranges the
+    page offers (speed_min, distance_min, distance_max)."""
+
+    async def page(_: Request) -> Response:
+        return FileResponse(PAGE / "index.html", headers={"Cache-Control": "no-store"})
+
+    async def static(request: Request) -> Response:
+        name = request.path_params["name"]
+        if name not in ("app.js", "app.css"):
+            return Response("not found", status_code=404)
+        return FileResponse(PAGE / name, headers={"Cache-Control": "no-store"})
+
+    async def scene(_: Request) -> Response:
+        png = scene_png()
+        if png is None:
+            return Response("no scene yet", status_code=503)
+        return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+
+    async def socket(ws: WebSocket) -> None:
+        await ws.accept()
+        await ws.send_json({"type": "hello", "limits": limits})
+
+        async def push() -> None:
+            while True:
+                await ws.send_json({"type": "state", "server_time": time.time(), **view(bridge.inputs())})
+                await asyncio.sleep(PUSH_S)
+
+        async def command(msg: dict[str, Any]) -> None:
+            try:
+                reply = await anyio.to_thread.run_sync(run_action, bridge, msg)
+            except ValueError as exc:
+                reason = f"command refused: {exc}"
+                bridge.rejects.report(WS_SOURCE, reason, len(json.dumps(msg)))
+                reply = Reply(False, reason)
+            await ws.send_json({"type": "reply", "id": msg.get("id"), "ok": reply.ok, "message": reply.message})
+
+        pusher = asyncio.create_task(push())
+        tasks: set[asyncio.Task[None]] = set()
+        try:
+            while True:
+                text = await ws.receive_text()
+                try:
+                    msg = json.loads(text)
+                    if not isinstance(msg, dict) or msg.get("type") != "command":
+                        raise ValueError("expected {'type': 'command', 'do': ...}")
+                except ValueError as exc:
+                    bridge.rejects.report(WS_SOURCE, f"malformed message ignored: {exc}", len(text))
+                    await ws.send_json({"type": "reply", "id": None, "ok": False, "message": f"malformed: {exc}"})
+                    continue
+                task = asyncio.create_task(command(msg))  # a stop must not wait behind a slow command
+                tasks.add(task)
+                task.add_done_callback(tasks.discard)
+        except WebSocketDisconnect:
+            pass
+        finally:
+            pusher.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await pusher
+
+    return Starlette(
+        routes=[
+            Route("/", page),
+            Route("/static/{name}", static),
+            Route("/scene.png", scene),
+            WebSocketRoute("/ws", socket),
+        ]
+    )
