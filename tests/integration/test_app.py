@@ -115,6 +115,7 @@ def test_a_bite_advances_and_stop_holds_the_arm_on_the_bus(app: App) -> None:
         assert np.max(np.abs(np.array(js.last().position) - q0)) < 2e-3  # type: ignore[union-attr]
     finally:
         js.close()
+    state = app.planner().state  # a trip on the stop's hold comes within milliseconds of the pause: settled now
     for k in range(1, 6):  # back to full speed: the slow return home is slower still at 50 %
         app.driver.find_element(By.ID, "faster").click()  # type: ignore[attr-defined]
         wait_for(lambda k=k: abs(app.planner().speed_scale - (0.5 + 0.1 * k)) < 1e-6, 10, f"speed {50 + 10 * k} %")
@@ -125,9 +126,10 @@ def test_a_bite_advances_and_stop_holds_the_arm_on_the_bus(app: App) -> None:
         wait_for(lambda: app.planner().state == "running", 10, "resumed")
         wait_text(app.driver, "robot", lambda t: t.startswith("Taking a bite"), 10, "the page says it goes on")
         screenshot(app.driver, "app-bite.png")
-        app.driver.find_element(By.ID, "home").click()  # type: ignore[attr-defined]
-        wait_for(lambda: app.planner().state == "aborted", 90, "home")
-    else:
+        app.driver.find_element(By.ID, "home").click()  # the abort's hold may trip the observer too  # type: ignore[attr-defined]
+        wait_for(lambda: app.planner().state == "aborted", 90, "home, or a trip on the way")
+        state = "aborted" if "safety" in app.planner().reason else "home"
+    if state == "aborted":
         wait_text(app.driver, "safety", lambda t: t.startswith("Safety monitor stopped"), 5, "the trip shown")
         _reset_by_the_page(app)
         app.driver.find_element(By.ID, "home").click()  # type: ignore[attr-defined]
