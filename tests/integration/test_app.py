@@ -173,6 +173,20 @@ def _scanned(app: App) -> str:
     return str(found[0].get_attribute("id")) if found else ""
 
 
+_WATCH_SCAN = """
+const [ms, done] = arguments;
+const seen = new Set();
+const t0 = performance.now();
+const poll = setInterval(() => {
+  const lit = document.querySelector("button.scanned");
+  if (lit) seen.add(lit.id);
+  if (performance.now() - t0 > ms) {
+    clearInterval(poll);
+    done(Array.from(seen));
+  }
+}, 20);
+"""
+
 _SWITCH_WHEN_SCANNED = """
 const [target, done] = arguments;
 const poll = setInterval(() => {
@@ -196,9 +210,14 @@ def _choose_when_scanned(app: App, control: str, timeout: float = 30) -> None:
 
 def test_every_control_by_switch_scanning(app: App) -> None:
     app.open("?scan=800")
-    app.driver.find_element(By.ID, "scanning").send_keys(Key.ENTER)  # turned on by the keyboard once  # type: ignore[attr-defined]
-    visited: set[str] = set()
-    wait_for(lambda: visited.add(_scanned(app)) or set(CONTROLS) <= visited, 60, "every control scanned", 0.02)
+    button = app.driver.find_element(By.ID, "scanning")  # type: ignore[attr-defined]
+    button.send_keys(Key.ENTER)  # turned on by the keyboard once
+    wait_for(lambda: button.get_attribute("aria-pressed") == "true", 10, "scanning on")
+    # One full round of the scan, watched in the page itself (a WebDriver poll on a loaded machine is slower than
+    # the scan's step).
+    app.driver.set_script_timeout(60)  # type: ignore[attr-defined]
+    visited = set(app.driver.execute_async_script(_WATCH_SCAN, 800 * (len(CONTROLS) + 2)))  # type: ignore[attr-defined]
+    assert set(CONTROLS) <= visited, f"not scanned: {set(CONTROLS) - visited}"
     screenshot(app.driver, "app-scanning.png")
     d0 = app.planner().mouth_distance
     _choose_when_scanned(app, "farther")
