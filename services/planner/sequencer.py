@@ -134,6 +134,15 @@ class Transition:
     message: str = ""
 
 
+def _unsafe_to_move(seq: Sequencer, then: str) -> Transition | None:
+    """The refusal of a command that starts a motion while the safety verdict does not allow one (None: it does)."""
+    if seq.safety is False:
+        return _refuse(seq, f"the safety service reports tripped: reset it, then {then}")
+    if seq.require_safety and seq.safety is None:
+        return _refuse(seq, "no safety/status seen yet and require_safety is set: start the safety service")
+    return None
+
+
 def _refuse(seq: Sequencer, message: str) -> Transition:
     return Transition(seq, (), False, message)
 
@@ -156,10 +165,8 @@ def transition(seq: Sequencer, event: Event) -> Transition:  # noqa: C901 - one 
     if isinstance(event, Start):
         if s in ACTIVE:
             return _refuse(seq, f"already {s.value}: pause, resume or abort it first")
-        if seq.safety is False:
-            return _refuse(seq, "the safety service reports tripped: reset it, then start again")
-        if seq.require_safety and seq.safety is None:
-            return _refuse(seq, "no safety/status seen yet and require_safety is set: start the safety service")
+        if (unsafe := _unsafe_to_move(seq, "start again")) is not None:
+            return unsafe
         if event.cycles < 1:
             return _refuse(seq, f"cycles must be at least 1, got {event.cycles}")
         nxt = replace(
@@ -182,10 +189,8 @@ def transition(seq: Sequencer, event: Event) -> Transition:  # noqa: C901 - one 
     if isinstance(event, Home):
         if s in ACTIVE:
             return _refuse(seq, f"the planner is {s.value}: pause or abort it first")
-        if seq.safety is False:
-            return _refuse(seq, "the safety service reports tripped: reset it, then return home")
-        if seq.require_safety and seq.safety is None:
-            return _refuse(seq, "no safety/status seen yet and require_safety is set: start the safety service")
+        if (unsafe := _unsafe_to_move(seq, "return home")) is not None:
+            return unsafe
         nxt = replace(seq, state=State.RETURNING, reason=HOME_REQUESTED, preempted=False)
         return Transition(nxt, (ReturnHome(),), True, "returning home slowly")
     if isinstance(event, GiveUp):
