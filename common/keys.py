@@ -64,6 +64,11 @@ class Keys:
         return self.join("robot/trajectory")
 
     @property
+    def stop(self) -> str:
+        """A stop button's line to the sim (StopRequest): it holds at its own state; the message carries no motion."""
+        return self.join("robot/stop")
+
+    @property
     def sim_status(self) -> str:
         return self.join("sim/status")
 
@@ -175,11 +180,11 @@ class Keys:
 
     # what commands or gates motion (the one list: replay withholds these unless asked)
     def commands(self) -> tuple[str, ...]:
-        """Every key expression that commands or gates motion: the trajectories the sim executes, the scene
-        commands that move the head and hand, the planner's control, and all of ``safety/**`` (the heartbeats
+        """Every key expression that commands or gates motion: the trajectories the sim executes, its stop line,
+        the scene commands that move the head and hand, the planner's control, and all of ``safety/**`` (the heartbeats
         that open and close the sim's gate, the reset, the liveliness tokens). A method, not a property:
         every property of Keys is one key."""
-        return (self.trajectory, self.scene_command, self.planner_control, self.join("safety/**"))
+        return (self.trajectory, self.stop, self.scene_command, self.planner_control, self.join("safety/**"))
 
     @staticmethod
     def is_command(key: str) -> bool:

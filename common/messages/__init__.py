@@ -82,6 +82,7 @@ from common.messages.robot import (
     JointState,
     JointTrajectory,
     SimStatus,
+    StopRequest,
     TrajectoryPoint,
 )
 from common.messages.safety import (
@@ -134,6 +135,7 @@ __all__ = [
     "SafetyStatus",
     "SceneCommand",
     "SimStatus",
+    "StopRequest",
     "TrajectoryPoint",
     "decode_any",
     "f_bool",

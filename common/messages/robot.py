@@ -91,6 +91,21 @@ class JointTrajectory(Message):
 
 
 @message
+class StopRequest(Message):
+    """A request to hold the arm now, on robot/stop: the sim holds at its own current state, whatever its gate says.
+
+    It carries no motion, so it cannot move the arm: the sim holds on any message on robot/stop, even one
+    that does not decode (and says so on sim/errors). A person's stop button (the feeding app) uses it.
+    """
+
+    TYPE: ClassVar[str] = "StopRequest"
+
+    source: str = f_str("who asks (app, test, ...)", max_len=64)
+    reason: str = f_str("why, in words (shown in the sim's hold reason and log)", max_len=256, default="")
+    stamp_ns: int = f_int("sender's latest sim time when sent (0 if unknown)", unit="ns", default=0)
+
+
+@message
 class Contacts(Message):
     """Ground-truth contact forces between the robot (arm, spoon) and the scene.
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from common.cli import run_service, service_parser
 from common.config import load_config
+from common.errors import ConfigError
 from common.keys import Keys
 from common.session import open_session, options_from_args
 from services.app.bridge import Bridge
@@ -27,6 +28,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--host", default="127.0.0.1", help="address to serve the page on (default: 127.0.0.1)")
     parser.add_argument("--port", type=int, default=8080, help="TCP port of the page (default: 8080; 0: any free)")
     parser.add_argument("--no-scene", action="store_true", help="no scene view (no offscreen rendering)")
+    parser.add_argument(
+        "--operator-link",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="secure mode: the operator's Zenoh config less its password (app/operator-link.json5 of `feeding "
+        "secure-config`); a reset from the page then needs the operator's password, which the router checks",
+    )
     return parser
 
 
@@ -38,9 +47,12 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
     from services.app.web import make_app
 
     feeding = load_config(args.config)
+    link = args.operator_link
+    if link is not None and not link.is_file():
+        raise ConfigError(f"--operator-link {link}: no such file (app/operator-link.json5 of a secure deployment)")
     session = open_session(options_from_args(args))
     try:
-        bridge = Bridge(session, Keys(args.namespace))
+        bridge = Bridge(session, Keys(args.namespace), operator_link=link)
         scene = None if args.no_scene else SceneView(feeding, bridge.scene)
         limits = _limits(args.config)
         app = make_app(bridge, scene.png if scene else (lambda: None), limits=limits)

@@ -5,18 +5,20 @@ joint state (for a stop's hold) and head pose (for the scene view), each with it
 wall clock, under one lock. Commands are Zenoh queries (planner/control, safety/reset) answered
 with a :class:`Reply`; nothing here waits on the web server's event loop.
 
-Stop: the planner is asked to pause (it holds and can resume), and at once, without waiting for its
-answer, the app puts a hold of its own at the latest joint state on robot/trajectory, which the sim
-takes whatever its safety gate says (a hold always passes): the arm stops even with no planner.
+Stop: the app puts a StopRequest on robot/stop, on which the sim holds at its own current state
+whatever its safety gate says (the request carries no motion), and asks the planner to pause (it
+holds and can resume): the arm stops even with no planner.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import zenoh
 
@@ -32,14 +34,15 @@ from common.messages import (
     SafetyResetReply,
     SafetyStatus,
     SimStatus,
+    StopRequest,
 )
 from common.rejects import Rejects
-from common.trajectory import hold_trajectory
 from services.app.words import Inputs
 
 logger = logging.getLogger(__name__)
 
 SERVICE = "app"
+OPERATOR = "operator"  # the caregiver's credential in secure mode (services/launcher/policy.py)
 QUERY_TIMEOUT_S = 2.0  # s of wall time a command waits for the planner's or the monitor's answer
 
 
@@ -50,13 +53,14 @@ class Reply:
 
 
 class Bridge:
-    def __init__(self, session: zenoh.Session, keys: Keys) -> None:
-        self.session, self.keys = session, keys
+    def __init__(self, session: zenoh.Session, keys: Keys, *, operator_link: Path | None = None) -> None:
+        """``operator_link``: secure mode's Zenoh config of the operator's credential less its password (written by
+        `feeding secure-config` as app/operator-link.json5): a reset then needs the password, typed on the page."""
+        self.session, self.keys, self.operator_link = session, keys, operator_link
         self._lock = threading.Lock()
         self._latest: dict[str, tuple[object, float]] = {}  # key -> (message, monotonic s at arrival)
-        self._holds = 0
-        self.pub_traj = session.declare_publisher(
-            keys.trajectory,
+        self.pub_stop = session.declare_publisher(
+            keys.stop,
             reliability=zenoh.Reliability.RELIABLE,
             congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.REAL_TIME,
@@ -112,54 +116,87 @@ class Bridge:
 
     def planner(self, command: str, **fields: float | int | None) -> Reply:
         """Send ``command`` on planner/control and wait for the answer."""
-        return self._planner_reply(self._ask_planner(command, **fields))
-
-    def _ask_planner(self, command: str, **fields: float | int | None) -> zenoh.Handler:
         cmd = PlannerCommand(command=command, **fields)  # type: ignore[arg-type]
-        return self.session.get(self.keys.planner_control, payload=cmd.encode(), timeout=QUERY_TIMEOUT_S)
+        replies = self.session.get(self.keys.planner_control, payload=cmd.encode(), timeout=QUERY_TIMEOUT_S)
+        return _answer(replies, "the planner", _planner_reply)
 
-    def _planner_reply(self, replies: zenoh.Handler) -> Reply:
-        for reply in replies:
-            if reply.ok is None:
-                why = reply.err.payload.to_string() if reply.err is not None else "an error"
-                return Reply(False, f"the planner refused: {why}")
-            try:
-                r = PlannerReply.decode(reply.ok.payload.to_bytes())
-            except (DecodeError, ValidationError) as exc:
-                return Reply(False, f"the planner's answer did not decode: {exc}")
-            return Reply(r.ok, r.message)
-        return Reply(False, f"no answer from the planner within {QUERY_TIMEOUT_S:g} s: is it running?")
+    def hold(self) -> None:
+        """The stop's own hold: a StopRequest on robot/stop (the sim holds at once, at its own state). Called on the
+        web server's event loop itself: a put does not wait."""
+        js, _ = self._get(self.keys.joint_states)
+        stamp = js.stamp_ns if isinstance(js, JointState) else 0
+        self.pub_stop.put(
+            StopRequest(source=SERVICE, reason="stop pressed in the feeding app", stamp_ns=stamp).encode()
+        )
 
     def stop(self) -> Reply:
-        """Hold the arm now: the planner pauses (resumable) and the app's own hold goes to the sim at once."""
-        logger.info("stop: asking the planner to pause and holding")
-        replies = self._ask_planner("pause")  # sent now; its answer is read below
-        js, _ = self._get(self.keys.joint_states)
-        held = ""
-        if isinstance(js, JointState):
-            self._holds += 1
-            hold = hold_trajectory(f"app-hold-{self._holds}", SERVICE, js.position, js.stamp_ns)
-            self.pub_traj.put(hold.encode())
-            held = "holding"
-        answer = self._planner_reply(replies)
-        logger.warning("stop pressed: %s; planner: %s", held or "no joint state to hold at", answer.message)
-        if not held:
-            return Reply(answer.ok, f"no joint state seen: only the planner was asked to stop ({answer.message})")
+        """Hold the arm now: the sim holds on robot/stop (sent by :meth:`hold` first) and the planner pauses
+        (resumable)."""
+        answer = self.planner("pause")
+        logger.warning("stop pressed: holding on %s; planner: %s", self.keys.stop, answer.message)
         return Reply(True, "stopped: the spoon holds still" + ("" if answer.ok else f" ({answer.message})"))
 
-    def reset(self) -> Reply:
-        """Ask the safety monitor to reset after a trip (it refuses unless the arm is still and nothing presses)."""
-        for reply in self.session.get(self.keys.safety_reset, timeout=QUERY_TIMEOUT_S):
-            if reply.ok is None:
-                why = reply.err.payload.to_string() if reply.err is not None else "an error"
-                return Reply(False, f"the safety monitor refused: {why}")
-            try:
-                r = SafetyResetReply.decode(reply.ok.payload.to_bytes())
-            except (DecodeError, ValidationError) as exc:
-                return Reply(False, f"the safety monitor's answer did not decode: {exc}")
-            return Reply(r.ok, r.reason)
-        return Reply(False, f"no answer from the safety monitor within {QUERY_TIMEOUT_S:g} s: is it running?")
+    @property
+    def reset_needs_password(self) -> bool:
+        return self.operator_link is not None
+
+    def reset(self, password: str | None = None) -> Reply:
+        """Ask the safety monitor to reset after a trip (it refuses unless the arm is still and nothing presses).
+
+        In secure mode (``operator_link``) the app's own credential may not reset: the request goes over a session
+        of its own opened with the operator's credential and ``password``, which the router checks, and is closed."""
+        if self.operator_link is None:
+            return self._reset_on(self.session)
+        if not password:
+            return Reply(False, "a reset needs the operator's password")
+        try:
+            conf = zenoh.Config.from_file(str(self.operator_link))
+        except zenoh.ZError as exc:
+            logger.error("reset impossible: the operator link %s does not load (%s)", self.operator_link, exc)
+            return Reply(False, f"the app's operator link does not load: {exc}")
+        try:  # zenoh's errors here quote the whole config, the password with it: never shown, never logged
+            conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": OPERATOR, "password": password}))
+        except zenoh.ZError:
+            return Reply(False, "the operator's password is not one zenoh takes")
+        try:
+            operator = zenoh.open(conf)
+        except zenoh.ZError as exc:
+            logger.warning("reset refused: no session with the operator's credential (%s)", exc)
+            return Reply(False, "the operator's credential was refused: check the password")
+        try:
+            logger.info("reset asked with the operator's credential")
+            return self._reset_on(operator)
+        finally:
+            operator.close()
+
+    def _reset_on(self, session: zenoh.Session) -> Reply:
+        replies = session.get(self.keys.safety_reset, timeout=QUERY_TIMEOUT_S)
+        return _answer(replies, "the safety monitor", _reset_reply)
 
     def close(self) -> None:
         for sub in self._subs:
             sub.undeclare()
+
+
+def _answer(replies: zenoh.Handler, who: str, read: Callable[[bytes], Reply]) -> Reply:
+    """The first reply of a query to ``who``, ``read`` from its payload; a refusal, an answer that does not
+    decode, or none within the timeout, in words."""
+    for reply in replies:
+        if reply.ok is None:
+            why = reply.err.payload.to_string() if reply.err is not None else "an error"
+            return Reply(False, f"{who} refused: {why}")
+        try:
+            return read(reply.ok.payload.to_bytes())
+        except (DecodeError, ValidationError) as exc:
+            return Reply(False, f"{who}'s answer did not decode: {exc}")
+    return Reply(False, f"no answer from {who} within {QUERY_TIMEOUT_S:g} s: is it running?")
+
+
+def _planner_reply(payload: bytes) -> Reply:
+    r = PlannerReply.decode(payload)
+    return Reply(r.ok, r.message)
+
+
+def _reset_reply(payload: bytes) -> Reply:
+    r = SafetyResetReply.decode(payload)
+    return Reply(r.ok, r.reason)

@@ -6,7 +6,9 @@ asked for a picture in the last few seconds; the web server only hands out the l
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -21,6 +23,7 @@ logger = logging.getLogger(__name__)
 
 PERIOD_S = 1.0  # s of wall time between two renders: software OpenGL takes ~0.4 s of CPU for 480x360 here
 IDLE_AFTER_S = 5.0  # s without a request: stop rendering until the next
+NICE = 19  # the render thread's nice (the lowest priority): a stop on the page must not queue behind a frame
 
 
 class SceneView:
@@ -47,6 +50,10 @@ class SceneView:
             return self._png
 
     def _run(self) -> None:
+        # Rendering is the least urgent work of the machine: this thread, and the OpenGL worker threads it
+        # starts (llvmpipe's, which inherit its nice), take only CPU time the stack and the browser leave idle.
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE)
         try:
             renderer = SceneRenderer(self.cfg, width=self.size[0], height=self.size[1])
         except Exception as exc:  # noqa: BLE001 - no OpenGL here: the page says the view is unavailable

@@ -50,10 +50,7 @@ def run_action(bridge: Bridge, msg: dict[str, Any]) -> Reply:
     if do in ("pause", "resume"):
         return bridge.planner(str(do))
     if do == "stop":
-        sent = msg.get("sent_at")
-        if isinstance(sent, int | float) and not isinstance(sent, bool):
-            logger.info("stop: sent by the page %.0f ms ago (its clock)", time.time() * 1e3 - sent)
-        return bridge.stop()
+        return bridge.stop()  # the hold itself went out on the event loop (:func:`make_app`)
     if do == "home":
         state = bridge.inputs().planner
         # Moving (running or paused): the planner's abort returns home slowly; at rest, its home command.
@@ -61,12 +58,21 @@ def run_action(bridge: Bridge, msg: dict[str, Any]) -> Reply:
     if do == "reset":
         if msg.get("confirmed") is not True:
             return Reply(False, "a reset needs the caregiver's confirmation")
-        return bridge.reset()
+        password = msg.get("password")
+        return bridge.reset(password if isinstance(password, str) else None)
     if do == "speed":
         return bridge.planner("set", speed_scale=_number(msg, "value"))
     if do == "distance":
         return bridge.planner("set", mouth_distance=_number(msg, "value"))
     raise ValueError(f"unknown action {do!r}; known: {', '.join(ACTIONS)}")
+
+
+def _log_stop(msg: dict[str, Any]) -> None:
+    sent = msg.get("sent_at")
+    if isinstance(sent, int | float) and not isinstance(sent, bool):
+        logger.info(
+            "stop: held %.0f ms after the page sent it (the page's clock against the app's)", time.time() * 1e3 - sent
+        )
 
 
 def make_app(bridge: Bridge, scene_png: Callable[[], bytes | None], *, limits: dict[str, float]) -> Starlette:
@@ -90,7 +96,7 @@ def make_app(bridge: Bridge, scene_png: Callable[[], bytes | None], *, limits: d
 
     async def socket(ws: WebSocket) -> None:
         await ws.accept()
-        await ws.send_json({"type": "hello", "limits": limits})
+        await ws.send_json({"type": "hello", "limits": limits, "reset_needs_password": bridge.reset_needs_password})
 
         async def push() -> None:
             while True:
@@ -119,6 +125,9 @@ def make_app(bridge: Bridge, scene_png: Callable[[], bytes | None], *, limits: d
                     bridge.rejects.report(WS_SOURCE, f"malformed message ignored: {exc}", len(text))
                     await ws.send_json({"type": "reply", "id": None, "ok": False, "message": f"malformed: {exc}"})
                     continue
+                if msg.get("do") == "stop":
+                    bridge.hold()  # at once, here: not behind a worker thread, a slow command or the planner
+                    _log_stop(msg)
                 task = asyncio.create_task(command(msg))  # a stop must not wait behind a slow command
                 tasks.add(task)
                 task.add_done_callback(tasks.discard)

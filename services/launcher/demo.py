@@ -37,7 +37,7 @@ from common.messages import Contacts, JointState, PersonPercept, PlannerStatus, 
 from common.model import RobotModel, build_robot_model
 from common.session import SessionOptions, ik_answers, open_session
 from services.launcher.children import Child
-from services.launcher.policy import OBSERVER
+from services.launcher.policy import OBSERVER, OPERATOR
 from services.launcher.secure import Deployment, SecureSpec, generate
 from services.planner.path import tilt
 from services.planner.task import PlannerConfig, load_planner_config
@@ -168,8 +168,6 @@ class Demo:
         self.results: list[tuple[str, float, float]] = []  # waypoint, position error m, orientation error rad
         self.done_ns = 0  # sim time the planner reported done
         self.app_port: int | None = getattr(args, "app", None)  # --app: the feeding app instead of one cycle
-        if self.app_port is not None and getattr(args, "secure", False):
-            raise ServiceError("--app with --secure: the feeding app has no credential of its own yet (docs/app.md)")
 
     # -- output
 
@@ -365,9 +363,16 @@ class Demo:
 
     def serve_app(self) -> None:
         """--app: the feeding app beside the stack, until Ctrl-C (then the report is written as after a cycle)."""
-        child = Child("app", "services.app", [*self._common("app"), "--port", str(self.app_port)], self.log_dir)
-        self.children.append(child)
+        args = [*self._common("app"), "--port", str(self.app_port)]
+        if self.secure is not None:
+            args += ["--operator-link", str(self.secure.operator_link)]
+        self.children.append(Child("app", "services.app", args, self.log_dir))
         self.say(f"feeding app: open http://127.0.0.1:{self.app_port}/ in a browser; Ctrl-C stops everything")
+        if self.secure is not None:
+            where = self.secure.client_config(OPERATOR)
+            self.say(
+                f"a reset from the page asks for the operator's password: transport.auth.usrpwd.password in {where}"
+            )
         while not self.stop.is_set():
             self.check_children()
             self.stop.wait(0.2)

@@ -25,8 +25,10 @@ from common.keys import Keys
 SERVICE_PRINCIPALS: tuple[str, ...] = ("sim", "perception", "ik", "planner", "safety", "recorder")
 """The services a secure deployment runs, each with its own credential (the names of common/keys.py)."""
 
+APP = "app"
+"""The feeding app's credential (services/app/): a service of the stack that compose does not run (yet)."""
 OPERATOR, OBSERVER = "operator", "observer"
-PRINCIPALS: tuple[str, ...] = (*SERVICE_PRINCIPALS, OPERATOR, OBSERVER)
+PRINCIPALS: tuple[str, ...] = (*SERVICE_PRINCIPALS, APP, OPERATOR, OBSERVER)
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,7 +49,8 @@ def grants(keys: Keys) -> dict[str, Grant]:
     Writes are the point: only the planner puts on robot/trajectory (the safety service's own motions
     go on safety/trajectory), only the safety service on safety/** (heartbeats, its motions, its
     liveliness token, answering resets), only the sim on robot/joint_states and sim/** (sim/scene,
-    the test hook, also the operator), resets and planner control only from the operator. Every
+    the test hook, also the operator), resets only from the operator, planner control from the operator and
+    the feeding app, robot/stop (a hold, no motion) from those two. Every
     principal may read the whole namespace except that the planner and the safety service never
     receive the sim's ground truth (sim/truth/**): they see the person through perception only.
     """
@@ -72,8 +75,11 @@ def grants(keys: Keys) -> dict[str, Grant]:
             blind=(keys.truth_any,),
         ),
         "recorder": Grant(publishes=(keys.space("recorder"),), reads=every),
+        # The feeding app: the person's commands and a stop (which moves nothing). Not resets: a caregiver's
+        # reset through the page opens a session of its own with the operator's credential (services/app/).
+        APP: Grant(publishes=(keys.stop, keys.space("app")), asks=(keys.planner_control,), reads=every),
         OPERATOR: Grant(
-            publishes=(keys.scene_command,),
+            publishes=(keys.scene_command, keys.stop),
             asks=(keys.safety_reset, keys.planner_control, keys.ik_fk),
             reads=every,
         ),

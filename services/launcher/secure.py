@@ -8,6 +8,8 @@ per principal (what one process or container needs, and nothing of the others'):
     DIR/router/users.txt        user:password of every principal (0600)
     DIR/<principal>/zenoh.json5 a client: the router's endpoint, its certificate, user and password (0600)
     DIR/<principal>/key.pem     its private key (0600); cert.pem (CN = the principal), ca.pem
+    DIR/app/operator-link.json5 the operator's client config less its password, with operator-cert.pem and
+                                operator-key.pem: a reset from the feeding app needs the password typed
 
 Passwords are random (``secrets``), one per principal. The CA's private key is never written: it signs
 the certificates in memory and is dropped, so nobody can issue another certificate for this
@@ -36,7 +38,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from common.errors import ConfigError
 from common.keys import Keys
-from services.launcher.policy import OBSERVER, OPERATOR, PRINCIPALS, access_control
+from services.launcher.policy import APP, OBSERVER, OPERATOR, PRINCIPALS, access_control
 
 logger = logging.getLogger(__name__)
 
@@ -44,6 +46,7 @@ ROUTER = "router"
 CLIENT_CONFIG = "zenoh.json5"
 ROUTER_CONFIG = "router.json5"
 USERS = "users.txt"
+OPERATOR_LINK = "operator-link.json5"  # in the app's folder: the operator's config less its password
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,6 +106,11 @@ class Deployment:
     def router_config(self) -> Path:
         return self.root / ROUTER / ROUTER_CONFIG
 
+    @property
+    def operator_link(self) -> Path:
+        """The feeding app's ``--operator-link``: the operator's config less its password."""
+        return self.root / APP / OPERATOR_LINK
+
     def client_config(self, principal: str) -> Path:
         """The Zenoh config of ``principal`` (``--zenoh-config`` of its process)."""
         if principal not in PRINCIPALS:
@@ -137,8 +145,27 @@ def generate(root: Path, spec: SecureSpec) -> Deployment:
             endpoint = spec.tools_connect if tool else spec.connect
             text = _json5(_client_config(endpoint, spec, seen, name, passwords[name]), f"the {name!r} credential")
             _write(folder / CLIENT_CONFIG, text, owner, secret=True)
+    _write_operator_link(root, spec)
     logger.info("secure deployment for %s written to %s", spec.connect, root)
     return Deployment(root, spec)
+
+
+def _write_operator_link(root: Path, spec: SecureSpec) -> None:
+    """The feeding app's way to the operator's credential for a caregiver's reset: the operator's client config
+    less its user and password (the caregiver types the password on the page) and, with TLS, a copy of the operator's certificate
+    and key, so that the password is the one secret the app lacks."""
+    folder = root / APP
+    seen = spec.mount if spec.mount is not None else folder
+    conf = _client_config(spec.connect, spec, seen, OPERATOR, "")
+    del conf["transport"]["auth"]  # zenoh takes a user only with its password: the app adds both (services/app/)
+    if spec.tls:
+        tls = conf["transport"]["link"]["tls"]
+        for name, field in (("cert.pem", "connect_certificate"), ("key.pem", "connect_private_key")):
+            secret = name == "key.pem"
+            _write(folder / f"operator-{name}", (root / OPERATOR / name).read_bytes(), spec.owner, secret=secret)
+            tls[field] = str(seen / f"operator-{name}")
+    text = _json5(conf, "the operator's credential for the feeding app's resets, less its password")
+    _write(folder / OPERATOR_LINK, text, spec.owner)
 
 
 # -- configs

@@ -97,7 +97,8 @@ def test_a_bite_advances_and_stop_holds_the_arm_on_the_bus(app: App) -> None:
     app.driver.find_element(By.ID, "stop").click()  # type: ignore[attr-defined]
     # The deadline is not the figure: the test process's own receive path lags on a loaded machine. bench/app.py
     # measures the latency on the recorder's clock.
-    t_hold = wait_for(lambda: holding_after(app.sim, t0), 10.0, "sim/status holding after the page's stop")
+    # The app's own hold (robot/stop), not only the planner's pause.
+    t_hold = wait_for(lambda: holding_after(app.sim, t0, "stop:app"), 10.0, "the sim holding on the page's stop")
     print(f"stop pressed on the page -> sim/status holding, as this test received it: {(t_hold - t0) * 1e3:.0f} ms")
     # Paused (resumable), or tripped: the momentum observer reads a hard stop from full speed with the sim's
     # imperfections as a contact (docs/app.md, "A stop"); the arm holds either way.

@@ -32,7 +32,7 @@ from common.messages import (
     SimStatus,
     TrajectoryPoint,
 )
-from services.launcher.policy import OBSERVER, OPERATOR
+from services.launcher.policy import APP, OBSERVER, OPERATOR
 from services.launcher.secure import Deployment, SecureSpec, generate
 from tests.integration.conftest import wait_alive
 from tests.support import REPO, Collector, ServiceProcess, config_with_stale_after, free_port, wait_for
@@ -382,3 +382,72 @@ def test_a_containers_health_check_works_with_its_own_credential(
     refused = run_health(bad, "--key", KEYS.sim_status)
     assert refused.returncode == 2, refused.stdout + refused.stderr
     assert "do the credentials and certificates in" in refused.stderr, refused.stderr
+
+
+def test_the_feeding_app_stops_the_arm_and_resets_only_with_the_operators_password(
+    deployment: Deployment, stack: dict[str, Collector], sessions: dict[str, zenoh.Session], logdir: Path
+) -> None:
+    """The feeding app on its own credential: its stop (robot/stop) holds the sim; a reset from the page is refused
+    without the operator's password and with a wrong one (the router refuses the session), and granted by the
+    monitor with the right one, which counts exactly one reset."""
+    from websockets.sync.client import connect
+
+    app = ServiceProcess(
+        "services.app",
+        [
+            "--zenoh-config",
+            str(deployment.client_config(APP)),
+            "--operator-link",
+            str(deployment.operator_link),
+            "--port",
+            "0",
+            "--no-scene",
+        ],
+        logdir,
+        name="secure_app",
+    )
+    try:
+        wait_alive(app, lambda: "feeding app: open http://" in app.log(), 60, "the app's page")
+        url = app.log().split("feeding app: open ", 1)[1].split()[0].replace("http://", "ws://") + "ws"
+        with connect(url, open_timeout=10) as ws:
+            hello = json.loads(ws.recv(timeout=10))
+            assert hello["type"] == "hello" and hello["reset_needs_password"] is True
+
+            def reply_to(ident: int) -> dict:
+                def got() -> dict | None:
+                    msg = json.loads(ws.recv(timeout=10))
+                    return msg if msg["type"] == "reply" and msg["id"] == ident else None
+
+                return wait_for(got, 20, f"the app's reply to command {ident}")
+
+            n = stack["status"].count()
+            ws.send(json.dumps({"type": "command", "id": 1, "do": "stop"}))
+            wait_for(
+                lambda: any(s.state == "holding" and s.trajectory_id == "stop:app" for s in statuses_since(stack, n)),
+                10,
+                "the sim holding on the app's stop",
+            )
+            assert reply_to(1)["ok"] is True
+            before = stack["safety"].last()
+            assert isinstance(before, SafetyStatus)
+            ws.send(json.dumps({"type": "command", "id": 2, "do": "reset", "confirmed": True}))
+            assert "needs the operator's password" in reply_to(2)["message"]
+            ws.send(json.dumps({"type": "command", "id": 3, "do": "reset", "confirmed": True, "password": "guess"}))
+            refused = reply_to(3)
+            assert not refused["ok"] and "credential was refused" in refused["message"], refused
+            password = client_json(deployment, OPERATOR)["transport"]["auth"]["usrpwd"]["password"]
+            ws.send(json.dumps({"type": "command", "id": 4, "do": "reset", "confirmed": True, "password": password}))
+            granted = reply_to(4)
+            assert granted["ok"] is True, granted
+        n = stack["safety"].count()
+
+        def counted() -> SafetyStatus | None:
+            beats = [m for m in stack["safety"].snapshot()[n:] if isinstance(m, SafetyStatus)]
+            return next((m for m in beats if m.resets != before.resets), None)
+
+        after = wait_for(counted, 5, "a heartbeat counting the reset")
+        assert after.resets == before.resets + 1
+        assert "guess" not in app.log() and password not in app.log()
+    finally:
+        app.stop()
+    move_allowed(stack, sessions["planner"], "after-the-app")  # the app's hold ends with the next motion

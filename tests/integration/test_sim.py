@@ -8,7 +8,15 @@ import zenoh
 
 from common.config import load_config
 from common.keys import Keys
-from common.messages import JOINT_NAMES, ErrorReport, JointState, JointTrajectory, SimStatus, TrajectoryPoint
+from common.messages import (
+    JOINT_NAMES,
+    ErrorReport,
+    JointState,
+    JointTrajectory,
+    SimStatus,
+    StopRequest,
+    TrajectoryPoint,
+)
 from common.trajectory import Limits, plan_trajectory
 from tests.integration.conftest import wait_alive
 from tests.support import Collector, ServiceProcess
@@ -166,3 +174,58 @@ def test_too_fast_trajectory_rejected(sim: ServiceProcess, bus: zenoh.Session, s
         points=[TrajectoryPoint(positions=q, time_from_start=0.2)],
     )
     _assert_rejected_and_still(sim, bus, streams, traj, "give the points more time")
+
+
+@pytest.mark.parametrize("payload", ["request", "garbage"])
+def test_a_stop_on_robot_stop_holds_a_moving_arm_even_malformed(
+    sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Collector], payload: str
+) -> None:
+    """Mid-move, a StopRequest on robot/stop holds the arm at the sim's own state (trajectory 'stop:<source>'); so
+    does one that does not decode, which is also reported on sim/errors. The arm then stays where it stopped."""
+    q = np.array(latest_state(streams["js"]).position)
+    q[0] += 0.6 if q[0] < 0.0 else -0.6
+    ident = f"to-be-stopped-{payload}"
+    traj = JointTrajectory(
+        id=ident,
+        source="test",
+        phase="transport",
+        joint_names=JOINT_NAMES,
+        points=[TrajectoryPoint(positions=q, time_from_start=3.0)],
+    )
+    status, errors = streams["status"], streams["errors"]
+    n, n_err = status.count(), errors.count()
+    send(bus, traj)
+    wait_alive(
+        sim,
+        lambda: any(isinstance(s, SimStatus) and s.trajectory_id == ident for s in status.snapshot()[n:]),
+        10,
+        "the move executing",
+    )
+    wait_sim_time(sim, streams["js"], 0.5)
+    data = StopRequest(source="test", reason="a test's stop").encode() if payload == "request" else b"\x01stop!"
+    bus.put(KEYS.stop, data)
+    by = "stop:test" if payload == "request" else "stop:unknown"
+    held = wait_alive(
+        sim,
+        lambda: next(
+            (
+                s
+                for s in status.snapshot()[n:]
+                if isinstance(s, SimStatus) and s.state == "holding" and s.trajectory_id == by
+            ),
+            None,
+        ),
+        10,
+        "the sim holding on the stop",
+    )
+    assert "stop requested by" in held.reason
+    if payload == "garbage":
+        report = wait_alive(sim, lambda: errors.count() > n_err and errors.last(), 10, "the stop's error report")
+        assert isinstance(report, ErrorReport) and report.key == KEYS.stop and "holding anyway" in report.reason
+    wait_sim_time(sim, streams["js"], 1.0)
+    at_stop = [m for m in streams["js"].snapshot() if isinstance(m, JointState) and m.stamp_ns <= held.stamp_ns][-1]
+    now = latest_state(streams["js"])
+    # Back at rest where the stop found it (the hold's reference), after the overshoot of a stop from speed.
+    assert np.abs(np.array(now.position) - np.array(at_stop.position)).max() < 2e-3
+    assert np.abs(np.array(now.velocity)).max() < 0.01
+    assert np.abs(np.array(at_stop.position) - q).max() > 0.1  # stopped on the way, not at the goal

@@ -87,11 +87,12 @@ def wait_text(driver: object, element_id: str, pred, timeout: float, what: str) 
     return wait_for(lambda: (t := text(driver, element_id)) and pred(t) and t, timeout, what, interval=0.05)
 
 
-def holding_after(sim: Timed, t0: float) -> float | None:
-    """Monotonic s at which the first sim/status 'holding' after ``t0`` arrived (None: none yet)."""
+def holding_after(sim: Timed, t0: float, by: str | None = None) -> float | None:
+    """Monotonic s at which the first sim/status 'holding' after ``t0`` arrived, held by trajectory ``by`` if
+    given (None: none yet)."""
     with sim._lock:  # noqa: SLF001 - the collector's own list, read under its lock
         for t, m in sim.timed:
-            if t >= t0 and isinstance(m, SimStatus) and m.state == "holding":
+            if t >= t0 and isinstance(m, SimStatus) and m.state == "holding" and by in (None, m.trajectory_id):
                 return t
     return None
 

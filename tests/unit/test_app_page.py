@@ -128,8 +128,8 @@ class FakeBridge:
     def inputs(self) -> Inputs:
         return Inputs(planner(state="paused"), 0.1)
 
-    def reset(self) -> Reply:
-        self.sent.append(("reset", {}))
+    def reset(self, password: str | None = None) -> Reply:
+        self.sent.append(("reset", {} if password is None else {"password": password}))
         return Reply(True, "reset")
 
 
@@ -144,5 +144,13 @@ def test_commands_are_checked_before_anything_is_sent() -> None:
     run_action(b, {"do": "home"})  # type: ignore[arg-type]
     run_action(b, {"do": "reset", "confirmed": True})  # type: ignore[arg-type]
     run_action(b, {"do": "distance", "value": 0.03})  # type: ignore[arg-type]
-    assert b.sent == [("abort", {}), ("reset", {}), ("set", {"mouth_distance": 0.03})]  # paused: home is an abort
+    run_action(b, {"do": "reset", "confirmed": True, "password": "pw"})  # type: ignore[arg-type]
+    run_action(b, {"do": "reset", "confirmed": True, "password": 7})  # type: ignore[arg-type]
+    assert b.sent == [
+        ("abort", {}),  # paused: home is an abort
+        ("reset", {}),
+        ("set", {"mouth_distance": 0.03}),
+        ("reset", {"password": "pw"}),
+        ("reset", {}),  # not a string: no password (the bridge refuses it in secure mode)
+    ]
     assert set(ACTIONS) == {"bite", "pause", "resume", "stop", "home", "reset", "speed", "distance"}

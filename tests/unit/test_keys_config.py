@@ -88,9 +88,10 @@ def test_missing_and_broken_files(tmp_path: Path) -> None:
 
 
 def test_commands_are_the_keys_that_move_or_gate_the_arm() -> None:
-    """The one list of command keys: trajectory, scene, planner control and all of safety/**."""
+    """The one list of command keys: trajectory, stop, scene, planner control and all of safety/**."""
     assert Keys("bed3").commands() == (
         "bed3/robot/trajectory",
+        "bed3/robot/stop",
         "bed3/sim/scene",
         "bed3/planner/control",
         "bed3/safety/**",

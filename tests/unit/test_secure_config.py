@@ -16,7 +16,7 @@ from cryptography.x509.oid import NameOID
 
 from common.errors import ConfigError
 from services.launcher.policy import OBSERVER, OPERATOR, PRINCIPALS
-from services.launcher.secure import Deployment, SecureSpec, generate
+from services.launcher.secure import OPERATOR_LINK, Deployment, SecureSpec, generate
 
 
 @pytest.fixture(scope="module")
@@ -65,10 +65,28 @@ def test_secrets_are_readable_by_their_owner_only(deployment: Path) -> None:
     for folder in deployment.iterdir():
         assert mode(folder) == 0o700, folder
         for f in folder.iterdir():
-            if f.name in ("zenoh.json5", "router.json5", "users.txt", "key.pem"):
+            if f.name in ("zenoh.json5", "router.json5", "users.txt", "key.pem", "operator-key.pem"):
                 assert mode(f) == 0o600, f
             else:
-                assert f.name in ("cert.pem", "ca.pem") and "PRIVATE" not in f.read_text(), f
+                assert f.name in ("cert.pem", "ca.pem", "operator-cert.pem", OPERATOR_LINK), f
+                assert "PRIVATE" not in f.read_text(), f
+
+
+def test_the_apps_operator_link_is_the_operators_credential_less_its_password(deployment: Path) -> None:
+    """app/operator-link.json5: the operator's user and a copy of its certificate and key, no password: a reset from
+    the feeding app needs the password typed by the caregiver; with it, the link is the operator's config."""
+    conf = load(deployment / "app" / OPERATOR_LINK)
+    operator = load(deployment / OPERATOR / "zenoh.json5")
+    assert "auth" not in conf["transport"]  # zenoh takes a user only with a password: the app adds both
+    assert conf["connect"] == operator["connect"] and conf["mode"] == "client"
+    tls = conf["transport"]["link"]["tls"]
+    for name, field in (("cert.pem", "connect_certificate"), ("key.pem", "connect_private_key")):
+        assert tls[field] == str(deployment / "app" / f"operator-{name}")
+        assert (deployment / "app" / f"operator-{name}").read_bytes() == (deployment / OPERATOR / name).read_bytes()
+    for field in ("connect_certificate", "connect_private_key", "root_ca_certificate"):  # the app's copies
+        operator["transport"]["link"]["tls"][field] = tls[field]
+    del operator["transport"]["auth"]
+    assert conf == operator
 
 
 def test_the_router_requires_client_certificates_and_passwords(deployment: Path) -> None:

@@ -8,7 +8,15 @@ import pytest
 import zenoh
 
 from common.keys import SERVICES, Keys
-from services.launcher.policy import OBSERVER, OPERATOR, PRINCIPALS, SERVICE_PRINCIPALS, access_control, grants
+from services.launcher.policy import (
+    APP,
+    OBSERVER,
+    OPERATOR,
+    PRINCIPALS,
+    SERVICE_PRINCIPALS,
+    access_control,
+    grants,
+)
 
 KEYS = Keys()
 GRANTS = grants(KEYS)
@@ -51,14 +59,24 @@ def test_only_the_sim_publishes_the_robots_state_and_the_sims_keys() -> None:
     assert holders("publishes", KEYS.scene_command) == {"sim", OPERATOR}
 
 
-def test_resets_and_planner_control_only_from_the_operator() -> None:
-    """A get on safety/reset or planner/control passes the router for the operator only."""
+def test_resets_only_from_the_operator_and_planner_control_also_from_the_app() -> None:
+    """A get on safety/reset passes the router for the operator only (the feeding app's resets use the operator's
+    credential); planner/control for the operator and the feeding app (the person's next bite, pause, ...)."""
     assert holders("asks", KEYS.safety_reset) == {OPERATOR}
-    assert holders("asks", KEYS.planner_control) == {OPERATOR}
+    assert holders("asks", KEYS.planner_control) == {OPERATOR, APP}
     assert holders("serves", KEYS.planner_control) == {"planner"}
 
 
-@pytest.mark.parametrize("service", SERVICE_PRINCIPALS)
+def test_the_app_may_stop_the_arm_but_not_move_it() -> None:
+    """robot/stop (a hold, no motion) from the feeding app and the operator; no trajectory, no scene, no safety key."""
+    assert holders("publishes", KEYS.stop) == {APP, OPERATOR}
+    app = GRANTS[APP]
+    for key in (KEYS.trajectory, KEYS.safety_trajectory, KEYS.safety_status, KEYS.scene_command, KEYS.joint_states):
+        assert not any(zenoh.KeyExpr(p).includes(zenoh.KeyExpr(key)) for p in app.publishes), key
+    assert not (app.serves or app.tokens)
+
+
+@pytest.mark.parametrize("service", (*SERVICE_PRINCIPALS, APP))
 def test_each_service_puts_on_its_own_keys_only_it(service: str) -> None:
     """A service may put its errors and status; no other principal may put its errors."""
     assert holders("publishes", KEYS.errors(service)) == {service}

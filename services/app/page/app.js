@@ -10,6 +10,7 @@ let ws = null;
 let lastMessage = 0;
 let nextId = 1;
 let limits = { speed_min: 1, distance_min: 0.02, distance_max: 0.02 };
+let needsPassword = false; // a reset asks for the operator's password (the app runs in secure mode)
 let current = null; // the latest state message
 let scanning = false;
 let scanIndex = -1;
@@ -20,7 +21,11 @@ function connect() {
   ws.onmessage = (event) => {
     const msg = JSON.parse(event.data);
     lastMessage = performance.now();
-    if (msg.type === "hello") limits = msg.limits;
+    if (msg.type === "hello") {
+      limits = msg.limits;
+      needsPassword = msg.reset_needs_password === true; // secure mode: the operator's credential
+      $("operator").hidden = !needsPassword;
+    }
     else if (msg.type === "state") show(msg);
     else if (msg.type === "reply") $("reply").textContent = (msg.ok ? "" : "Not done: ") + msg.message;
   };
@@ -101,7 +106,7 @@ function act(what) {
     case "reset":
       $("confirm").showModal(); restartScan(); break;
     case "confirm-yes":
-      $("confirm").close(); send({ do: "reset", confirmed: true }); restartScan(); break;
+      $("confirm").close(); send(resetCommand()); restartScan(); break;
     case "confirm-no":
       $("confirm").close(); $("reply").textContent = "Reset cancelled."; restartScan(); break;
     case "slower": case "faster": {
@@ -118,6 +123,15 @@ function act(what) {
     case "scanning":
       setScanning(!scanning); break;
   }
+}
+
+function resetCommand() {
+  const command = { do: "reset", confirmed: true };
+  if (needsPassword) {
+    command.password = $("operator-password").value;
+    $("operator-password").value = ""; // kept nowhere on the page
+  }
+  return command;
 }
 
 // -- switch scanning: the highlight steps through the controls; the switch (Space or Enter) chooses one
@@ -163,7 +177,7 @@ document.addEventListener("keydown", (event) => {
     act("stop");
     return;
   }
-  if (scanning && (event.key === " " || event.key === "Enter")) {
+  if (scanning && (event.key === " " || event.key === "Enter") && event.target.tagName !== "INPUT") {
     event.preventDefault();
     const list = scanList();
     if (scanIndex >= 0 && scanIndex < list.length) {
