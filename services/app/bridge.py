@@ -116,25 +116,33 @@ class Bridge:
 
     def planner(self, command: str, **fields: float | int | None) -> Reply:
         """Send ``command`` on planner/control and wait for the answer."""
-        cmd = PlannerCommand(command=command, **fields)  # type: ignore[arg-type]
-        replies = self.session.get(self.keys.planner_control, payload=cmd.encode(), timeout=QUERY_TIMEOUT_S)
-        return _answer(replies, "the planner", _planner_reply)
+        return _answer(self._ask_planner(command, **fields), "the planner", _planner_reply)
 
-    def hold(self) -> None:
-        """The stop's own hold: a StopRequest on robot/stop (the sim holds at once, at its own state). Called on the
-        web server's event loop itself: a put does not wait."""
+    def _ask_planner(self, command: str, **fields: float | int | None) -> zenoh.Handler:
+        cmd = PlannerCommand(command=command, **fields)  # type: ignore[arg-type]
+        return self.session.get(self.keys.planner_control, payload=cmd.encode(), timeout=QUERY_TIMEOUT_S)
+
+    def hold(self) -> zenoh.Handler:
+        """A stop, sent: the planner asked to pause (first, so that it pauses rather than finds its segment
+        preempted), then a StopRequest on robot/stop (the sim holds at once, at its own state). Nothing here waits:
+        the web server calls it on its event loop itself. Returns the planner's replies (for :meth:`stopped`)."""
+        replies = self._ask_planner("pause")
         js, _ = self._get(self.keys.joint_states)
         stamp = js.stamp_ns if isinstance(js, JointState) else 0
         self.pub_stop.put(
             StopRequest(source=SERVICE, reason="stop pressed in the feeding app", stamp_ns=stamp).encode()
         )
+        return replies
 
-    def stop(self) -> Reply:
-        """Hold the arm now: the sim holds on robot/stop (sent by :meth:`hold` first) and the planner pauses
-        (resumable)."""
-        answer = self.planner("pause")
+    def stopped(self, replies: zenoh.Handler) -> Reply:
+        """The answer to a stop :meth:`hold` sent, once the planner answered (or did not)."""
+        answer = _answer(replies, "the planner", _planner_reply)
         logger.warning("stop pressed: holding on %s; planner: %s", self.keys.stop, answer.message)
         return Reply(True, "stopped: the spoon holds still" + ("" if answer.ok else f" ({answer.message})"))
+
+    def stop(self) -> Reply:
+        """Hold the arm now and wait for the planner's answer."""
+        return self.stopped(self.hold())
 
     @property
     def reset_needs_password(self) -> bool:

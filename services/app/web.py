@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import anyio
+import zenoh
 from starlette.applications import Starlette
 from starlette.requests import Request
 from starlette.responses import FileResponse, Response
@@ -50,7 +51,7 @@ def run_action(bridge: Bridge, msg: dict[str, Any]) -> Reply:
     if do in ("pause", "resume"):
         return bridge.planner(str(do))
     if do == "stop":
-        return bridge.stop()  # the hold itself went out on the event loop (:func:`make_app`)
+        return bridge.stop()  # a page's stop is sent on the event loop itself (:func:`make_app`), not here
     if do == "home":
         state = bridge.inputs().planner
         # Moving (running or paused): the planner's abort returns home slowly; at rest, its home command.
@@ -103,9 +104,12 @@ def make_app(bridge: Bridge, scene_png: Callable[[], bytes | None], *, limits: d
                 await ws.send_json({"type": "state", "server_time": time.time(), **view(bridge.inputs())})
                 await asyncio.sleep(PUSH_S)
 
-        async def command(msg: dict[str, Any]) -> None:
+        async def command(msg: dict[str, Any], stop: zenoh.Handler | None = None) -> None:
             try:
-                reply = await anyio.to_thread.run_sync(run_action, bridge, msg)
+                if stop is not None:  # sent already: wait for the planner's answer
+                    reply = await anyio.to_thread.run_sync(bridge.stopped, stop)
+                else:
+                    reply = await anyio.to_thread.run_sync(run_action, bridge, msg)
             except ValueError as exc:
                 reason = f"command refused: {exc}"
                 bridge.rejects.report(WS_SOURCE, reason, len(json.dumps(msg)))
@@ -125,10 +129,11 @@ def make_app(bridge: Bridge, scene_png: Callable[[], bytes | None], *, limits: d
                     bridge.rejects.report(WS_SOURCE, f"malformed message ignored: {exc}", len(text))
                     await ws.send_json({"type": "reply", "id": None, "ok": False, "message": f"malformed: {exc}"})
                     continue
+                stop = None
                 if msg.get("do") == "stop":
-                    bridge.hold()  # at once, here: not behind a worker thread, a slow command or the planner
+                    stop = bridge.hold()  # at once, here: not behind a worker thread, a slow command or the planner
                     _log_stop(msg)
-                task = asyncio.create_task(command(msg))  # a stop must not wait behind a slow command
+                task = asyncio.create_task(command(msg, stop))  # a stop must not wait behind a slow command
                 tasks.add(task)
                 task.add_done_callback(tasks.discard)
         except WebSocketDisconnect:
