@@ -22,8 +22,17 @@ venv: $(STAMP)
 demo: $(STAMP)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/feeding demo $(ARGS)
 
+# Without ARGS, two runs. First the unit tests (pure logic, nothing timed) and the integration tests marked
+# any_load (a stack in lockstep, or at full speed with nothing judged on the wall clock: a busy machine slows them
+# but cannot fail them) side by side on every core; then the other integration tests one at a time with the
+# machine to themselves (their stacks run at real time). Each pytest run fails on collecting nothing (exit 5).
 test: $(STAMP)
+ifeq ($(strip $(ARGS)),)
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/python -m pytest -n auto --dist loadfile --durations=10 -m "not integration or any_load"
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/python -m pytest --durations=15 -m "integration and not any_load"
+else
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/python -m pytest $(ARGS)
+endif
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check common services tools tests bench

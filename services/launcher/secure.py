@@ -152,8 +152,8 @@ def generate(root: Path, spec: SecureSpec) -> Deployment:
 
 def _write_operator_link(root: Path, spec: SecureSpec) -> None:
     """The feeding app's way to the operator's credential for a caregiver's reset: the operator's client config
-    less its user and password (the caregiver types the password on the page) and, with TLS, a copy of the operator's certificate
-    and key, so that the password is the one secret the app lacks."""
+    less its user and password (the caregiver types the password on the page) and, with TLS, a copy of the
+    operator's certificate and key, so that the password is the one secret the app lacks."""
     folder = root / APP
     seen = spec.mount if spec.mount is not None else folder
     conf = _client_config(spec.connect, spec, seen, OPERATOR, "")

@@ -41,6 +41,7 @@ from common.messages import (
     SafetyStatus,
     SceneCommand,
     SimStatus,
+    StopRequest,
     TrajectoryPoint,
     message_types,
 )
@@ -141,6 +142,8 @@ TARGETS: tuple[Target, ...] = (
         ("sim", "safety"),
         {c: ("sim",) for c in ("out_of_limits", "far_from_current", "unknown_joint")},
     ),
+    # A stop line: whatever arrives holds the arm (a hold is no motion); one that does not decode is also reported.
+    Target("robot/stop", "stop", "put", StopRequest, ("sim",), {}),
     Target(
         "sim/status", "sim_status", "put", SimStatus, ("safety", "planner"), {"backwards_time": ("safety", "planner")}
     ),
@@ -255,6 +258,8 @@ def _base(target: Target, ctx: Context, rng: np.random.Generator) -> Message:
             estimator_names=("tracking",),
             estimator_filtered_n=(0.0,),
         )
+    if m is StopRequest:
+        return StopRequest(source="fuzz", reason="fuzz", stamp_ns=ctx.stamps.get(target.name, 0))
     if m is SceneCommand:
         return SceneCommand(head_offset=(0.0, 0.0, 0.0), head_speed=0.05)
     if m is HeadPose:

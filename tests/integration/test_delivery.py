@@ -28,7 +28,7 @@ from common.config import load_config
 from common.messages import JointState, PlannerStatus, decode_any
 from tests.scenarios.delivery import DELIVERED_M, HOLD_S, KEYS, Stack, config_with, stack, trial
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.any_load]  # in lockstep: beside the unit tests in make test
 GIVE_UP_S = 8.0
 
 

@@ -40,7 +40,7 @@ def result(camp: Campaign, name: str) -> TargetResult:
 
 
 def test_every_target_fuzzed(campaign: Campaign) -> None:
-    """Each of the twelve targets got its 500 cases."""
+    """Each of the thirteen targets got its 500 cases."""
     assert [r.target for r in campaign.results] == [t.name for t in TARGETS]
     assert all(r.sent == PER_KEY for r in campaign.results)
 

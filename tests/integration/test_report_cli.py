@@ -15,7 +15,7 @@ from mcap.writer import Writer
 from tests.support import REPO
 from tests.unit.test_report_inputs import foreign, recording
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.any_load]  # no stack: files in, files out
 
 
 def feeding(*args: str) -> subprocess.CompletedProcess[str]:
