@@ -203,6 +203,7 @@ class Sim:
     head_motion: str = ""  # a scripted head motion played from the start (services/sim/head_motion.py; '' none)
     head_motion_seed: int = 0  # its parameters' seed
     lockstep: Lockstep = Lockstep()
+    stop_deceleration: float = 8.0  # rad/s², peak of a controlled stop (a person's stop, a planner's hold); 0: at once
 
 
 @dataclass(frozen=True, slots=True)
@@ -294,6 +295,8 @@ def _check(cfg: FeedingConfig) -> None:
         )
     if any(v <= 0 for v in s.velocity_limits):
         raise ConfigError("sim.velocity_limits must be positive")
+    if s.stop_deceleration < 0:
+        raise ConfigError(f"sim.stop_deceleration {s.stop_deceleration:g} must be >= 0 (0: every hold at once)")
     if not 0 <= s.realtime_priority <= 99:
         raise ConfigError(f"sim.realtime_priority {s.realtime_priority} must be in 0..99 (SCHED_FIFO; 0: none)")
     if s.safety_timeout_s <= 0 or s.imperfections.payload_factor <= 0:

@@ -248,6 +248,22 @@ def hold_plan(q: Array) -> Plan:
     return Plan(segments=(), final=np.array(q, dtype=np.float64))
 
 
+def stop_plan(q: Array, v: Array, deceleration: float, *, duration: float | None = None) -> Plan:
+    """A controlled stop (IEC 60204-1 stop category 2) from position ``q`` and velocity ``v`` to rest.
+
+    Every joint slows together, its velocity falling as v (1 - 3 s^2 + 2 s^3) with s = t / T, so the
+    acceleration starts and ends at zero and peaks at 1.5 |v| / T. T = 1.5 max|v| / ``deceleration`` keeps
+    every joint within ``deceleration`` (rad/s^2), unless ``duration`` gives T (the safety monitor draws the
+    sim's stop from the duration the sim reports). The arm comes to rest v T / 2 beyond ``q``."""
+    q, v = np.asarray(q, dtype=np.float64), np.asarray(v, dtype=np.float64)
+    span = 1.5 * float(np.max(np.abs(v))) / deceleration if duration is None else duration  # T
+    if span < 1e-3:
+        return hold_plan(q)
+    coeffs = np.zeros((5, q.shape[0]))
+    coeffs[0], coeffs[1], coeffs[3], coeffs[4] = q, v, -v / span**2, v / (2 * span**3)
+    return Plan(segments=(Segment(0.0, span, coeffs),), final=q + v * span / 2)
+
+
 def hold_trajectory(trajectory_id: str, source: str, q: Sequence[float] | Array, stamp_ns: int) -> JointTrajectory:
     """The hold: one point at ``q`` with zero velocity at time_from_start 0 (the sim holds where the arm is; it
     refuses a point further than its start tolerance from the current state)."""

@@ -171,6 +171,13 @@ class SimStatus(Message):
         unit="ns",
         default=0,
     )
+    stopping_s: float = f_float(
+        "holding: the duration of the controlled stop the hold began with (common.trajectory.stop_plan from the "
+        "commanded reference at started_ns), 0: a hold at once",
+        unit="s",
+        minimum=0.0,
+        default=0.0,
+    )
     verdict_age_ms: float | None = f_float(
         "the oldest verdict of the trusted safety monitor that reached the gate since the previous sim/status: "
         "sim time at its arrival minus that of the joint state it judged (None: none arrived)",

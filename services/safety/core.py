@@ -204,8 +204,8 @@ class Monitor:
     def on_trajectory(self, traj: JointTrajectory) -> None:
         self.reference.on_trajectory(traj)
 
-    def on_sim_status(self, t: float, state: str, trajectory_id: str) -> None:
-        self.reference.on_sim_status(t, state, trajectory_id, "")
+    def on_sim_status(self, t: float, state: str, trajectory_id: str, stopping_s: float = 0.0) -> None:
+        self.reference.on_sim_status(t, state, trajectory_id, "", stopping_s)
 
     def on_person(self, percept: PersonPercept) -> None:
         """One perceived frame (perception/person), stamped with its capture time: the person's only input.

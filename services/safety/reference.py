@@ -16,7 +16,7 @@ import numpy.typing as npt
 
 from common.errors import TrajectoryRejected
 from common.messages import JointTrajectory
-from common.trajectory import Limits, Plan, hold_plan, plan_trajectory, start_velocity
+from common.trajectory import Limits, Plan, hold_plan, plan_trajectory, start_velocity, stop_plan
 
 Array = npt.NDArray[np.float64]
 
@@ -77,8 +77,9 @@ class ReferenceTracker:
             best = (q, v)
         return best
 
-    def on_sim_status(self, t: float, state: str, trajectory_id: str, phase: str) -> None:
-        """Follow the sim's executor: ``state`` idle|executing|holding|rejected at sim time ``t`` s."""
+    def on_sim_status(self, t: float, state: str, trajectory_id: str, phase: str, stopping_s: float = 0.0) -> None:
+        """Follow the sim's executor: ``state`` idle|executing|holding|rejected at sim time ``t`` s; a hold with
+        ``stopping_s`` > 0 is the sim's controlled stop from the commanded reference at ``t``, drawn here the same."""
         if state == "executing":
             if trajectory_id == self.active_id:
                 return
@@ -106,6 +107,14 @@ class ReferenceTracker:
         elif state in ("holding", "rejected"):
             self.awaiting = None  # the sim moved on: an awaited trajectory is no longer what it executes
             if self.active_id == trajectory_id and self.phase in ("hold", "none") and not self.plan.segments:
+                return
+            if state == "holding" and stopping_s > 0 and not self.unmirrored and self.hold_from is None:
+                if self.phase == "hold" and self.plan.segments and abs(self.t_start - t) < 1e-9:
+                    self.active_id = trajectory_id  # the same stop, under another name (a later hold's)
+                    return
+                q, v, _ = self.plan.reference(t - self.t_start)
+                self.plan, self.t_start = stop_plan(q, v, 1.0, duration=stopping_s), t
+                self.phase, self.active_id = "hold", trajectory_id
                 return
             # The sim holds where the arm is at t: the first joint state at or after t (it may
             # not have arrived yet, e.g. after this process was stopped and its inbox dropped).

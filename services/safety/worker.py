@@ -224,7 +224,7 @@ class MonitorWorker:
             # on a congested link (DROP), and a plan started one status late (up to 50 ms of sim time) would
             # read as millimetres of tracking error at speed.
             began = st.started_ns if st.state in ("executing", "holding") and st.started_ns > 0 else st.stamp_ns
-            self.monitor.on_sim_status(began * 1e-9, st.state, st.trajectory_id)
+            self.monitor.on_sim_status(began * 1e-9, st.state, st.trajectory_id, st.stopping_s)
         else:
             percept = self.rejects.decoded(PersonPercept, payload, key, "malformed person percept ignored")
             if percept is None:

@@ -25,7 +25,7 @@ import numpy.typing as npt
 
 from common.errors import TrajectoryRejected
 from common.messages import JOINT_NAMES, JointTrajectory
-from common.trajectory import Limits, Plan, hold_plan, plan_trajectory, start_velocity
+from common.trajectory import Limits, Plan, hold_plan, plan_trajectory, start_velocity, stop_plan
 
 Array = npt.NDArray[np.float64]
 
@@ -82,11 +82,18 @@ class Executor:
         self.reason = ""
         self.queued: tuple[JointTrajectory, Plan, float] | None = None  # waits for its start (sim s)
 
-    def command(self, traj: JointTrajectory, t: float, q_now: Array, v_now: Array) -> Outcome:
-        """Apply a trajectory received at sim time ``t`` s with the arm at ``q_now``/``v_now``."""
+    def command(
+        self, traj: JointTrajectory, t: float, q_now: Array, v_now: Array, *, stop_deceleration: float = 0.0
+    ) -> Outcome:
+        """Apply a trajectory received at sim time ``t`` s with the arm at ``q_now``/``v_now``; a hold is a
+        controlled stop at ``stop_deceleration`` (rad/s², peak; 0: at once)."""
         if is_hold(traj, q_now, self.limits.start_tolerance):
             self.queued = None
-            self.hold(t, q_now, reason=f"hold commanded by {traj.source or 'unknown'}")
+            reason = f"hold commanded by {traj.source or 'unknown'}"
+            if stop_deceleration > 0:
+                self.stop(t, reason=reason, deceleration=stop_deceleration)
+            else:
+                self.hold(t, q_now, reason=reason)
             self.trajectory_id, self.phase, self.waypoint = traj.id, "hold", traj.waypoint
             return Outcome(True, self.state, self.reason)
         if traj.start_ns > 0:
@@ -153,6 +160,24 @@ class Executor:
         self.plan, self.t_start = hold_plan(q_now), t
         self.state = ExecState.HOLDING
         self.reason = reason
+
+    @property
+    def stopping_s(self) -> float:
+        """The duration of the controlled stop the arm is in or came to rest by (0: none, or a hold at once)."""
+        return self.plan.duration if self.state is ExecState.HOLDING else 0.0
+
+    def stop(self, t: float, *, reason: str, deceleration: float) -> None:
+        """A controlled stop from the commanded reference at ``t`` (common.trajectory.stop_plan): no jump in the
+        reference's position, velocity or acceleration, so the servo brakes with no transient. One already under
+        way goes on as it is."""
+        if self.state is ExecState.HOLDING and self.plan.segments:
+            return  # a controlled stop is under way (or done): a second stops no sooner
+        q, v, _ = self.plan.reference(t - self.t_start)
+        self.queued = None
+        self.plan, self.t_start = stop_plan(q, v, deceleration), t
+        self.state = ExecState.HOLDING
+        stopping = f"stopping over {self.plan.duration * 1e3:.0f} ms: " if self.plan.segments else ""
+        self.reason = stopping + reason
 
     def reject(self, t: float, q_now: Array, reason: str, trajectory_id: str = "") -> None:
         """Refuse an input: the arm holds where it is, and says why."""

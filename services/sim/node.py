@@ -20,7 +20,7 @@ import zenoh
 from common.config import FeedingConfig
 from common.keys import Keys
 from common.lockstep import grid_ns, on_grid
-from common.messages import SafetyStatus, SceneCommand, StopRequest
+from common.messages import SafetyStatus, SceneCommand
 from common.rejects import Rejects
 from common.session import track_token
 from common.trajectory import Limits
@@ -97,7 +97,7 @@ class SimNode:
             # safety service may put there; a field of the message proves nothing.
             session.declare_subscriber(keys.safety_trajectory, self._on_safety_trajectory),
             session.declare_subscriber(keys.safety_status, self._on_safety_status),
-            # A stop button's line: a hold at the sim's own state, whatever the gate says (it carries no motion).
+            # A stop button's line: a controlled stop from its own reference, whatever the gate says (no motion).
             session.declare_subscriber(keys.stop, self._on_stop),
             session.declare_subscriber(keys.scene_command, self._on_scene),
             session.liveliness().declare_subscriber(keys.safety_alive_any, self._on_safety_alive, history=True),
@@ -169,12 +169,11 @@ class SimNode:
                 key, payload, from_monitor = self.inbox.get_nowait()
             except queue.Empty:
                 return
-            if key == self.keys.stop:
-                self._stop_requested(key, payload)
-                continue
-            report = intake.take(
-                self.executor, self.world, self.limits, self.safety, payload, from_monitor=from_monitor
-            )
+            ex, w, decel = self.executor, self.world, self.cfg.sim.stop_deceleration
+            if key == self.keys.stop:  # a stop line: whatever arrives stops the arm
+                report = intake.stop(ex, w, payload, deceleration=decel)
+            else:
+                report = intake.take(ex, w, self.limits, self.safety, payload, from_monitor=from_monitor, decel=decel)
             if report:
                 self.rejects.report(key, report, len(payload))
             self._publish_status()
@@ -189,15 +188,6 @@ class SimNode:
         self._hold(
             f"lockstep: {names} did not judge sim time {t * 1e-9:.3f} s within {timeout:g} s: holding", by="lockstep"
         )
-
-    def _stop_requested(self, key: str, payload: bytes) -> None:
-        """robot/stop: hold now, at the arm's own state. Even a request that does not decode holds (and its
-        sender is told): a stop line must never be the reason the arm keeps moving."""
-        req = self.rejects.decoded(StopRequest, payload, key, "malformed stop request: holding anyway")
-        who = req.source if req is not None else "unknown"
-        why = f": {req.reason}" if req is not None and req.reason else ""
-        logger.warning("stop requested by %s%s: holding", who, why)
-        self._hold(f"stop requested by {who}{why}", by=f"stop:{who}")
 
     def _hold(self, reason: str, *, by: str) -> None:
         """Hold the arm where it is now, as trajectory ``by`` (who held it), and say so on sim/status."""

@@ -48,5 +48,6 @@ def status(ex: Executor, w: SimWorld, *, rtf: float, speed: float, verdict_age_n
         progress=ex.progress(w.time),
         reason=ex.reason,
         started_ns=round(ex.t_start * 1e9),
+        stopping_s=ex.stopping_s,
         verdict_age_ms=None if verdict_age_ns is None else max(0.0, verdict_age_ns / 1e6),
     )

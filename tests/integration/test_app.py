@@ -51,7 +51,9 @@ class App:
 @pytest.fixture(scope="module")
 def app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[App]:
     tmp = tmp_path_factory.mktemp("app")
-    config = config_with(tmp)
+    # The abort's return home at full transport speed (0.3 of it by default): the test presses Return home
+    # mid-bite, and that slow return is not what it tests.
+    config = config_with(tmp, abort_speed_scale=1.0)
     with stack(config, tmp / "logs", keep=("planner", "safety")) as st:
         sim = Timed(st.bus, KEYS.sim_status)
         proc, url = start_app(st, config, tmp / "logs")

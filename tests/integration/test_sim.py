@@ -225,7 +225,10 @@ def test_a_stop_on_robot_stop_holds_a_moving_arm_even_malformed(
     wait_sim_time(sim, streams["js"], 1.0)
     at_stop = [m for m in streams["js"].snapshot() if isinstance(m, JointState) and m.stamp_ns <= held.stamp_ns][-1]
     now = latest_state(streams["js"])
-    # Back at rest where the stop found it (the hold's reference), after the overshoot of a stop from speed.
-    assert np.abs(np.array(now.position) - np.array(at_stop.position)).max() < 2e-3
+    # A controlled stop ([sim] stop_deceleration): at rest v T / 2 on from where it began, T = 1.5 |v| / decel.
+    assert held.stopping_s > 0 and "stopping over" in held.reason
+    v = float(np.abs(np.array(at_stop.velocity)).max())
+    on = v * held.stopping_s / 2
+    assert np.abs(np.array(now.position) - np.array(at_stop.position)).max() < on + 2e-3
     assert np.abs(np.array(now.velocity)).max() < 0.01
     assert np.abs(np.array(at_stop.position) - q).max() > 0.1  # stopped on the way, not at the goal

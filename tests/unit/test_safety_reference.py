@@ -7,7 +7,7 @@ import numpy as np
 from common.config import load_config
 from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint
 from common.model import build_robot_model
-from common.trajectory import Limits
+from common.trajectory import Limits, stop_plan
 from services.safety.reference import ReferenceTracker
 
 CFG = load_config()
@@ -113,3 +113,21 @@ def test_an_awaited_trajectory_is_forgotten_when_the_sim_moves_on() -> None:
     ref.on_trajectory(_traj("a", Q0 + 0.2, 2.0))
     ref.on_sim_status(9.0, "executing", "a", "")
     assert np.allclose(ref.reference(9.0), Q0) and np.allclose(ref.reference(11.0), Q0 + 0.2)
+
+
+def test_a_controlled_stop_is_drawn_from_the_mirrors_reference_at_its_start() -> None:
+    """A 'holding' status with stopping_s: the mirror slows from its own reference at the stop's start, as the sim
+    does (common.trajectory.stop_plan over that duration); the 20 Hz repeats and a later hold's new name keep it."""
+    ref = ReferenceTracker(LIMITS, Q0)
+    ref.on_joint_state(1.0, Q0, np.zeros(6))
+    ref.on_trajectory(_traj("a", Q0 + 0.5, 2.0))
+    ref.on_sim_status(1.0, "executing", "a", "")
+    q, v = ref.reference(2.0), ref.velocity(2.0)
+    expected = stop_plan(q, v, 8.0)
+    ref.on_sim_status(2.0, "holding", "stop:app", "", expected.duration)
+    for dt in (0.0, 0.02, expected.duration, 1.0):
+        assert np.allclose(ref.reference(2.0 + dt), expected.reference(dt)[0])
+    ref.on_sim_status(2.0, "holding", "stop:app", "", expected.duration)  # a repeat
+    ref.on_sim_status(2.0, "holding", "planner-hold-1", "", expected.duration)  # renamed by a later hold
+    assert np.allclose(ref.reference(2.05), expected.reference(0.05)[0])
+    assert np.allclose(ref.reference(3.0), q + v * expected.duration / 2)

@@ -7,7 +7,7 @@ import pytest
 
 from common.errors import TrajectoryRejected
 from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint
-from common.trajectory import Limits, plan_trajectory
+from common.trajectory import Limits, plan_trajectory, stop_plan
 from services.sim.core import ExecState, Executor
 
 LIMITS = Limits(
@@ -209,3 +209,43 @@ def test_a_start_ns_whose_first_point_is_not_the_commanded_state_is_refused() ->
     hold_after_queue.hold(0.6, Q0 + 0.1, reason="test")
     hold_after_queue.reference(1.5)
     assert hold_after_queue.state is ExecState.HOLDING and hold_after_queue.queued is None  # a hold drops it
+
+
+def test_a_controlled_stop_is_smooth_within_its_deceleration_and_never_turns_back() -> None:
+    """stop_plan from a moving state: the same position and velocity at its start, zero acceleration at both ends,
+    every joint's deceleration within the limit, velocities never changing sign, at rest v T / 2 on."""
+    q, v = Q0.copy(), np.array([0.8, -0.4, 0.2, 0.0, 0.1, -0.05])
+    plan = stop_plan(q, v, 8.0)
+    span = plan.duration
+    assert span == pytest.approx(1.5 * 0.8 / 8.0)
+    q_s, v_s, a_s = plan.reference(0.0)
+    assert q_s == pytest.approx(q) and v_s == pytest.approx(v) and a_s == pytest.approx(np.zeros(6))
+    ts = np.linspace(0.0, span, 200)
+    refs = [plan.reference(t) for t in ts]
+    assert max(float(np.max(np.abs(a))) for _, _, a in refs) <= 8.0 + 1e-9
+    assert all(np.all(vt * v >= -1e-12) for _, vt, _ in refs)
+    q_e, v_e, a_e = plan.reference(span + 1.0)
+    assert q_e == pytest.approx(q + v * span / 2) and v_e == pytest.approx(np.zeros(6))
+    assert plan.reference(span - 1e-9)[2] == pytest.approx(np.zeros(6), abs=1e-6)
+    assert not stop_plan(q, np.zeros(6), 8.0).segments  # at rest: a hold
+
+
+def test_a_hold_on_robot_trajectory_is_a_controlled_stop_from_the_reference_and_a_second_changes_nothing() -> None:
+    """Mid-move, a hold with a stop deceleration holds (state holding) along stop_plan from the commanded reference
+    at that time; another hold during it keeps the same stop; without a deceleration the hold is at once."""
+    ex = Executor(LIMITS, Q0)
+    ex.command(traj([pt(Q0 + 0.5, 2.0)]), 0.0, Q0, V0)
+    q_ref, v_ref, _ = ex.reference(1.0)
+    hold = traj([pt(q_ref, 0.0, np.zeros(6))], phase="hold")
+    out = ex.command(hold, 1.0, q_ref, v_ref, stop_deceleration=8.0)
+    assert out.accepted and ex.state is ExecState.HOLDING and "stopping over" in ex.reason
+    expected = stop_plan(q_ref, v_ref, 8.0)
+    assert expected.duration > 0 and ex.stopping_s == pytest.approx(expected.duration)
+    for dt in (0.0, 0.01, 0.05, 1.0):
+        assert ex.reference(1.0 + dt)[0] == pytest.approx(expected.reference(dt)[0])
+    ex.command(hold, 1.02, q_ref, v_ref, stop_deceleration=8.0)
+    assert ex.t_start == 1.0 and ex.reference(1.03)[0] == pytest.approx(expected.reference(0.03)[0])
+    at_once = Executor(LIMITS, Q0)
+    at_once.command(traj([pt(Q0 + 0.5, 2.0)]), 0.0, Q0, V0)
+    at_once.command(hold, 1.0, q_ref, v_ref)
+    assert at_once.stopping_s == 0.0 and at_once.reference(1.5)[0] == pytest.approx(q_ref)
