@@ -213,11 +213,22 @@ class Node(Protocol):
     def close(self) -> None: ...
 
 
-def serve(args: argparse.Namespace, stop: threading.Event, make_node: Callable[[zenoh.Session], Node]) -> None:
-    """Open the session from the CLI options, build the node on it, run it, and close both, always."""
+def serve(
+    args: argparse.Namespace,
+    stop: threading.Event,
+    make_node: Callable[[zenoh.Session], Node],
+    *,
+    before_run: Callable[[], None] | None = None,
+) -> None:
+    """Open the session from the CLI options, build the node on it, run it, and close both, always.
+
+    ``before_run``: called once the node is built, before it runs (:func:`raise_priority` there: a process still
+    building its models at SCHED_FIFO took a core from the running ones; a monitor's heartbeat came 202 ms late)."""
     session = open_session(options_from_args(args))
     try:
         node = make_node(session)
+        if before_run is not None:
+            before_run()
         try:
             node.run(stop)
         finally:

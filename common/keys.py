@@ -26,6 +26,10 @@ SERVICES: tuple[str, ...] = (
     "app",
 )
 
+OPERATOR = "operator"
+"""The caregiver's credential in secure mode (services/launcher/policy.py): resets, planner control; the feeding
+app asks a reset with it (services/app/bridge.py)."""
+
 REPLAY_NAMESPACE = "replay"
 """Where ``feeding replay`` publishes unless told otherwise: apart from any live stack's keys."""
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import zenoh
 
 from common.errors import DecodeError, ValidationError
-from common.keys import Keys
+from common.keys import OPERATOR, Keys
 from common.messages import (
     Contacts,
     HeadPose,
@@ -42,7 +42,6 @@ from services.app.words import Inputs
 logger = logging.getLogger(__name__)
 
 SERVICE = "app"
-OPERATOR = "operator"  # the caregiver's credential in secure mode (services/launcher/policy.py)
 QUERY_TIMEOUT_S = 2.0  # s of wall time a command waits for the planner's or the monitor's answer
 
 

@@ -20,14 +20,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from common.keys import Keys
+from common.keys import OPERATOR, Keys
 
 SERVICE_PRINCIPALS: tuple[str, ...] = ("sim", "perception", "ik", "planner", "safety", "recorder")
 """The services a secure deployment runs, each with its own credential (the names of common/keys.py)."""
 
 APP = "app"
 """The feeding app's credential (services/app/): a service of the stack that compose does not run (yet)."""
-OPERATOR, OBSERVER = "operator", "observer"
+OBSERVER = "observer"
 PRINCIPALS: tuple[str, ...] = (*SERVICE_PRINCIPALS, APP, OPERATOR, OBSERVER)
 
 

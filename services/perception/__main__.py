@@ -51,10 +51,14 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     cfg = check_perception_config(dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None}))
     # The guard holds when the face track is older than it allows near the face: frames starved by a busy
     # machine would read as a lost track. A real camera pipeline has hardware of its own.
-    raise_priority(0, realtime=0 if args.lockstep else cfg.realtime_priority)
     sim = load_config(args.config).sim
     period_ns = grid_ns(sim.lockstep.period_s, sim.timestep) if args.lockstep else 0
-    serve(args, stop, lambda session: PerceptionNode(cfg, session, Keys(args.namespace), lockstep_ns=period_ns))
+    serve(
+        args,
+        stop,
+        lambda session: PerceptionNode(cfg, session, Keys(args.namespace), lockstep_ns=period_ns),
+        before_run=lambda: raise_priority(0, realtime=0 if args.lockstep else cfg.realtime_priority),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -67,8 +67,6 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
         cfg.check()
     if args.require_safety is not None:
         cfg = dataclasses.replace(cfg, require_safety=args.require_safety)
-    # The mouth follower's hand-overs are timed (docs/planner.md); in lockstep nothing is timed on the wall.
-    raise_priority(0, realtime=0 if args.lockstep else cfg.realtime_priority)
     lockstep_ns = grid_ns(feeding.sim.lockstep.period_s, feeding.sim.timestep) if args.lockstep else 0
     robot = build_robot_model(feeding)
     checker = None if args.no_collision_check else SceneChecker(feeding)
@@ -88,6 +86,9 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
             head_rest=feeding.scene.head_center,
             lockstep_ns=lockstep_ns,
         )
+        # The mouth follower's hand-overs are timed (docs/planner.md); in lockstep nothing is timed on the wall.
+        # Raised once the models are built: built at SCHED_FIFO they took a core from the running services.
+        raise_priority(0, realtime=0 if args.lockstep else cfg.realtime_priority)
         try:
             if args.lockstep:
                 # The sim waits for this planner from its first step: take part once the IK service answers, and

@@ -64,9 +64,13 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     check_safety_config(scfg)
     # A late monitor faults on stale inputs; in lockstep nothing is late (the sim waits), and a real-time process
     # that never idles would starve the rest.
-    raise_priority(scfg.nice, realtime=0 if args.lockstep else scfg.realtime_priority)
     period_ns = grid_ns(cfg.sim.lockstep.period_s, cfg.sim.timestep) if args.lockstep else 0
-    serve(args, stop, lambda session: SafetyNode(cfg, scfg, session, Keys(args.namespace), lockstep_ns=period_ns))
+    serve(
+        args,
+        stop,
+        lambda session: SafetyNode(cfg, scfg, session, Keys(args.namespace), lockstep_ns=period_ns),
+        before_run=lambda: raise_priority(scfg.nice, realtime=0 if args.lockstep else scfg.realtime_priority),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -112,7 +112,6 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     if args.lockstep_wait and not args.lockstep:
         raise ConfigError("--lockstep-wait needs --lockstep")
     paced = 0 < args.speed <= 1 and not args.lockstep
-    raise_priority(cfg.sim.nice, realtime=cfg.sim.realtime_priority if paced else 0)
     required = cfg.sim.require_safety if args.require_safety is None else args.require_safety
     opts = SimOptions(
         speed=0.0 if args.lockstep else args.speed,
@@ -122,7 +121,12 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
         lockstep=args.lockstep,
         lockstep_wait=args.lockstep_wait,
     )
-    serve(args, stop, lambda session: SimNode(cfg, session, Keys(args.namespace), opts))
+    serve(
+        args,
+        stop,
+        lambda session: SimNode(cfg, session, Keys(args.namespace), opts),
+        before_run=lambda: raise_priority(cfg.sim.nice, realtime=cfg.sim.realtime_priority if paced else 0),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,13 +28,14 @@ from common.config import load_config
 from common.messages import JointState, PlannerStatus, decode_any
 from tests.scenarios.delivery import DELIVERED_M, HOLD_S, KEYS, Stack, config_with, stack, trial
 
-pytestmark = [pytest.mark.integration, pytest.mark.any_load]  # in lockstep: beside the unit tests in make test
+pytestmark = pytest.mark.integration
 GIVE_UP_S = 8.0
 
 
 @pytest.fixture(scope="module")
 def st(logdir: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    config = config_with(tmp_path_factory.mktemp("config"), give_up_s=GIVE_UP_S)
+    # The transport (to the plate and back home) twice as fast: what is tested happens near the person.
+    config = config_with(tmp_path_factory.mktemp("config"), give_up_s=GIVE_UP_S, transport_velocity=0.9)
     with stack(config, logdir, lockstep=True) as s:
         yield s
 
@@ -51,6 +52,22 @@ def test_a_drifting_head_still_gets_the_spoon_at_its_mouth(st: Stack) -> None:
         f"delivered for {j.delivered_s:.2f} s (the mouth moved {j.mouth_moved * 100:.1f} cm)"
     )
     assert not j.trips
+
+
+def test_the_dashboard_shows_the_mouth_target_as_it_moved(st: Stack, tmp_path: Path) -> None:
+    """The recording so far, the drift's trial (this test runs right after it, so the report reads one cycle):
+    planner/status carried the target along with the mouth, and the dashboard draws both (its last panel)."""
+    from common.recording.files import read_cut_messages
+    from services.report import write_report
+
+    with open(st.mcap, "rb") as f:
+        msgs = read_cut_messages(f)
+    statuses = [decode_any(m.data) for m in msgs if m.topic == KEYS.planner_status]
+    ys = [s.mouth_target[1] for s in statuses if isinstance(s, PlannerStatus) and s.mouth_target is not None]
+    assert ys and max(ys) - min(ys) > 0.01, "the target never moved sideways with the drifting mouth"
+    out, _ = write_report(st.mcap, tmp_path / "report")
+    png = out / "dashboard.png"
+    assert png.exists() and png.stat().st_size > 50_000
 
 
 def test_a_head_turned_away_makes_the_planner_wait_then_resume(st: Stack) -> None:
@@ -70,19 +87,3 @@ def test_a_head_that_turns_away_for_good_ends_in_a_safe_retreat_with_a_reason(st
     home = np.array(load_config().sim.initial_positions)
     assert np.max(np.abs(np.array(js.position) - home)) < 0.002  # the spoon went home
     assert not j.trips and not j.delivered
-
-
-def test_the_dashboard_shows_the_mouth_target_as_it_moved(st: Stack, tmp_path: Path) -> None:
-    """The recording so far (the drift among it): planner/status carried the target along with the mouth, and the
-    dashboard draws both (its last panel)."""
-    from common.recording.files import read_cut_messages
-    from services.report import write_report
-
-    with open(st.mcap, "rb") as f:
-        msgs = read_cut_messages(f)
-    statuses = [decode_any(m.data) for m in msgs if m.topic == KEYS.planner_status]
-    ys = [s.mouth_target[1] for s in statuses if isinstance(s, PlannerStatus) and s.mouth_target is not None]
-    assert ys and max(ys) - min(ys) > 0.01, "the target never moved sideways with the drifting mouth"
-    out, _ = write_report(st.mcap, tmp_path / "report")
-    png = out / "dashboard.png"
-    assert png.exists() and png.stat().st_size > 50_000

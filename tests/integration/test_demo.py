@@ -162,7 +162,6 @@ def test_a_dying_child_stops_the_demo_with_its_error(tmp_path: Path) -> None:
     assert processes_with(endpoint) == [], demo.text()
 
 
-@pytest.mark.any_load  # at full speed without a monitor: nothing is judged on the wall clock
 def test_demo_through_a_router(tmp_path: Path) -> None:
     """--router: a Python Zenoh router and every service as its client; the cycle runs the same."""
     demo = DemoRun(tmp_path, "--router", "--no-safety", "--speed", "max")

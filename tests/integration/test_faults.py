@@ -5,7 +5,8 @@ peer connected to this test's own session, which listens on the hub endpoint: ki
 leaves the others a way to find each other again. Each case runs a feeding cycle, signals one service
 while the arm is in the middle of it, checks that the arm holds or ends its segment and that every
 other process lives and keeps publishing, then brings the service back (SIGCONT, or a restart with the
-same arguments), resets the monitor where it holds, and runs one whole cycle to the end.
+same arguments), resets the monitor where it holds, and runs one whole cycle to the end. The transport runs at
+twice the default joint speed here (0.9 rad/s): what is tested is the recovery, and each cycle takes ~7 s less.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from common.messages import (
     decode_any,
 )
 from common.session import ik_answers
+from tests.scenarios.delivery import faster_transport
 from tests.support import REPO, Collector, ServiceProcess, free_port, open_zenoh, wait_for
 
 pytestmark = pytest.mark.integration
@@ -44,7 +46,8 @@ SERVICES = ("sim", "ik", "planner", "safety", "recorder")
 # joint-state gap and on a face track 236 ms old. The monitor here allows 0.3 s and 10 lost frames (~0.4 s).
 SAFETY_STALE_AFTER_S = 0.3
 LOST_AFTER_FRAMES = 10
-FAULT_WINDOW_S = 3.0  # s of wall time the fault lasts before the service is brought back
+TRANSPORT_VELOCITY = 0.9  # rad/s, [planner.limits.transport] joint_velocity here (0.45 in config/feeding.toml)
+FAULT_WINDOW_S = 2.0  # s of wall time the fault lasts before the service is brought back
 CYCLE_TIMEOUT_S = 150.0  # s of wall time for a whole cycle at real time (about 23 s when nothing is wrong)
 
 
@@ -131,6 +134,9 @@ def stack(logdir: Path) -> Iterator[Stack]:
     lenient, n = re.subn(r"(?m)^stale_after_s = [0-9.]+", f"stale_after_s = {SAFETY_STALE_AFTER_S}", text)
     lenient, m = re.subn(r"(?m)^lost_after_frames = [0-9]+", f"lost_after_frames = {LOST_AFTER_FRAMES}", lenient)
     assert n == 1 and m == 1, "config/feeding.toml lacks [safety] stale_after_s or lost_after_frames"
+    # The transport twice as fast (paper Table 2's 0.45 rad/s bound is the replication's, not what faults test):
+    # each of the module's ~15 cycles at real time takes ~7 s less.
+    lenient = faster_transport(lenient, TRANSPORT_VELOCITY)
     (logdir / "feeding.toml").write_text(lenient)
     st = Stack(hub, logdir, bus)
     st.cols = {name: Collector(bus, key) for name, key in STREAMS.items()}

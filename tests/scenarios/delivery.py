@@ -68,9 +68,22 @@ class Timed(Collector):
             return [m for t, m in self.timed if t >= t0]
 
 
-def config_with(tmp: Path, **values: float) -> Path:
-    """config/feeding.toml with top-level ``key = number`` lines replaced (each must occur once)."""
+def faster_transport(text: str, velocity: float) -> str:
+    """The config ``text`` with [planner.limits.transport] joint_velocity (0.45 rad/s, under the paper's Table 2
+    bound) set to ``velocity``: for tests of what happens near the person, or of recovery, not of the transport."""
+    text, n = re.subn(
+        r"(?ms)^(\[planner\.limits\.transport\][^\[]*?^joint_velocity = )0\.45", rf"\g<1>{velocity}", text
+    )
+    assert n == 1, "config/feeding.toml lacks [planner.limits.transport] joint_velocity = 0.45"
+    return text
+
+
+def config_with(tmp: Path, *, transport_velocity: float | None = None, **values: float) -> Path:
+    """config/feeding.toml with top-level ``key = number`` lines replaced (each must occur once), and the transport's
+    joint velocity if given (:func:`faster_transport`)."""
     text = (REPO / "config" / "feeding.toml").read_text()
+    if transport_velocity is not None:
+        text = faster_transport(text, transport_velocity)
     for key, value in values.items():
         text, n = re.subn(rf"(?m)^{key} = [0-9.]+", f"{key} = {value}", text)
         assert n == 1, f"config/feeding.toml has not exactly one {key} line"
