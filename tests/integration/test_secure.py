@@ -154,6 +154,18 @@ def check_alive(cols: dict[str, Collector]) -> None:
         assert proc.alive(), f"{proc.name} exited:\n{proc.log()[-3000:]}"
 
 
+def assert_one_more_reset(cols: dict[str, Collector], before: SafetyStatus) -> None:
+    """The monitor's heartbeat comes to count exactly one granted reset more than ``before``."""
+    n = cols["safety"].count()
+
+    def counted() -> SafetyStatus | None:
+        beats = [m for m in cols["safety"].snapshot()[n:] if isinstance(m, SafetyStatus)]
+        return next((m for m in beats if m.resets != before.resets), None)
+
+    after = wait_for(counted, 5, "a heartbeat counting the reset")
+    assert after.resets == before.resets + 1
+
+
 def move_allowed(cols: dict[str, Collector], planner: zenoh.Session, ident: str) -> None:
     """The planner's credential turns the base joint by 0.1 rad (back and forth); the sim executes it to the end.
 
@@ -321,14 +333,7 @@ def test_only_the_operator_can_reset(
         impostor_session.close()
     grants = [SafetyResetReply.decode(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
     assert len(grants) == 1 and grants[0].ok and grants[0].reason != "forged", grants
-    n = stack["safety"].count()
-
-    def counted() -> SafetyStatus | None:
-        beats = [m for m in stack["safety"].snapshot()[n:] if isinstance(m, SafetyStatus)]
-        return next((m for m in beats if m.resets != before.resets), None)
-
-    after = wait_for(counted, 5, "a heartbeat counting the reset")
-    assert after.resets == before.resets + 1
+    assert_one_more_reset(stack, before)
 
 
 def test_the_planner_and_the_safety_service_never_receive_ground_truth(
@@ -439,14 +444,7 @@ def test_the_feeding_app_stops_the_arm_and_resets_only_with_the_operators_passwo
             ws.send(json.dumps({"type": "command", "id": 4, "do": "reset", "confirmed": True, "password": password}))
             granted = reply_to(4)
             assert granted["ok"] is True, granted
-        n = stack["safety"].count()
-
-        def counted() -> SafetyStatus | None:
-            beats = [m for m in stack["safety"].snapshot()[n:] if isinstance(m, SafetyStatus)]
-            return next((m for m in beats if m.resets != before.resets), None)
-
-        after = wait_for(counted, 5, "a heartbeat counting the reset")
-        assert after.resets == before.resets + 1
+        assert_one_more_reset(stack, before)
         assert "guess" not in app.log() and password not in app.log()
     finally:
         app.stop()

@@ -180,8 +180,9 @@ def test_too_fast_trajectory_rejected(sim: ServiceProcess, bus: zenoh.Session, s
 def test_a_stop_on_robot_stop_holds_a_moving_arm_even_malformed(
     sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Collector], payload: str
 ) -> None:
-    """Mid-move, a StopRequest on robot/stop holds the arm at the sim's own state (trajectory 'stop:<source>'); so
-    does one that does not decode, which is also reported on sim/errors. The arm then stays where it stopped."""
+    """Mid-move, a StopRequest on robot/stop makes the sim stop the arm (trajectory 'stop:<source>', a controlled
+    stop from its reference); so does one that does not decode, which is also reported on sim/errors. The arm then
+    rests where that stop ends."""
     q = np.array(latest_state(streams["js"]).position)
     q[0] += 0.6 if q[0] < 0.0 else -0.6
     ident = f"to-be-stopped-{payload}"
