@@ -2,8 +2,8 @@
 
 Threading: Zenoh callbacks only enqueue (the inboxes, services/sim/safety_link.py for the
 safety gate, services/sim/lockstep_gate.py for lockstep); the loop thread owns MuJoCo and
-everything else. Pacing: real time x ``speed`` (0 = as fast as possible), measured as a
-real-time factor over each wall second. Every stamp is sim time.
+everything else. Pacing (services/sim/pacing.py): real time x ``speed`` (0 = as fast as possible), measured
+as a real-time factor over each wall second. Every stamp is sim time.
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 import queue
 import threading
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +19,7 @@ import zenoh
 from common.config import FeedingConfig
 from common.keys import Keys
 from common.lockstep import grid_ns, on_grid
-from common.messages import SafetyStatus, SceneCommand
+from common.messages import SafetyStatus
 from common.rejects import Rejects
 from common.session import track_token
 from common.trajectory import Limits
@@ -28,6 +27,7 @@ from services.sim import intake, outputs, watchdog
 from services.sim.core import Executor
 from services.sim.head_motion import draw
 from services.sim.lockstep_gate import LockstepGate
+from services.sim.pacing import Pacer, Viewer
 from services.sim.physics import SimWorld
 from services.sim.safety_link import SafetyLink
 from services.sim.scene_driver import SceneDriver
@@ -65,8 +65,7 @@ class SimNode:
         truth_hz = cfg.sim.truth_rate_hz or cfg.sim.publish_rate_hz
         self.truth_every = self.publish_every * max(1, round(cfg.sim.publish_rate_hz / truth_hz))  # steps
         self.status_every = max(1, round(steps_per_s / cfg.sim.status_rate_hz))
-        self.seq = 0
-        self.rtf = 0.0
+        self.seq, self.rtf = 0, 0.0
         self._last_status: tuple[str, str] = ("", "")
         self.safety = SafetyLink(
             require_safety=opts.require_safety,
@@ -81,11 +80,12 @@ class SimNode:
         watched = (keys.trajectory, keys.safety_trajectory, keys.safety_status)
         self.lockstep = LockstepGate(cfg.sim.lockstep, expected=opts.lockstep_wait, watched=watched)
 
-        self.pub_js = session.declare_publisher(keys.joint_states, congestion_control=zenoh.CongestionControl.DROP)
+        # Real time: high-rate state drops on a congested link. Lockstep: every consumer acks every grid state.
+        cc = zenoh.CongestionControl.BLOCK if opts.lockstep else zenoh.CongestionControl.DROP
+        self.pub_js = session.declare_publisher(keys.joint_states, congestion_control=cc)
         # Ground truth only under sim/truth/**: for judging, and for the perception stand-in (its own process).
-        drop = zenoh.CongestionControl.DROP
-        self.pub_contacts = session.declare_publisher(keys.truth_contacts, congestion_control=drop)
-        self.pub_head = session.declare_publisher(keys.truth_head, congestion_control=drop)
+        self.pub_contacts = session.declare_publisher(keys.truth_contacts, congestion_control=cc)
+        self.pub_head = session.declare_publisher(keys.truth_head, congestion_control=cc)
         self.pub_status = session.declare_publisher(keys.sim_status)
         self.pub_errors = session.declare_publisher(keys.errors("sim"), reliability=zenoh.Reliability.RELIABLE)
         self.rejects = Rejects(self.pub_errors, "sim", lambda: self.world.stamp_ns, logger)
@@ -150,19 +150,6 @@ class SimNode:
 
     # -- loop thread
 
-    def _take_scene_commands(self) -> None:
-        while True:
-            try:
-                key, payload = self.scene_inbox.get_nowait()
-            except queue.Empty:
-                return
-            cmd = self.rejects.decoded(SceneCommand, payload, key, "malformed scene command ignored")
-            why = None if cmd is None else self.scene.problem(cmd)
-            if why is not None:
-                self.rejects.report(key, f"scene command refused, nothing changed: {why}", len(payload))
-            elif cmd is not None:
-                self.scene.command(cmd)
-
     def _take_trajectories(self) -> None:
         while True:
             try:
@@ -212,17 +199,12 @@ class SimNode:
         self._last_status = (ex.state.value, ex.trajectory_id)
 
     def run(self, stop: threading.Event) -> None:
-        w, ex = self.world, self.executor
-        dt = self.cfg.sim.timestep
-        viewer = self.world.open_viewer() if self.opts.viewer else None
-        wall0 = time.perf_counter()
-        sim0 = w.time
-        rtf_wall, rtf_sim = wall0, sim0
-        last_view = wall0
-        lockstep = self.opts.lockstep
+        w, ex, dt, lockstep = self.world, self.executor, self.cfg.sim.timestep, self.opts.lockstep
+        viewer = Viewer(w.open_viewer() if self.opts.viewer else None)
+        pacer = Pacer(0.0 if lockstep else self.opts.speed, w.time)
         if lockstep:
             self.lockstep.await_start(stop)
-            wall0 = rtf_wall = time.perf_counter()
+            pacer.restart(w.time)
         logger.info(
             "sim running: %.0f Hz physics, joint_states at %.0f Hz, speed %s",
             1 / dt,
@@ -238,12 +220,12 @@ class SimNode:
                 if on_grid(w.stamp_ns, self.period_ns):
                     self.lockstep.await_consumers(w.stamp_ns, stop, self._on_silent)
                     self.safety.handle(w.time)
-                    self._take_scene_commands()
+                    self.scene.take(self.scene_inbox, self.rejects)
                     self._take_trajectories()
                 self.scene.step(dt)
             else:
                 self.safety.handle(w.time)
-                self._take_scene_commands()
+                self.scene.take(self.scene_inbox, self.rejects)
                 self.scene.step(dt)
                 self._take_trajectories()
             q, qd, qdd = ex.reference(w.time + dt)  # the state after this step is at t + dt
@@ -252,25 +234,16 @@ class SimNode:
                 self._publish_state(truth=w.steps % self.truth_every == 0)
             if w.steps % self.status_every == 0 or (ex.state.value, ex.trajectory_id) != self._last_status:
                 self._publish_status()
-            now = time.perf_counter()
-            if now - rtf_wall >= 1.0:
-                self.rtf = (w.time - rtf_sim) / (now - rtf_wall)
-                rtf_wall, rtf_sim = now, w.time
-            if viewer is not None and now - last_view > 1 / 60:
-                if not viewer.is_running():
-                    logger.info("viewer closed")
-                    break
-                viewer.sync()
-                last_view = now
+            ahead = pacer.after_step(w.time)
+            self.rtf = pacer.rtf
+            if not viewer.frame():
+                break
             if self.opts.duration and w.time >= self.opts.duration:
                 logger.info("reached --duration %.1f s of sim time", self.opts.duration)
                 break
-            if self.opts.speed > 0 and not lockstep:
-                ahead = (w.time - sim0) / self.opts.speed - (time.perf_counter() - wall0)
-                if ahead > 0.001:
-                    stop.wait(ahead)
-        if viewer is not None:
-            viewer.close()
+            if ahead:
+                stop.wait(ahead)
+        viewer.close()
 
     def close(self) -> None:
         for sub in self._subs:

@@ -9,11 +9,13 @@ command (SimWorld.set_hand).
 from __future__ import annotations
 
 import logging
+import queue
 
 import numpy as np
 
 from common.config import Neck
 from common.messages import SceneCommand
+from common.rejects import Rejects
 from services.sim.head_motion import HeadMotion, draw
 from services.sim.physics import SimWorld
 from services.sim.scene_command import scene_command_problem
@@ -33,6 +35,20 @@ class SceneDriver:
         self.motion_start = 0.0
         if motion is not None:
             self.play(motion)
+
+    def take(self, inbox: queue.SimpleQueue[tuple[str, bytes]], rejects: Rejects) -> None:
+        """Carry out every scene command waiting in ``inbox`` (key, payload); each bad one reported, none applied."""
+        while True:
+            try:
+                key, payload = inbox.get_nowait()
+            except queue.Empty:
+                return
+            cmd = rejects.decoded(SceneCommand, payload, key, "malformed scene command ignored")
+            why = None if cmd is None else self.problem(cmd)
+            if why is not None:
+                rejects.report(key, f"scene command refused, nothing changed: {why}", len(payload))
+            elif cmd is not None:
+                self.command(cmd)
 
     def problem(self, cmd: SceneCommand) -> str | None:
         """Why ``cmd`` cannot be carried out (None: it can)."""

@@ -127,6 +127,15 @@ class Stack:
 
         return wait_for(check, timeout, what)
 
+    def why_not_ok(self) -> str:
+        """The monitor's last status and the tails of the logs it depends on (a start-up that never got ok)."""
+        last = next((m for m in reversed(self.streams["safety"].snapshot()) if isinstance(m, SafetyStatus)), None)
+        said = "no safety/status at all" if last is None else f"last safety/status: {last.state}: {last.reason}"
+        logs = [
+            f"--- {n} log:\n{self.procs[n].log()[-2000:]}" for n in ("safety", "perception", "sim") if n in self.procs
+        ]
+        return "\n".join([said, *logs])
+
     def this_cycle(self, t0: float) -> list[PlannerStatus]:
         """Statuses of the cycle started at ``t0``: from its first 'running' on (a heartbeat of the last cycle's
         end can arrive after the start)."""
@@ -217,12 +226,15 @@ def stack(
         st.alive("planner", lambda: streams["planner"].count() > 0, 90, "planner/status")
         st.alive("planner", lambda: st.ask("status") is not None, 30, "planner/control")
         st.alive("ik", lambda: ik_answers(bus, KEYS.ik_fk, 1.0), 90, "IK")
-        st.alive(
-            "safety",
-            lambda: any(isinstance(m, SafetyStatus) and m.state == "ok" for m in streams["safety"].snapshot()),
-            90,
-            "safety ok",
-        )
+        try:
+            st.alive(
+                "safety",
+                lambda: any(isinstance(m, SafetyStatus) and m.state == "ok" for m in streams["safety"].snapshot()),
+                90,
+                "safety ok",
+            )
+        except AssertionError as e:  # say why: the monitor's last word and the logs of those it judges on
+            raise AssertionError(f"{e}\n{st.why_not_ok()}") from None
         for name in [n for n in streams if keep is not None and n not in keep]:
             streams.pop(name).close()
         yield st

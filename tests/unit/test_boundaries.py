@@ -71,3 +71,16 @@ def test_the_check_sees_a_crossing(tmp_path: Path) -> None:
     )
     found = [m for _, m in _imports(src)]
     assert found == ["services.sim.core", "services.ik", "services.planner", "services.recorder.node"]
+
+
+NODE_LINES = 250  # issue 15 req. 2: "no node over about 250 lines"
+
+
+def test_every_node_is_thin() -> None:
+    """A node does I/O: the logic it grows goes into a pure module beside it (services/sim/pacing.py, ...)."""
+    sizes = {
+        p.relative_to(REPO): len(p.read_text().splitlines()) for p in sorted((REPO / "services").glob("*/node.py"))
+    }
+    assert len(sizes) >= 7, sizes  # every service with a node: the glob found them
+    fat = {str(p): n for p, n in sizes.items() if n > NODE_LINES}
+    assert not fat, f"nodes over {NODE_LINES} lines: {fat}"
