@@ -50,8 +50,10 @@ class Viewer:
 
     def frame(self) -> bool:
         """Sync a frame if one is due; False once the window is closed."""
+        if self.handle is None:
+            return True
         now = self.clock()
-        if self.handle is None or now - self._last <= VIEWER_PERIOD_S:
+        if now - self._last <= VIEWER_PERIOD_S:
             return True
         if not self.handle.is_running():
             logger.info("viewer closed")
