@@ -25,7 +25,12 @@ raise_priority(-1, realtime=7)
 seen = {}
 after = threading.Thread(target=lambda: seen.update(after=os.sched_getscheduler(0)))
 after.start(); after.join()
-policies = {os.sched_getscheduler(int(t)) for t in os.listdir("/proc/self/task")}
+def policy(tid):  # None: the thread is gone (a joined thread's task can linger in the listing a moment)
+    try:
+        return os.sched_getscheduler(tid)
+    except ProcessLookupError:
+        return None
+policies = {policy(int(t)) for t in os.listdir("/proc/self/task")} - {None}
 print("policies", sorted(policies), "after", seen["after"], "fifo", os.SCHED_FIFO, "nice", os.nice(0))
 """
 
