@@ -12,6 +12,9 @@ let nextId = 1;
 let limits = { speed_min: 1, distance_min: 0.02, distance_max: 0.02 };
 let needsPassword = false; // a reset asks for the operator's password (the app runs in secure mode)
 let current = null; // the latest state message
+// A preference asked for and not yet shown in a state message: the next step goes on from it (two quick presses
+// of Slower are two steps, not one step sent twice from the same stale state).
+const asked = { speed_scale: null, mouth_distance: null };
 let scanning = false;
 let scanIndex = -1;
 let scanTimer = null;
@@ -27,7 +30,10 @@ function connect() {
       $("operator").hidden = !needsPassword;
     }
     else if (msg.type === "state") show(msg);
-    else if (msg.type === "reply") $("reply").textContent = (msg.ok ? "" : "Not done: ") + msg.message;
+    else if (msg.type === "reply") {
+      $("reply").textContent = (msg.ok ? "" : "Not done: ") + msg.message;
+      if (!msg.ok) forgetAsked(); // refused: the state shown is what holds
+    }
   };
   ws.onclose = () => { lost(); setTimeout(connect, 1000); };
   ws.onerror = () => ws.close();
@@ -37,9 +43,15 @@ function linked() {
   return ws !== null && ws.readyState === WebSocket.OPEN && performance.now() - lastMessage < LOST_AFTER_MS;
 }
 
+function forgetAsked() {
+  asked.speed_scale = null;
+  asked.mouth_distance = null;
+}
+
 function lost() {
   // Never a stale "ok": every field that came from the robot reads unknown while the link is down.
   current = null;
+  forgetAsked();
   const link = $("link");
   link.className = "link lost";
   link.textContent = "Connection lost: the robot's state is unknown. Use the robot's emergency stop if needed.";
@@ -65,6 +77,9 @@ function newtons(value) {
 
 function show(s) {
   current = s;
+  for (const key of Object.keys(asked)) {
+    if (asked[key] !== null && s[key] !== null && Math.abs(s[key] - asked[key]) < 1e-6) asked[key] = null;
+  }
   const link = $("link");
   link.className = "link ok";
   link.textContent = "Connected";
@@ -110,14 +125,16 @@ function act(what) {
     case "confirm-no":
       $("confirm").close(); $("reply").textContent = "Reset cancelled."; restartScan(); break;
     case "slower": case "faster": {
-      const now = s && s.speed_scale !== null ? s.speed_scale : 1;
+      const now = asked.speed_scale ?? (s && s.speed_scale !== null ? s.speed_scale : 1);
       const want = clamp(Math.round((now + (what === "faster" ? 0.1 : -0.1)) * 10) / 10, limits.speed_min, 1);
+      asked.speed_scale = want;
       send({ do: "speed", value: want }); break;
     }
     case "closer": case "farther": {
-      const now = s && s.mouth_distance !== null ? s.mouth_distance : limits.distance_min;
+      const now = asked.mouth_distance ?? (s && s.mouth_distance !== null ? s.mouth_distance : limits.distance_min);
       const step = what === "farther" ? 0.005 : -0.005;
       const want = clamp(Math.round((now + step) * 1000) / 1000, limits.distance_min, limits.distance_max);
+      asked.mouth_distance = want;
       send({ do: "distance", value: want }); break;
     }
     case "scanning":
