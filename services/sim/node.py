@@ -65,7 +65,8 @@ class SimNode:
         truth_hz = cfg.sim.truth_rate_hz or cfg.sim.publish_rate_hz
         self.truth_every = self.publish_every * max(1, round(cfg.sim.publish_rate_hz / truth_hz))  # steps
         self.status_every = max(1, round(steps_per_s / cfg.sim.status_rate_hz))
-        self.seq, self.rtf = 0, 0.0
+        self.seq = 0
+        self.pacer = Pacer(0.0 if opts.lockstep else opts.speed, w.time)  # and the real-time factor reached
         self._last_status: tuple[str, str] = ("", "")
         self.safety = SafetyLink(
             require_safety=opts.require_safety,
@@ -194,17 +195,17 @@ class SimNode:
     def _publish_status(self) -> None:
         ex = self.executor
         age = self.safety.take_verdict_age()
-        st = outputs.status(ex, self.world, rtf=self.rtf, speed=self.opts.speed, verdict_age_ns=age)
+        st = outputs.status(ex, self.world, rtf=self.pacer.rtf, speed=self.opts.speed, verdict_age_ns=age)
         self.pub_status.put(st.encode())
         self._last_status = (ex.state.value, ex.trajectory_id)
 
     def run(self, stop: threading.Event) -> None:
         w, ex, dt, lockstep = self.world, self.executor, self.cfg.sim.timestep, self.opts.lockstep
         viewer = Viewer(w.open_viewer() if self.opts.viewer else None)
-        pacer = Pacer(0.0 if lockstep else self.opts.speed, w.time)
         if lockstep:
             self.lockstep.await_start(stop)
-            pacer.restart(w.time)
+        pacer = self.pacer
+        pacer.restart(w.time)  # paced from the first step, not from start-up (or the lockstep consumers' arrival)
         logger.info(
             "sim running: %.0f Hz physics, joint_states at %.0f Hz, speed %s",
             1 / dt,
@@ -235,7 +236,6 @@ class SimNode:
             if w.steps % self.status_every == 0 or (ex.state.value, ex.trajectory_id) != self._last_status:
                 self._publish_status()
             ahead = pacer.after_step(w.time)
-            self.rtf = pacer.rtf
             if not viewer.frame():
                 break
             if self.opts.duration and w.time >= self.opts.duration:
