@@ -15,6 +15,7 @@ builds the hold (and retract) trajectories the node publishes.
 from __future__ import annotations
 
 import enum
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,8 @@ from services.safety.estimators import (
 from services.safety.proximity import Alert, PersonGuard, Spoon, TrackEstimate
 from services.safety.reference import ReferenceTracker
 from services.safety.speed import SpeedCheck, SpeedVerdict
+
+logger = logging.getLogger(__name__)
 
 Array = npt.NDArray[np.float64]
 
@@ -295,6 +298,22 @@ class Monitor:
             event = Trip(reason)  # a head closing in at the same time sets the retract's pace (reaction.start)
             if self.state in (MonitorState.OK, MonitorState.STARTING):
                 self.deciding = worst
+                # What the estimators saw, for the log: a false trip is found from this (the mirror's motion and
+                # when it began, the tool's offset from its reference, every estimator's reading).
+                off = (sample.x_reference - x) * 1e3
+                readings = ", ".join(f"{n} {e.filtered_n:.1f} N" for n, e in self.estimates.items())
+                logger.warning(
+                    "trip at t %.3f s: %s; reference: %r from t %.3f s (%s), tool %.2f mm off it (%.2f, %.2f, "
+                    "%.2f); speeds %s rad/s",
+                    t,
+                    readings,
+                    self.reference.active_id,
+                    self.reference.t_start,
+                    self.reference.phase,
+                    float(np.linalg.norm(off)),
+                    *off,
+                    np.round(v, 3).tolist(),
+                )
         elif too_fast is not None:
             if self.state in (MonitorState.OK, MonitorState.STARTING):
                 self.deciding = None

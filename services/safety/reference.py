@@ -22,6 +22,7 @@ Array = npt.NDArray[np.float64]
 
 _KEEP_TRAJECTORIES = 16
 _KEEP_STATES = 64
+_KEEP_PLANS = 4
 
 
 class ReferenceTracker:
@@ -29,8 +30,9 @@ class ReferenceTracker:
 
     def __init__(self, limits: Limits, q_initial: Array) -> None:
         self.limits = limits
-        self.plan: Plan = hold_plan(q_initial)
-        self.t_start = 0.0
+        # The plans by the sim time each began, oldest first (the last is the active one): a joint state stamped
+        # before the newest began is judged on the plan it was commanded by (a status can overtake joint states).
+        self.plans: list[tuple[float, Plan]] = [(0.0, hold_plan(q_initial))]
         self.phase = "none"
         self.active_id = ""
         self.pending: OrderedDict[str, JointTrajectory] = OrderedDict()
@@ -42,10 +44,11 @@ class ReferenceTracker:
 
     def on_joint_state(self, t: float, q: Array, v: Array) -> None:
         if not self.initialised:
-            self.plan, self.t_start, self.initialised = hold_plan(q), t, True
+            self.plans, self.initialised = [(t, hold_plan(q))], True
         self.states.append((t, q, v))
         if self.hold_from is not None and t >= self.hold_from - 1e-9:
-            self.plan, self.t_start, self.hold_from = hold_plan(q), self.hold_from, None
+            self._begin(hold_plan(q), self.hold_from)
+            self.hold_from = None
         if self.awaiting is not None:
             t_start, tid = self.awaiting
             self.awaiting = None
@@ -102,7 +105,8 @@ class ReferenceTracker:
                 # The sim moves along a path this mirror cannot draw: the reference is unknown.
                 self.unmirrored = f"cannot mirror trajectory {trajectory_id!r} the sim executes: {exc}"
                 return
-            self.plan, self.t_start, self.phase, self.active_id = plan, t, traj.phase, trajectory_id
+            self._begin(plan, t)
+            self.phase, self.active_id = traj.phase, trajectory_id
             self.hold_from, self.unmirrored = None, ""
         elif state in ("holding", "rejected"):
             self.awaiting = None  # the sim moved on: an awaited trajectory is no longer what it executes
@@ -112,15 +116,16 @@ class ReferenceTracker:
                 if self.phase == "hold" and self.plan.segments and abs(self.t_start - t) < 1e-9:
                     self.active_id = trajectory_id  # the same stop, under another name (a later hold's)
                     return
-                q, v, _ = self.plan.reference(t - self.t_start)
-                self.plan, self.t_start = stop_plan(q, v, 1.0, duration=stopping_s), t
+                t0, plan = self._at(t)
+                q, v, _ = plan.reference(t - t0)
+                self._begin(stop_plan(q, v, 1.0, duration=stopping_s), t)
                 self.phase, self.active_id = "hold", trajectory_id
                 return
             # The sim holds where the arm is at t: the first joint state at or after t (it may
             # not have arrived yet, e.g. after this process was stopped and its inbox dropped).
             after = next(((ts, q) for ts, q, _ in self.states if ts >= t - 1e-9), None)
             if after is not None:
-                self.plan, self.t_start = hold_plan(after[1]), t
+                self._begin(hold_plan(after[1]), t)
             else:
                 self.hold_from = t
             self.phase = "hold" if state == "holding" else "none"
@@ -134,16 +139,41 @@ class ReferenceTracker:
 
     def hold_now(self, t: float, q: Array) -> None:
         """The monitor commanded a hold at ``q``: follow it at once (before the sim's status arrives)."""
-        self.plan, self.t_start, self.phase, self.active_id = hold_plan(q), t, "hold", ""
+        self._begin(hold_plan(q), t)
+        self.phase, self.active_id = "hold", ""
         self.hold_from, self.unmirrored = None, ""
+
+    @property
+    def plan(self) -> Plan:
+        """The active plan (the one begun last)."""
+        return self.plans[-1][1]
+
+    @property
+    def t_start(self) -> float:
+        """Sim time the active plan began, s."""
+        return self.plans[-1][0]
+
+    def _begin(self, plan: Plan, t_start: float) -> None:
+        """``plan`` is commanded from sim time ``t_start`` on; it replaces any plan begun at or after that time."""
+        kept = [(t0, p) for t0, p in self.plans if t0 < t_start - 1e-9]
+        self.plans = [*kept[-(_KEEP_PLANS - 1) :], (t_start, plan)]
+
+    def _at(self, t: float) -> tuple[float, Plan]:
+        """The plan commanding sim time t, and when it began: the last begun by then (the oldest kept, before)."""
+        for t0, plan in reversed(self.plans):
+            if t0 <= t + 1e-9:
+                return t0, plan
+        return self.plans[0]
 
     def reference(self, t: float) -> Array:
         """Commanded joint positions at sim time t, rad (6,)."""
-        return self.plan.reference(max(t - self.t_start, 0.0))[0]
+        t0, plan = self._at(t)
+        return plan.reference(max(t - t0, 0.0))[0]
 
     def velocity(self, t: float) -> Array:
         """Commanded joint velocities at sim time t, rad/s (6,)."""
-        return self.plan.reference(max(t - self.t_start, 0.0))[1]
+        t0, plan = self._at(t)
+        return plan.reference(max(t - t0, 0.0))[1]
 
     def goal(self) -> Array:
         """The active segment's target waypoint (the trajectory's last point), rad (6,)."""

@@ -131,3 +131,41 @@ def test_a_controlled_stop_is_drawn_from_the_mirrors_reference_at_its_start() ->
     ref.on_sim_status(2.0, "holding", "planner-hold-1", "", expected.duration)  # renamed by a later hold
     assert np.allclose(ref.reference(2.05), expected.reference(0.05)[0])
     assert np.allclose(ref.reference(3.0), q + v * expected.duration / 2)
+
+
+def test_a_joint_state_from_before_a_hand_over_is_judged_on_the_motion_it_was_commanded_by() -> None:
+    """The sim's status that motion b began at 1.0 s can reach the monitor before the joint states of the steps
+    just before it (seen in lockstep: a grid's joint states and status arrive together, their callbacks in either
+    order): the state at 0.992 s is judged on a, where the arm was commanded then, not on b's start (8 ms ahead:
+    6 N on the tracking estimator at the spoon, a false trip)."""
+    ref = ReferenceTracker(LIMITS, Q0)
+    ref.on_joint_state(0.0, Q0, np.zeros(6))
+    ref.on_trajectory(_traj("a", Q0 + 0.4, 2.0))
+    ref.on_sim_status(0.0, "executing", "a", "")
+    on_a = ref.reference(0.992).copy()
+    handover = (ref.reference(1.0), ref.velocity(1.0))
+    b = JointTrajectory(
+        id="b",
+        source="planner",
+        phase="approach",
+        joint_names=JOINT_NAMES,
+        start_ns=1_000_000_000,
+        points=(
+            TrajectoryPoint(
+                positions=tuple(handover[0]),
+                velocities=tuple(handover[1]),
+                accelerations=(0.0,) * 6,
+                time_from_start=0.0,
+            ),
+            TrajectoryPoint(
+                positions=tuple(Q0 + 0.5), velocities=(0.0,) * 6, accelerations=(0.0,) * 6, time_from_start=2.0
+            ),
+        ),
+    )
+    ref.on_trajectory(b)
+    ref.on_joint_state(0.988, ref.reference(0.988), ref.velocity(0.988))
+    ref.on_sim_status(1.0, "executing", "b", "")  # b's status first, then the joint state at 0.992 s
+    assert ref.active_id == "b" and np.allclose(ref.goal(), Q0 + 0.5)
+    assert np.allclose(ref.reference(0.992), on_a, atol=1e-12)
+    assert np.allclose(ref.reference(1.0), handover[0], atol=1e-9)
+    assert not np.allclose(ref.reference(1.5), Q0 + 0.4 * 0.75, atol=1e-3)  # on b from then on
