@@ -189,6 +189,27 @@ def test_a_late_start_ns_starts_where_it_would_be_and_a_stale_or_jumping_one_is_
     assert ex2.state is ExecState.EXECUTING and ex2.trajectory_id == "t"  # going on with what it had
 
 
+def test_a_hand_over_planned_from_another_motion_is_refused_even_by_half_a_milliradian() -> None:
+    """A motion whose hand-over state is 0.5 mrad off the reference (planned from a motion the arm has left) would
+    read about 3 N on the monitor's tracking estimator at the spoon: refused; on the reference, taken."""
+    ex = Executor(LIMITS, Q0)
+    first = traj([pt(Q0 + 0.4, 2.0, np.zeros(6), np.zeros(6))])
+    ex.command(first, 0.0, Q0, V0)
+    on = _handover(first, ex, 1.0, Q0 + 0.45, start_ns=1_000_000_000)
+    q, v, a = ex.plan.reference(1.0)
+    off = JointTrajectory(
+        id="off",
+        source="test",
+        phase="approach",
+        joint_names=JOINT_NAMES,
+        start_ns=1_000_000_000,
+        points=(pt(q + np.array([5e-4, 0, 0, 0, 0, 0]), 0.0, v, a), pt(Q0 + 0.45, 2.0, np.zeros(6), np.zeros(6))),
+    )
+    refused = ex.command(off, 0.9, ex.reference(0.9)[0], V0)
+    assert not refused.accepted and "move the commanded reference by 0.0005 rad" in refused.reason
+    assert ex.command(on, 0.9, ex.reference(0.9)[0], V0).accepted
+
+
 def test_a_start_ns_whose_first_point_is_not_the_commanded_state_is_refused() -> None:
     ex = Executor(LIMITS, Q0)
     ex.command(traj([pt(Q0 + 0.4, 2.0, np.zeros(6), np.zeros(6))]), 0.0, Q0, V0)
