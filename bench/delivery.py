@@ -14,7 +14,9 @@ Judged on the sim's ground truth, which the planner and the monitor never read:
   along with the true mouth) and within 5 degrees of level for at least 0.5 s;
 - time to mouth: sim time from near_person's start to the first delivered moment;
 - waits: the planner's announced waits (planner/status waiting); give-ups;
-- false trips: safety trips without a true contact over 1 N; peak true force on the person.
+- false trips: safety trips without a true contact over 1 N (on the person, or of the arm with itself);
+  peak true force on the person; self-contacts: trials in which the arm touched itself (over 1 N), which
+  fail the profile (a planner's fault: a real arm would collide too).
 
 Targets (issue 13): >= 95 % delivered on still, drift and nod; every turn_away ends in a wait and a
 resume or a safe give-up; no contact above 25 N.
@@ -65,10 +67,11 @@ def _row(profile: str, results: list[Judged]) -> tuple[str, bool]:
     waits = sum(r.waits for r in results)
     waited = sum(r.waits > 0 for r in results)
     gave_up = sum(r.gave_up for r in results)
-    false_trips = sum(bool(r.trips) and r.peak_person_n < 1.0 for r in results)
+    false_trips = sum(bool(r.trips) and r.peak_person_n < 1.0 and r.peak_self_n < 1.0 for r in results)
+    self_hits = sum(r.peak_self_n >= 1.0 for r in results)
     trips = sum(bool(r.trips) for r in results)
     peak = max((r.peak_person_n for r in results), default=0.0)
-    ok = peak <= PAPER_FORCE_LIMIT_N
+    ok = peak <= PAPER_FORCE_LIMIT_N and self_hits == 0
     if profile in TARGET_DELIVERED:
         ok = ok and delivered >= math.ceil(TARGET_DELIVERED[profile] * n)
     if profile == "turn_away":
@@ -78,7 +81,7 @@ def _row(profile: str, results: list[Judged]) -> tuple[str, bool]:
     t = f"{np.median(ttm):.1f} / {max(ttm):.1f}" if ttm else "–"
     line = (
         f"| {profile} | {n} | {delivered} ({100 * delivered / n:.0f} %) | {t} | {waits} ({waited} trials) | "
-        f"{gave_up} | {false_trips} ({trips} trips) | {peak:.1f} | {'pass' if ok else 'FAIL'} |"
+        f"{gave_up} | {false_trips} ({trips} trips) | {peak:.1f} | {self_hits} | {'pass' if ok else 'FAIL'} |"
     )
     return line, ok
 
@@ -113,6 +116,11 @@ def main(argv: list[str] | None = None) -> int:
         help="the stack in lockstep (as fast as the machine allows, no verdict stale under load; --speed ignored)",
     )
     p.add_argument("--give-up", type=float, default=20.0, help="[planner.mouth] give_up_s (default: 20)")
+    p.add_argument(
+        "--keep",
+        type=Path,
+        help="write the config, the services' logs and the MCAP here and keep them (default: a temporary folder)",
+    )
     args = p.parse_args(argv)
     profiles = args.profile or list(PROFILES)
     started = time.monotonic()
@@ -122,10 +130,15 @@ def main(argv: list[str] | None = None) -> int:
     interrupted = ""
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda signum, _frame: stopped.append(signal.Signals(signum).name))
-    with tempfile.TemporaryDirectory(prefix="delivery-") as tmp:
+    with contextlib.ExitStack() as folder:
+        if args.keep is not None:
+            args.keep.mkdir(parents=True, exist_ok=True)
+            tmp = str(args.keep)
+        else:
+            tmp = folder.enter_context(tempfile.TemporaryDirectory(prefix="delivery-"))
         config = config_with(Path(tmp), give_up_s=args.give_up)
         counts = Path(tmp) / "objects"
-        counts.mkdir()
+        counts.mkdir(exist_ok=True)
         os.environ[MEMORY_TRACE_ENV] = str(counts)  # inherited by the services; nothing runs until signalled
         results: dict[str, list[Judged]] = {k: [] for k in profiles}
         restarts = 0
@@ -159,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
                     f"  {profile} seed {args.seed + k}: {'delivered' if j.delivered else 'not delivered'} "
                     f"({j.delivered_s:.2f} s, at the mouth after {j.time_to_mouth:.1f} s), "
                     f"mouth moved {j.mouth_moved * 100:.1f} cm, waits {j.waits}, "
-                    f"peak {j.peak_person_n:.1f} N on the person, "
+                    f"peak {j.peak_person_n:.1f} N on the person"
+                    f"{f', the arm into itself at {j.peak_self_n:.1f} N' if j.peak_self_n >= 1.0 else ''}, "
                     f"{j.final}{', trips: ' + '; '.join(j.trips) if j.trips else ''}",
                     flush=True,
                 )
@@ -174,9 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(
         "| profile | trials | delivered | time to mouth s p50 / max | waits | give-ups | false trips | "
-        "peak true N | targets |"
+        "peak true N | self-contacts | targets |"
     )
-    print("|---|---:|---:|---|---|---:|---|---:|---|")
+    print("|---|---:|---:|---|---|---:|---|---:|---:|---|")
     all_ok = True
     for profile in profiles:
         if not results[profile]:

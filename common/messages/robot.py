@@ -133,6 +133,12 @@ class Contacts(Message):
     region_n: tuple[float, ...] = f_floats(
         "total force on each body region, in the order of region_names", unit="N", default=()
     )
+    self_n: float = f_float(
+        "largest contact force of the arm with itself (a self-collision; not in count)",
+        unit="N",
+        minimum=0.0,
+        default=0.0,
+    )
 
     def check(self) -> None:
         if len(self.region_n) != len(self.region_names):

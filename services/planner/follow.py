@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from common.errors import TrajectoryRejected
+from common.messages import SimStatus
 from common.trajectory import Limits, Plan, plan_trajectory
 from services.planner.mouth import Approach, GiveUp, Go, MouthFrame, Wait
 from services.planner.online import (
@@ -118,6 +119,8 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
     arrived_once: float | None = None  # the first arrival: from then on the spoon follows at follow_speed
     waiting_logged = ""
     smooth: tuple[Array, float, float] | None = None  # the low-passed target: position, yaw, sim time
+    carried = 1.0  # the share of the mouth's offset from rest the target takes (less for a retract into the arm)
+    blocked = ""  # why the last motion planned was not sent (it would put the arm into itself or the furniture)
     drops = 0
     lead_wall = node.lead_wall  # s of wall time; grows when planning takes longer (a loaded machine), kept across
     pace = node.pace
@@ -142,7 +145,7 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
             if taken and sent.started is None:
                 sent.started = st.started_ns * 1e-9
                 running = sent
-        if sent is not None and sent.started is None and now > sent.handover + _REFUSED_AFTER_S * max(speed, 1.0):
+        if sent is not None and sent.started is None and st is not None and _refused(st, sent, speed):
             # Not taken at its start: the sim refused the hand-over (its reason is on sim/errors) and goes on with
             # the motion it had. Plan the next one from that.
             logger.info(
@@ -181,6 +184,7 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
         else:
             frame = decision.frame
             target, rot = frame.carry(node.mouth_rest, p_wp, r_wp)
+            target = p_wp + carried * (target - p_wp)  # the retract: as much of the mouth's offset as is clear
             node.show(waiting="")
             waiting_logged = ""
         # The target through a low-pass (target_tau_s): a camera's noise must not shake the spoon.
@@ -252,6 +256,25 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
             except PlanningError as exc:
                 node.fail(epoch, Failed(Input.IK, f"{w.name} (following the mouth): {exc}"))
                 return
+            hit = _contact(node, motion)
+            if hit:
+                if not follow and carried > 0.0:
+                    # A person leaning in carries the mouth-frame retract towards the robot, folding the arm into
+                    # itself: retract to a point nearer the configured one, still away from the face.
+                    carried = max(0.0, carried - 0.25)
+                    logger.warning("%s: %s; retracting with %.0f %% of the mouth's offset", w.name, hit, carried * 100)
+                    smooth, last_target = None, None
+                    continue
+                if not follow:
+                    node.fail(epoch, Failed(Input.IK, f"{w.name}: no clear way back from the mouth: {hit}"))
+                    return
+                if not blocked:  # following: the arm goes on to the last target it could reach clear
+                    logger.warning("%s: not following the mouth there: %s", w.name, hit)
+                blocked = hit
+                last_target, last_plan_t, last_kind = (target.copy(), target_yaw), now, kind
+                node.pause(js)
+                continue
+            blocked = ""
             count += 1
             tid = f"{base}-r{count}"
             traj = to_trajectory(
@@ -325,6 +348,30 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
                     _finish(node, epoch, index, np.array(js.position), target, rot)
                     return
         node.pause(js)
+
+
+def _refused(st: SimStatus, sent: _Sent, speed: float) -> bool:
+    """The sim refused ``sent``, as its status says: its reason names the refusal, or a status stamped well after
+    the hand-over shows another motion. Judged on the statuses seen, not on the joint states' clock: a status late
+    on its way (the planner's callbacks behind, a loaded machine) must not read as a refusal, or the next motion
+    would be planned from the one the arm has left, and the hand-over would step the reference."""
+    if st.reason.startswith(f"hand-over of {sent.trajectory_id!r} refused"):
+        return True
+    return st.stamp_ns * 1e-9 > sent.handover + _REFUSED_AFTER_S * max(speed, 1.0)
+
+
+def _contact(node: Planner, motion: JointMotion) -> str:
+    """Why ``motion`` would put the arm into itself or the furniture ('' when clear, or when nothing checks).
+
+    The person's geoms sit at rest in the checker's model and the person has moved: the spoon's clearance from
+    the face is the body-model speed limit's and the safety monitor's to keep."""
+    if node.checker is None:
+        return ""
+    q = motion.positions
+    fine = np.empty((2 * len(q) - 1, q.shape[1]))  # the samples and their midpoints, in order
+    fine[0::2], fine[1::2] = q, 0.5 * (q[:-1] + q[1:])
+    why = node.checker.path_contact(fine, person=False)
+    return f"the motion planned {why}" if why else ""
 
 
 def _finish(node: Planner, epoch: int, index: int, q: Array, target: Array, rot: Array) -> None:

@@ -33,6 +33,7 @@ def contacts(w: SimWorld, seq: int) -> Contacts:
         count=c.count,
         region_names=tuple(c.regions),
         region_n=tuple(c.regions.values()),
+        self_n=c.self_n,
     )
 
 

@@ -48,6 +48,7 @@ class ContactSummary:
     max_robot_body: str
     max_scene_body: str
     count: int
+    self_n: float = 0.0  # the largest contact of the arm with itself (links, spoon)
 
 
 class SimWorld:
@@ -224,7 +225,7 @@ class SimWorld:
         by group, the furniture's from MuJoCo's contacts (world-frame vector sums)."""
         m, d, i = self.model, self.data, self.idx
         sums = {g: np.zeros(3) for g in ("head", "torso", "arms", "table", "other")}
-        best, best_pair, count = 0.0, ("", ""), 0
+        best, best_pair, count, self_n = 0.0, ("", ""), 0, 0.0
         for t in self.tissue.touches:
             sums[REGION_GROUP[t.region]] += t.force
             mag = float(np.linalg.norm(t.force))
@@ -236,10 +237,13 @@ class SimWorld:
             con = d.contact[c]
             b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
             r1, r2 = b1 in i.robot_bodies, b2 in i.robot_bodies
-            if r1 == r2:
-                continue  # robot self-contact, or scene-scene
-            robot, other = (b1, b2) if r1 else (b2, b1)
+            if not (r1 or r2):
+                continue  # scene-scene
             mujoco.mj_contactForce(m, d, c, f6)
+            if r1 and r2:  # the arm into itself: a collision a real arm has too, not the person's
+                self_n = max(self_n, float(np.linalg.norm(f6[:3])))
+                continue
+            robot, other = (b1, b2) if r1 else (b2, b1)
             fw = con.frame.reshape(3, 3).T @ f6[:3]
             sums[i.body_group.get(other, "other")] += fw
             mag = float(np.linalg.norm(fw))
@@ -260,4 +264,5 @@ class SimWorld:
             max_robot_body=best_pair[0],
             max_scene_body=best_pair[1],
             count=count,
+            self_n=self_n,
         )

@@ -260,6 +260,7 @@ class Judged:
     trips: tuple[str, ...]  # safety trip reasons
     peak_person_n: float  # N, largest true force on the person
     final: str  # the cycle's final state and reason
+    peak_self_n: float = 0.0  # N, largest true contact force of the arm with itself (a self-collision)
 
     @property
     def delivered(self) -> bool:
@@ -315,6 +316,7 @@ def judge(st: Stack, t0: float, final: PlannerStatus) -> Judged:
         trips=tuple(dict.fromkeys(trips)),
         peak_person_n=max((c.person_n for c in contacts), default=0.0),
         final=f"{final.state}: {final.reason}" if final.reason else final.state,
+        peak_self_n=max((c.self_n for c in contacts), default=0.0),
     )
 
 

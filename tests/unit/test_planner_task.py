@@ -131,11 +131,17 @@ def test_nominal_hybrid_cycle_in_the_sim(
 def test_cartesian_from_home_is_refused(
     feeding: FeedingConfig, planner: PlannerConfig, robot: RobotModel, ik: LocalIk
 ) -> None:
-    """Pure Cartesian from the folded home ends on a flipped-wrist branch whose path into the plate is refused."""
+    """Pure Cartesian from the folded home ends on a flipped-wrist branch whose path into the plate is refused: the
+    forearm folds into wrist 3 on the way (a self-collision, checked since the lean-in retract hit one), and the
+    wrist would go on into the table."""
     result = simulate_cycle(feeding, planner, robot, ik.config, strategy="cartesian")
     assert [m.waypoint for m in result.segments] == ["home", "safe_height"]
-    assert re.match(r"at_plate \(lin\): lin to at_plate: configuration \d+ of \d+ puts wrist_\d_link", result.refused)
-    assert "into table" in result.refused and "refused before any motion" in result.refused
+    assert re.match(
+        r"at_plate \(lin\): lin to at_plate: configuration \d+ of \d+ puts (forearm|wrist_\d)_link "
+        r"([\d.]+ mm into|within [\d.]+ mm of) (wrist_\d_link|table)",
+        result.refused,
+    )
+    assert "refused before any motion" in result.refused
 
 
 def test_joint_strategy_reaches_everything_off_the_line(
