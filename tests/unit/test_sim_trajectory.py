@@ -143,9 +143,13 @@ def test_rejection_holds_the_arm() -> None:
     assert ex.reference(2.0)[0] == pytest.approx(q_now)
 
 
-def _handover(first: JointTrajectory, ex: Executor, t_hand: float, goal: np.ndarray, start_ns: int) -> JointTrajectory:
-    """A trajectory from the executor's commanded state at ``t_hand`` to ``goal`` (what an online planner sends)."""
+def _handover(
+    first: JointTrajectory, ex: Executor, t_hand: float, goal: np.ndarray, start_ns: int, off: float = 0.0
+) -> JointTrajectory:
+    """A trajectory from the executor's commanded state at ``t_hand`` (``off`` rad beside it on the first joint)
+    to ``goal`` (what an online planner sends)."""
     q, v, a = ex.plan.reference(t_hand - ex.t_start)
+    q = q + np.array([off, 0, 0, 0, 0, 0])
     return JointTrajectory(
         id="next",
         source="test",
@@ -196,15 +200,7 @@ def test_a_hand_over_planned_from_another_motion_is_refused_even_by_half_a_milli
     first = traj([pt(Q0 + 0.4, 2.0, np.zeros(6), np.zeros(6))])
     ex.command(first, 0.0, Q0, V0)
     on = _handover(first, ex, 1.0, Q0 + 0.45, start_ns=1_000_000_000)
-    q, v, a = ex.plan.reference(1.0)
-    off = JointTrajectory(
-        id="off",
-        source="test",
-        phase="approach",
-        joint_names=JOINT_NAMES,
-        start_ns=1_000_000_000,
-        points=(pt(q + np.array([5e-4, 0, 0, 0, 0, 0]), 0.0, v, a), pt(Q0 + 0.45, 2.0, np.zeros(6), np.zeros(6))),
-    )
+    off = _handover(first, ex, 1.0, Q0 + 0.45, start_ns=1_000_000_000, off=5e-4)
     refused = ex.command(off, 0.9, ex.reference(0.9)[0], V0)
     assert not refused.accepted and "move the commanded reference by 0.0005 rad" in refused.reason
     assert ex.command(on, 0.9, ex.reference(0.9)[0], V0).accepted
