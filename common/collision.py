@@ -34,7 +34,8 @@ class SceneChecker:
         m.geom_conaffinity[i.person_geoms] = SCENE_CONAFFINITY
         # MuJoCo's broad phase filters body pairs by each body's compiled OR of its geoms' bits first: without these
         # the person's bodies keep the zeros they were compiled with and no geom of theirs ever meets the robot.
-        people = np.unique(m.geom_bodyid[i.person_geoms])
+        self.person_bodies = frozenset(int(b) for b in m.geom_bodyid[i.person_geoms])
+        people = sorted(self.person_bodies)
         m.body_contype[people] |= SCENE_CONTYPE
         m.body_conaffinity[people] |= SCENE_CONAFFINITY
         self.margin = margin
@@ -47,7 +48,6 @@ class SceneChecker:
             # only within ``margin`` (below), robot–robot ones within ``self_margin``.
             arm = [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in i.robot_bodies]
             m.geom_margin[arm] = np.maximum(m.geom_margin[arm], self_margin)
-        self.person_bodies = frozenset(int(m.geom_bodyid[g]) for g in i.person_geoms)
         names = {"base", "shoulder_link"}
         self.mounted = frozenset(b for b in i.robot_bodies if m.body(b).name in names)
 
