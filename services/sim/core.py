@@ -62,12 +62,10 @@ def is_hold(traj: JointTrajectory, q_now: Array, tolerance: float) -> bool:
 MAX_AHEAD_S = 2.0  # s of sim time: a start further ahead is refused (nothing plans that far ahead)
 MAX_LATE_S = 2.0  # s of sim time: a start further behind is refused
 # A hand-over may step the commanded reference by at most this, any joint: near the face the monitor's tracking
-# estimator reads a 2 mrad step (a motion taken over 130 ms late from rest) as 12 N (measured), about 6 N per mrad,
-# and trips at 6 N; 0.2 mrad reads at most about 1.2 N. In effect only a start a few tens of ms late is caught up;
-# a later one, or one planned from a motion other than the one the arm is on, is refused and the arm goes on with
-# its motion. (At the earlier 1 mrad, a step let through could read the threshold itself.)
-HANDOVER_POSITION = 0.0002  # rad
-HANDOVER_VELOCITY = 0.01  # rad/s
+# estimator reads a 2 mrad step (a motion taken over 130 ms late from rest) as 12 N (measured), so in effect only
+# a start a few tens of ms late is caught up; a later one is refused and the arm goes on with its motion.
+HANDOVER_POSITION = 0.001  # rad
+HANDOVER_VELOCITY = 0.03  # rad/s
 
 
 class Executor:

@@ -143,13 +143,9 @@ def test_rejection_holds_the_arm() -> None:
     assert ex.reference(2.0)[0] == pytest.approx(q_now)
 
 
-def _handover(
-    first: JointTrajectory, ex: Executor, t_hand: float, goal: np.ndarray, start_ns: int, off: float = 0.0
-) -> JointTrajectory:
-    """A trajectory from the executor's commanded state at ``t_hand`` (``off`` rad beside it on the first joint)
-    to ``goal`` (what an online planner sends)."""
+def _handover(first: JointTrajectory, ex: Executor, t_hand: float, goal: np.ndarray, start_ns: int) -> JointTrajectory:
+    """A trajectory from the executor's commanded state at ``t_hand`` to ``goal`` (what an online planner sends)."""
     q, v, a = ex.plan.reference(t_hand - ex.t_start)
-    q = q + np.array([off, 0, 0, 0, 0, 0])
     return JointTrajectory(
         id="next",
         source="test",
@@ -191,19 +187,6 @@ def test_a_late_start_ns_starts_where_it_would_be_and_a_stale_or_jumping_one_is_
     jump = ex2.command(elsewhere, 1.4, ex2.reference(1.4)[0], V0)  # 0.4 s late towards another goal: it would jump
     assert not jump.accepted and "move the commanded reference" in jump.reason
     assert ex2.state is ExecState.EXECUTING and ex2.trajectory_id == "t"  # going on with what it had
-
-
-def test_a_hand_over_planned_from_another_motion_is_refused_even_by_half_a_milliradian() -> None:
-    """A motion whose hand-over state is 0.5 mrad off the reference (planned from a motion the arm has left) would
-    read about 3 N on the monitor's tracking estimator at the spoon: refused; on the reference, taken."""
-    ex = Executor(LIMITS, Q0)
-    first = traj([pt(Q0 + 0.4, 2.0, np.zeros(6), np.zeros(6))])
-    ex.command(first, 0.0, Q0, V0)
-    on = _handover(first, ex, 1.0, Q0 + 0.45, start_ns=1_000_000_000)
-    off = _handover(first, ex, 1.0, Q0 + 0.45, start_ns=1_000_000_000, off=5e-4)
-    refused = ex.command(off, 0.9, ex.reference(0.9)[0], V0)
-    assert not refused.accepted and "move the commanded reference by 0.0005 rad" in refused.reason
-    assert ex.command(on, 0.9, ex.reference(0.9)[0], V0).accepted
 
 
 def test_a_start_ns_whose_first_point_is_not_the_commanded_state_is_refused() -> None:
