@@ -29,8 +29,12 @@ class SceneChecker(collision.SceneChecker):
     def __init__(self, cfg: FeedingConfig) -> None:
         super().__init__(cfg, self_collision=True, self_margin=SELF_CLEARANCE)
 
-    def path_contact(self, q: Array, *, person: bool = True) -> str:
-        """Why the configurations ``q`` (n, 6) are not clear (the first that is not), or '' when all are."""
+    def path_contact(self, q: Array, *, person: bool = True, parts: int = 1) -> str:
+        """Why the joint path through ``q`` (n, 6) is not clear (its first configuration that is not), or '' when it
+        is: each step between consecutive configurations is checked at ``parts`` evenly spaced points."""
+        if parts > 1 and len(q) > 1:
+            steps = (q[1:] - q[:-1])[:, None, :] * (np.arange(parts) / parts)[None, :, None]
+            q = np.vstack([(q[:-1, None, :] + steps).reshape(-1, q.shape[1]), q[-1:]])
         for k, qk in enumerate(q):
             hit = self.first_contact(qk, person=person)
             if hit is not None:
@@ -39,8 +43,8 @@ class SceneChecker(collision.SceneChecker):
                 return f"configuration {k} of {len(q)} puts {robot} {where} {other}"
         return ""
 
-    def check_path(self, q: Array, what: str) -> None:
-        """Raise PlanningError at the first configuration of ``q`` (n, 6) in collision."""
-        why = self.path_contact(q)
+    def check_path(self, q: Array, what: str, *, parts: int = 1) -> None:
+        """Raise PlanningError at the first configuration of the path through ``q`` (n, 6) in collision."""
+        why = self.path_contact(q, parts=parts)
         if why:
             raise PlanningError(f"{what}: {why}; segment refused before any motion")

@@ -367,10 +367,7 @@ def _contact(node: Planner, motion: JointMotion) -> str:
     the face is the body-model speed limit's and the safety monitor's to keep."""
     if node.checker is None:
         return ""
-    q = motion.positions
-    fine = np.empty((2 * len(q) - 1, q.shape[1]))  # the samples and their midpoints, in order
-    fine[0::2], fine[1::2] = q, 0.5 * (q[:-1] + q[1:])
-    why = node.checker.path_contact(fine, person=False)
+    why = node.checker.path_contact(motion.positions, person=False, parts=2)  # the samples and their midpoints
     return f"the motion planned {why}" if why else ""
 
 

@@ -93,8 +93,7 @@ def plan_segment(
         raise PlanningError(f"unknown motion mode {mode!r}; use ptp or lin")
     if checker is not None:
         # Between samples too: a PTP line's samples are far apart near its middle.
-        fine = np.vstack([q[:-1] + (q[1:] - q[:-1]) * a for a in (0.0, 0.25, 0.5, 0.75)] + [q[-1:]])
-        checker.check_path(fine, f"{mode} to {w.name}")
+        checker.check_path(q, f"{mode} to {w.name}", parts=4)
     if mode == "ptp" and limit.joint_jerk > 0 and cfg.fixed_duration <= 0:
         try:
             timed = _time_ptp(cfg, robot, data, q_now, q[-1], limit, impact)
