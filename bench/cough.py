@@ -1,4 +1,4 @@
-"""A cough at the lips: rigid hold, rigid retract, compliant holder + retract (in process).
+"""A cough at the lips: rigid hold, rigid retract, the force-limited holder + retract (in process).
 
     .venv/bin/python bench/cough.py
 
@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root: tests/ is not installed
 
-from common.config import DEFAULT_CONFIG, load_config, with_compliant_spoon  # noqa: E402
+from common.config import DEFAULT_CONFIG, load_config, with_rigid_spoon  # noqa: E402
 from services.safety.config import load_safety_config  # noqa: E402
 from tests.scenarios.definitions import SCENARIOS  # noqa: E402
 from tests.scenarios.runner import run  # noqa: E402
@@ -30,9 +30,9 @@ def main() -> None:
     scfg = load_safety_config(DEFAULT_CONFIG)
     hold = dataclasses.replace(scfg, reaction="hold")
     setups = (
-        ("rigid, hold", load_config(), hold),
-        ("rigid, retract", load_config(), scfg),
-        ("compliant holder, retract", with_compliant_spoon(load_config()), scfg),
+        ("rigid, hold", with_rigid_spoon(load_config()), hold),
+        ("rigid, retract", with_rigid_spoon(load_config()), scfg),
+        ("force-limited holder, retract", load_config(), scfg),
     )
     t0 = time.perf_counter()
     print("| cough (commanded) | spoon, reaction | peak true N | first trip | spoon moved mm |")

@@ -1,6 +1,6 @@
 """The person-safety campaign (issue 11): seeded randomised trials per profile, in process, imperfections on.
 
-Run:  .venv/bin/python bench/person.py [--trials 240] [--profile NAME ...] [--seed 0] [--compliant-spoon]
+Run:  .venv/bin/python bench/person.py [--trials 240] [--profile NAME ...] [--seed 0] [--rigid-spoon]
                                        [--jobs 2] [--json PATH]
 
 Profiles (tests/scenarios/campaign.py): lean_in, cough, hand_seen, hand_unseen, hand_plate,
@@ -37,8 +37,8 @@ MIN_PER_PROFILE = 30
 
 
 def _run(args: tuple[Trial, bool]) -> TrialResult:
-    trial, compliant = args
-    return run_trial(trial, compliant=compliant)
+    trial, rigid = args
+    return run_trial(trial, rigid=rigid)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trials", type=int, default=240, help="trials in all, split evenly over the profiles")
     p.add_argument("--profile", action="append", choices=PROFILES, help="a profile to run (repeatable; default all)")
     p.add_argument("--seed", type=int, default=0, help="the generator's seed (numpy default_rng)")
-    p.add_argument("--compliant-spoon", action="store_true", help="the compliant spoon holder (0.5 ms steps)")
+    p.add_argument("--rigid-spoon", action="store_true", help="the paper's rigid spoon (default: the holder)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes")
     p.add_argument("--json", type=Path, help="write every trial's parameters and figures here")
     p.add_argument("--allow-few", action="store_true", help=f"allow fewer than {MIN_PER_PROFILE} trials per profile")
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--trials {args.trials} gives fewer than {MIN_PER_PROFILE} per profile; raise it or --allow-few")
     trials = generate(args.trials, profiles=profiles, seed=args.seed)
     t0 = time.perf_counter()
-    work = [(t, args.compliant_spoon) for t in trials]
+    work = [(t, args.rigid_spoon) for t in trials]
     results: list[TrialResult] = []
     with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
         for k, r in enumerate(pool.imap_unordered(_run, work, chunksize=1), 1):
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {k}/{len(work)} trials, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     results.sort(key=lambda r: (PROFILES.index(r.profile), r.index))
     wall = time.perf_counter() - t0
-    holder = "compliant" if args.compliant_spoon else "rigid"
+    holder = "rigid" if args.rigid_spoon else "force-limited"
     print(f"person-safety campaign: {len(results)} trials, seed {args.seed}, {holder} spoon holder, imperfections on")
     print(markdown(results))
     sim = sum(r.sim_time for r in results)

@@ -136,15 +136,23 @@ class Scene:
 
 @dataclass(frozen=True, slots=True)
 class Compliance:
-    """A spoon that slides back in a spring-loaded holder when pushed along its axis (issue 11, reaction)."""
+    """The spoon's force-limited holder: a preloaded telescopic spring behind a breakaway coupling (docs/scene.md).
 
-    enabled: bool = False  # false: the rigid spoon (the paper's)
-    moving_mass: float = 0.03  # kg, the spoon that slides (part of tool.mass)
+    The spoon slides back along its axis against the spring; past ``release_n`` along it, or
+    ``lateral_release_n`` across it at the bowl, the coupling lets the spoon go. A hall sensor reads the
+    slide's deflection and a switch the coupling (robot/holder); a release holds the arm.
+    """
+
+    enabled: bool = True  # false: the rigid spoon of the paper (CLI --rigid-spoon)
+    moving_mass: float = 0.03  # kg, the spoon and its carriage that slide (part of tool.mass)
     stiffness: float = 500.0  # N/m, the holder's spring
     preload_n: float = 2.0  # N, the spring's force at rest on its stop: the spoon does not move below it
     damping_ratio: float = 0.5  # dimensionless, of the spring with the moving mass
     travel: float = 0.08  # m, how far the spoon can slide back
-    timestep: float = 0.0005  # s, the physics step the sim takes with it (the light spoon on stiff tissue)
+    release_n: float = 10.0  # N along the spoon: the breakaway coupling lets go (spring force at the release travel)
+    lateral_release_n: float = 8.0  # N across the spoon at the bowl: the coupling's detent lets go
+    sensor_noise: float = 0.00005  # m, std of the hall sensor's deflection reading
+    rate_hz: float = 100.0  # Hz of sim time, robot/holder (deflection and the coupling's switch)
 
 
 @dataclass(frozen=True, slots=True)
@@ -329,8 +337,19 @@ def _check(cfg: FeedingConfig) -> None:
     if cfg.tool.length <= cfg.tool.holder_length:
         raise ConfigError("tool.length must exceed tool.holder_length")
     c = cfg.tool.compliance
-    if min(c.moving_mass, c.stiffness, c.travel, c.timestep) <= 0 or c.preload_n < 0 or c.damping_ratio < 0:
-        raise ConfigError("tool.compliance: moving_mass, stiffness, travel and timestep must be positive")
+    if (
+        min(c.moving_mass, c.stiffness, c.travel, c.rate_hz, c.lateral_release_n) <= 0
+        or min(c.preload_n, c.damping_ratio, c.sensor_noise) < 0
+    ):
+        raise ConfigError(
+            "tool.compliance: moving_mass, stiffness, travel, rate_hz and lateral_release_n must be "
+            "positive, preload_n, damping_ratio and sensor_noise >= 0"
+        )
+    if not c.preload_n < c.release_n <= c.preload_n + c.stiffness * c.travel:
+        raise ConfigError(
+            f"tool.compliance.release_n must lie between the preload ({c.preload_n:g} N) and the spring's force at "
+            f"full travel ({c.preload_n + c.stiffness * c.travel:g} N), got {c.release_n:g} N"
+        )
     if c.moving_mass >= cfg.tool.mass:
         raise ConfigError("tool.compliance.moving_mass must be less than tool.mass (the holder stays on the flange)")
     if c.enabled:
@@ -340,7 +359,8 @@ def _check(cfg: FeedingConfig) -> None:
         if omega * s.timestep > COMPLIANT_OMEGA_DT:
             raise ConfigError(
                 f"tool.compliance: a {c.moving_mass * 1000:.0f} g spoon on 150 N/mm needs sim.timestep <= "
-                f"{COMPLIANT_OMEGA_DT / omega * 1000:.2f} ms (got {s.timestep * 1000:g} ms); use with_compliant_spoon()"
+                f"{COMPLIANT_OMEGA_DT / omega * 1000:.2f} ms (got {s.timestep * 1000:g} ms): lower sim.timestep, "
+                "or use --rigid-spoon"
             )
 
 
@@ -378,13 +398,12 @@ def load_section(path: Path | str, name: str, cls: type[T]) -> T:
     return _build(cls, data[name], name)
 
 
-def with_compliant_spoon(cfg: FeedingConfig) -> FeedingConfig:
-    """``cfg`` with the compliant spoon holder on and the sim stepping at its timestep."""
-    c = dataclasses.replace(cfg.tool.compliance, enabled=True)
-    out = dataclasses.replace(
-        cfg,
-        tool=dataclasses.replace(cfg.tool, compliance=c),
-        sim=dataclasses.replace(cfg.sim, timestep=c.timestep),
-    )
+def with_rigid_spoon(cfg: FeedingConfig) -> FeedingConfig:
+    """``cfg`` with the paper's rigid spoon instead of the force-limited holder (CLI ``--rigid-spoon``).
+
+    The physics step stays the default's, so the two holders compare on the same step.
+    """
+    c = dataclasses.replace(cfg.tool.compliance, enabled=False)
+    out = dataclasses.replace(cfg, tool=dataclasses.replace(cfg.tool, compliance=c))
     _check(out)
     return out

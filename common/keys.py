@@ -73,6 +73,11 @@ class Keys:
         return self.join("robot/stop")
 
     @property
+    def holder(self) -> str:
+        """The spoon holder's sensors (HolderState): its deflection and whether its coupling let the spoon go."""
+        return self.join("robot/holder")
+
+    @property
     def sim_status(self) -> str:
         return self.join("sim/status")
 

@@ -76,9 +76,11 @@ from common.messages.recorder import (
     RecorderStatus,
 )
 from common.messages.robot import (
+    HOLDER_RELEASED,
     PHASES,
     SIM_STATES,
     Contacts,
+    HolderState,
     JointState,
     JointTrajectory,
     SimStatus,
@@ -96,6 +98,8 @@ __all__ = [
     "ERROR_KEY_MAX",
     "ERROR_REASON_MAX",
     "Contacts",
+    "HolderState",
+    "HOLDER_RELEASED",
     "ErrorReport",
     "FkReply",
     "FkRequest",

@@ -146,3 +146,6 @@ class SceneCommand(Message):
     hand_untracked: bool = f_bool(
         "the placed hand is hidden from the camera (perception misses it: a blind contact)", default=False
     )
+    reseat_spoon: bool = f_bool(
+        "the caregiver puts a spoon that came off back on its holder (no-op while it is on)", default=False
+    )

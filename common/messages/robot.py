@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 from common.errors import ValidationError
-from common.messages.base import N_JOINTS, Message, f_float, f_floats, f_int, f_msgs, f_str, f_strs, message
+from common.messages.base import N_JOINTS, Message, f_bool, f_float, f_floats, f_int, f_msgs, f_str, f_strs, message
 
 # --------------------------------------------------------------------------- robot / sim
 
@@ -103,6 +103,31 @@ class StopRequest(Message):
     source: str = f_str("who asks (app, test, ...)", max_len=64)
     reason: str = f_str("why, in words (shown in the sim's hold reason and log)", max_len=256, default="")
     stamp_ns: int = f_int("sender's latest sim time when sent (0 if unknown)", unit="ns", default=0)
+
+
+HOLDER_RELEASED = "the spoon came off: re-seat it, then reset"
+"""What the caregiver reads when the holder's breakaway coupling has let the spoon go (sim and monitor alike)."""
+
+
+@message
+class HolderState(Message):
+    """The spoon holder's sensors, on robot/holder: the slide's hall sensor and the breakaway coupling's switch.
+
+    What a real force-limited holder wired to the robot's tool I/O reports; the deflection carries the
+    sensor's noise, the force is what the spring law makes of it.
+    """
+
+    TYPE: ClassVar[str] = "HolderState"
+
+    stamp_ns: int = f_int("sim time of the reading", unit="ns")
+    seq: int = f_int("sequence number, +1 per message from one publisher")
+    deflection: float = f_float("how far the spoon is pushed back from its stop, as the hall sensor reads it", unit="m")
+    force: float = f_float(
+        "axial load the deflection implies (preload + stiffness x deflection once off the stop; 0 on it)",
+        unit="N",
+        minimum=0.0,
+    )
+    released: bool = f_bool("the breakaway coupling has let the spoon go (its switch open)")
 
 
 @message

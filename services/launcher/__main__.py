@@ -59,6 +59,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--paper-safety", action="store_true", help="the paper's safety monitor exactly (feeding-safety --paper)"
     )
     d.add_argument(
+        "--rigid-spoon",
+        action="store_true",
+        help="the paper's rigid spoon instead of the force-limited holder: gives up the holder's limit on the force a "
+        "person moving into the spoon meets (a cough at the lips: 140 N and more; docs/scene.md)",
+    )
+    d.add_argument(
+        "--paper",
+        action="store_true",
+        help="the paper's configuration: its safety monitor and its rigid spoon (--paper-safety --rigid-spoon)",
+    )
+    d.add_argument(
         "--head-motion",
         choices=HEAD_MOTIONS,
         help="the person moves: a scripted head motion from the start (feeding-sim --head-motion; docs/scene.md)",

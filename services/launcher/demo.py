@@ -198,6 +198,14 @@ class Demo:
     def _lockstep_flag(self) -> list[str]:
         return ["--lockstep"] if self.lockstep else []
 
+    @property
+    def rigid_spoon(self) -> bool:
+        return bool(getattr(self.args, "rigid_spoon", False) or getattr(self.args, "paper", False))
+
+    def _spoon_flag(self) -> list[str]:
+        """The sim and the monitor agree on the holder: the monitor faults on a holder it expects and never hears."""
+        return ["--rigid-spoon"] if self.rigid_spoon else []
+
     def start_router(self) -> None:
         if self.secure is not None:
             args = ["router", "--zenoh-config", str(self.secure.router_config)]
@@ -226,6 +234,7 @@ class Demo:
             sim_args.append("--no-require-safety")  # a bare sim: the gate arms only if a monitor appears
         if getattr(self.args, "head_motion", None):
             sim_args += ["--head-motion", self.args.head_motion, "--head-seed", str(self.args.head_seed)]
+        sim_args += self._spoon_flag()
         self.children.append(Child("sim", "services.sim", sim_args, self.log_dir))
         self.recorder = Child(
             "recorder",
@@ -243,8 +252,8 @@ class Demo:
         )
 
     def start_safety(self) -> None:
-        args = [*self._common("safety"), *self._lockstep_flag()]
-        if self.args.paper_safety:
+        args = [*self._common("safety"), *self._lockstep_flag(), *self._spoon_flag()]
+        if self.args.paper_safety or getattr(self.args, "paper", False):
             args.append("--paper")  # the paper's monitor exactly (§2.5)
         self.children.append(Child("safety", "services.safety", args, self.log_dir))
 
@@ -324,6 +333,17 @@ class Demo:
                 self.wait(lambda: self.watch.safety_state() == "ok", timeout, "the safety monitor's ok")
             how = "clients of the router on" if self.routed else "Zenoh peers on"
             self.say(f"services up: {', '.join(c.name for c in self.children)} ({how} {self.hub})")
+            if self.rigid_spoon:
+                self.say(
+                    "WARNING: --rigid-spoon: the paper's rigid spoon, no force-limited holder: a person who moves "
+                    "into the spoon meets the arm's whole reflected mass (a cough at the lips: 140 N and more)"
+                )
+            else:
+                c = self.feeding.tool.compliance
+                self.say(
+                    f"spoon holder: force-limited (slides back past {c.preload_n:g} N, lets go at {c.release_n:g} N "
+                    f"along, {c.lateral_release_n:g} N across; robot/holder)"
+                )
             if self.secure is not None:
                 auth = "a TLS client certificate and a password" if self.secure.spec.tls else "a password"
                 self.say(

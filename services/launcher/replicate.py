@@ -29,7 +29,7 @@ class RunSpec:
     label: str  # directory name and table column key
     heading: str  # table column heading
     fixed_duration: float | None  # s per planner segment; None: the planner's shortest within its limits
-    paper_safety: bool  # the paper's safety monitor exactly (feeding-safety --paper)
+    paper_safety: bool  # the paper's safety monitor exactly (feeding-safety --paper) and its rigid spoon
 
 
 RUNS = (
@@ -51,7 +51,9 @@ def _one(args: argparse.Namespace, stop: threading.Event, spec: RunSpec, root: P
     from services.launcher.demo import Demo
     from services.report import write_report
 
-    ns = argparse.Namespace(**vars(args), fixed_duration=spec.fixed_duration, paper_safety=spec.paper_safety)
+    ns = argparse.Namespace(
+        **vars(args), fixed_duration=spec.fixed_duration, paper_safety=spec.paper_safety, rigid_spoon=spec.paper_safety
+    )
     ns.no_safety = False
     demo = Demo(ns, stop, run_dir=root / spec.label, report=False)
     demo.say(f"\n=== {spec.label}: {spec.heading}")

@@ -8,7 +8,7 @@ import logging
 import threading
 
 from common.cli import add_lockstep_flag, raise_priority, run_service, serve, service_parser
-from common.config import load_config
+from common.config import load_config, with_rigid_spoon
 from common.keys import Keys
 from common.lockstep import grid_ns
 from services.safety.config import (
@@ -35,6 +35,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--reaction", choices=REACTIONS, help="reaction near the face (default: config)")
     p.add_argument(
+        "--rigid-spoon",
+        action="store_true",
+        help="the sim runs the paper's rigid spoon: expect no robot/holder signal (default: the force-limited "
+        "holder, whose silence is a fault)",
+    )
+    p.add_argument(
         "--paper",
         action="store_true",
         help="the paper's monitor exactly (§2.5): paper estimator, hold reaction, static head (no person guard)",
@@ -52,6 +58,8 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     from services.safety.node import SafetyNode
 
     cfg = load_config(args.config)
+    if args.rigid_spoon:
+        cfg = with_rigid_spoon(cfg)
     scfg = load_safety_config(args.config)
     if args.no_person_guard:
         scfg = without_person_guard(scfg)

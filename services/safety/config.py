@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -123,6 +124,8 @@ class SafetyConfig:
     safety_radius: float = (
         0.0  # m, the safety sphere around the head centre: [scene.person] safety_radius (load_safety_config)
     )
+    holder_stale_s: float = 0.1  # s of sim time: a spoon holder signal older than this -> hold + fault
+    holder_trip_n: float = 2.5  # N, the holder's sensed push on the spoon (past its 2 N preload) that is a contact
 
 
 def check_safety_config(cfg: SafetyConfig) -> SafetyConfig:
@@ -135,8 +138,8 @@ def check_safety_config(cfg: SafetyConfig) -> SafetyConfig:
         raise ConfigError(f"safety.reaction must be one of {', '.join(REACTIONS)}, not {cfg.reaction!r}")
     if cfg.heartbeat_hz < 20.0:
         raise ConfigError(f"safety.heartbeat_hz {cfg.heartbeat_hz} must be >= 20 (the sim's watchdog needs it)")
-    if cfg.stale_after_s <= 0 or cfg.hang_gap_s <= 0:
-        raise ConfigError("safety.stale_after_s and safety.hang_gap_s must be positive")
+    if min(cfg.stale_after_s, cfg.hang_gap_s, cfg.holder_stale_s, cfg.holder_trip_n) <= 0:
+        raise ConfigError("safety.stale_after_s, hang_gap_s, holder_stale_s and holder_trip_n must be positive")
     if not 0 <= cfg.realtime_priority <= 99:
         raise ConfigError(f"safety.realtime_priority {cfg.realtime_priority} must be in 0..99 (SCHED_FIFO; 0: none)")
     for name in ("paper", "tracking", "momentum"):
@@ -173,8 +176,11 @@ def without_person_guard(cfg: SafetyConfig) -> SafetyConfig:
 
 
 def paper_monitor(cfg: SafetyConfig) -> SafetyConfig:
-    """The paper's monitor exactly (§2.5, ``--paper``): its estimator alone, hold, static head, no speed check."""
-    return dataclasses.replace(without_person_guard(cfg), estimators=("paper",), reaction="hold", speed_check=False)
+    """The paper's monitor exactly (§2.5, ``--paper``): its estimator alone, hold, static head, no speed check, no
+    trip on the holder's sensed push (a released spoon still holds: that is the robot's own safety input)."""
+    return dataclasses.replace(
+        without_person_guard(cfg), estimators=("paper",), reaction="hold", speed_check=False, holder_trip_n=math.inf
+    )
 
 
 def load_safety_config(path: Path | str) -> SafetyConfig:

@@ -22,7 +22,16 @@ import numpy as np
 import numpy.typing as npt
 
 from common.collision import SceneChecker
-from common.messages import JOINT_NAMES, JointState, JointTrajectory, PersonPercept, SafetyStatus, TrajectoryPoint
+from common.messages import (
+    HOLDER_RELEASED,
+    JOINT_NAMES,
+    HolderState,
+    JointState,
+    JointTrajectory,
+    PersonPercept,
+    SafetyStatus,
+    TrajectoryPoint,
+)
 from common.model import RobotModel
 from common.trajectory import Limits, hold_trajectory
 from services.safety import reaction
@@ -35,6 +44,7 @@ from services.safety.estimators import (
     Sample,
     TrackingEstimator,
 )
+from services.safety.holder import HolderWatch
 from services.safety.proximity import Alert, PersonGuard, Spoon, TrackEstimate
 from services.safety.reference import ReferenceTracker
 from services.safety.speed import SpeedCheck, SpeedVerdict
@@ -160,6 +170,7 @@ class Monitor:
         scene: SceneChecker | None = None,
         joint_velocity: float = UR5E_JOINT_VELOCITY,
         speed: SpeedCheck | None = None,
+        holder: HolderWatch | None = None,
         instance: str = "",
     ) -> None:
         self.cfg = cfg
@@ -173,6 +184,7 @@ class Monitor:
         self.threat: Array | None = None  # m (3,), the hand a reaction backs away from (None: the head)
         self._steps: dict[tuple[bytes, bytes], Array | None] = {}  # retract joint steps tried on this state
         self.speed = speed  # None: no body-model speed check
+        self.holder = holder or HolderWatch(expected=False, stale_after_s=cfg.holder_stale_s)
         self.speed_verdict: SpeedVerdict | None = None  # the last joint state's
         self.alert: Alert | None = None
         self.kin = Kinematics(robot)
@@ -227,6 +239,19 @@ class Monitor:
         elif head is not None:
             self.head_center = head
 
+    def on_holder(self, hs: HolderState, wall: float) -> Outgoing:
+        """The spoon holder's sensors: a spoon that came off is a latched hold with the caregiver's message; a push
+        on the spoon past ``holder_trip_n`` is a contact (the holder's spring is the one force sensor at the tip)."""
+        t = hs.stamp_ns * 1e-9
+        if self.holder.take(hs):
+            return self._apply(Trip(f"{HOLDER_RELEASED} (holder: coupling open, t {t:.3f} s)"), wall)
+        if hs.force > self.cfg.holder_trip_n and self.state in (MonitorState.OK, MonitorState.STARTING):
+            inside = float(np.linalg.norm(self.x_actual - self.head_center)) < self.cfg.safety_radius
+            why = f"holder: {hs.force:.1f} N > {self.cfg.holder_trip_n:.1f} N pushing the spoon back (t {t:.3f} s)"
+            self.deciding = None
+            return self._apply(Trip(why), wall, retract=inside and self.cfg.reaction == "retract")
+        return Outgoing()
+
     def head_estimate(self, t: float) -> TrackEstimate | None:
         """The perceived head's filtered centre and velocity at sim time ``t`` s (None: no guard, or no track)."""
         return None if self.guard is None else self.guard.head_estimate(t)
@@ -244,6 +269,11 @@ class Monitor:
             # the stop, so judging this state would blame a contact on our own pause. Say what happened.
             return self._apply(stalled, wall)
         t = js.stamp_ns * 1e-9
+        silent = self.holder.silent(t)
+        if silent is not None:  # the spoon's force limit unseen: judge nothing else, hold
+            if self.state is MonitorState.STARTING:
+                self.reason = silent
+            return self._apply(InputFault(silent), wall)
         q, v, tau = (np.array(x, dtype=np.float64) for x in (js.position, js.velocity, js.effort))
         self.reference.on_joint_state(t, q, v)
         if self.reference.unmirrored:
@@ -407,9 +437,12 @@ class Monitor:
             if e.filtered_n >= self.cfg.reset_fraction * e.threshold_n
         ]
         problems += high
+        holder = self.holder.problem(self.last_js.stamp_ns * 1e-9) if self.last_js is not None else None
+        if holder is not None:
+            problems.append(holder)
         if self.alert is not None:
             problems.append(f"person: {self.alert.reason}")
-        clear = not high and self.alert is None
+        clear = not high and self.alert is None and holder is None
         return self._apply(ResetRequest(still, clear, fresh, "; ".join(problems) or "-"), wall)
 
     # -- state machine application

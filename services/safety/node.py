@@ -32,6 +32,7 @@ from common.rejects import Rejects
 from common.trajectory import Limits
 from services.safety.config import SafetyConfig
 from services.safety.core import Monitor, Outgoing
+from services.safety.holder import HolderWatch
 from services.safety.proximity import person_guard
 from services.safety.speed import speed_check
 from services.safety.worker import JS_MAX_AHEAD_S, Inbox, MonitorWorker
@@ -61,6 +62,7 @@ class SafetyNode:
             scene=SceneChecker(cfg, margin=scfg.retract.clearance, self_collision=True),
             joint_velocity=min(cfg.sim.velocity_limits),
             speed=speed_check(cfg, robot) if scfg.speed_check else None,
+            holder=HolderWatch(expected=cfg.tool.compliance.enabled, stale_after_s=scfg.holder_stale_s),
             instance=f"{os.getpid()}-{uuid.uuid4().hex[:8]}",
         )
         self.inbox: Inbox = queue.SimpleQueue()  # what arrived, in order (services/safety/worker.py)
@@ -93,6 +95,7 @@ class SafetyNode:
             session.declare_subscriber(keys.safety_trajectory, self._on_trajectory),  # ours: mirrored the same way
             session.declare_subscriber(keys.sim_status, self._on_sim_status),
             session.declare_subscriber(keys.person, self._on_person),  # the person: perception only, never sim/truth
+            session.declare_subscriber(keys.holder, self._on_holder),
         ]
         self.queryable = session.declare_queryable(keys.safety_reset, self._on_reset)
         # One token per instance: the sim follows the one instance whose token is alive, and its heartbeats
@@ -149,6 +152,9 @@ class SafetyNode:
 
     def _on_sim_status(self, sample: zenoh.Sample) -> None:
         self.inbox.put(("sim", str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_holder(self, sample: zenoh.Sample) -> None:
+        self.inbox.put(("holder", str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_person(self, sample: zenoh.Sample) -> None:
         self.inbox.put(("person", str(sample.key_expr), sample.payload.to_bytes()))

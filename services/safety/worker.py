@@ -1,7 +1,7 @@
 """The safety service's worker: the only thread that touches the pure Monitor (services/safety/core.py).
 
 The node's Zenoh callbacks put what arrived into one inbox, in arrival order, as (kind, key,
-payload) with kind js | traj | sim | person | tick | reset | wake; :meth:`MonitorWorker.work`
+payload) with kind js | traj | sim | person | holder | tick | reset | wake; :meth:`MonitorWorker.work`
 takes everything from it in order, keeping only the newest of the joint states waiting (a
 monitor that falls behind judges the latest state, not a backlog), so a sim status or a
 trajectory is never judged out of order with the joint states around it. In lockstep,
@@ -25,7 +25,7 @@ from typing import Protocol
 
 from common.errors import DecodeError, ValidationError
 from common.lockstep import on_grid
-from common.messages import JointState, JointTrajectory, PersonPercept, SafetyResetReply, SimStatus
+from common.messages import HolderState, JointState, JointTrajectory, PersonPercept, SafetyResetReply, SimStatus
 from common.plausible import JointStateFilter, StampOrder, outside_workspace
 from common.rejects import Rejects
 from services.safety.core import Monitor, Outgoing
@@ -211,6 +211,10 @@ class MonitorWorker:
             if traj is None:
                 return
             self.monitor.on_trajectory(traj)
+        elif kind == "holder":
+            hs = self.rejects.decoded(HolderState, payload, key, "malformed holder state ignored")
+            if hs is not None:  # else unheard: it goes stale, and that is a fault
+                self.out.send(self.monitor.on_holder(hs, self.clock()))
         elif kind == "sim":
             st = self.rejects.decoded(SimStatus, payload, key, "malformed sim status ignored")
             if st is None:

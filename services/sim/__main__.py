@@ -8,7 +8,7 @@ import logging
 import threading
 
 from common.cli import raise_priority, run_service, serve, service_parser
-from common.config import load_config, with_compliant_spoon
+from common.config import load_config, with_rigid_spoon
 from common.errors import ConfigError
 from common.keys import Keys
 from common.lockstep import CONSUMERS
@@ -54,9 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="turn on [sim.imperfections]: sensor noise, joint friction, a 10 %% payload mismatch",
     )
     p.add_argument(
-        "--compliant-spoon",
+        "--rigid-spoon",
         action="store_true",
-        help="the spoon slides back in a spring-loaded holder ([tool.compliance]; physics at its timestep)",
+        help="the paper's rigid spoon instead of the default force-limited holder ([tool.compliance]): it gives up "
+        "the holder's limit on the force a moving person meets (docs/scene.md); start feeding-safety with it too",
     )
     p.add_argument(
         "--head-motion",
@@ -100,8 +101,8 @@ def _body(args: argparse.Namespace, stop: threading.Event) -> None:
     if args.imperfect:
         imp = dataclasses.replace(cfg.sim.imperfections, enabled=True)
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, imperfections=imp))
-    if args.compliant_spoon:
-        cfg = with_compliant_spoon(cfg)
+    if args.rigid_spoon:
+        cfg = with_rigid_spoon(cfg)
     if args.head_motion is not None or args.head_seed is not None:
         motion = cfg.sim.head_motion if args.head_motion is None else args.head_motion
         seed = cfg.sim.head_motion_seed if args.head_seed is None else args.head_seed

@@ -1,9 +1,9 @@
 """The sim's Zenoh node: steps the world, executes trajectories, publishes state.
 
-Threading: Zenoh callbacks only enqueue (the inboxes, services/sim/safety_link.py for the
-safety gate, services/sim/lockstep_gate.py for lockstep); the loop thread owns MuJoCo and
-everything else. Pacing (services/sim/pacing.py): real time x ``speed`` (0 = as fast as possible), measured
-as a real-time factor over each wall second. Every stamp is sim time.
+Threading: Zenoh callbacks only enqueue (the inboxes, services/sim/safety_link.py for the safety gate,
+services/sim/lockstep_gate.py for lockstep); the loop thread owns MuJoCo and everything else. Pacing
+(services/sim/pacing.py): real time x ``speed`` (0 = as fast as possible), measured as a real-time factor over
+each wall second. Every stamp is sim time.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import zenoh
 from common.config import FeedingConfig
 from common.keys import Keys
 from common.lockstep import grid_ns, on_grid
-from common.messages import SafetyStatus
+from common.messages import HOLDER_RELEASED, SafetyStatus
 from common.rejects import Rejects
 from common.session import track_token
 from common.trajectory import Limits
@@ -60,11 +60,7 @@ class SimNode:
         self.executor = Executor(self.limits, w.q())
         self.inbox: queue.SimpleQueue[tuple[str, bytes, bool]] = queue.SimpleQueue()  # key, payload, from the monitor
         self.scene_inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
-        steps_per_s = 1.0 / cfg.sim.timestep
-        self.publish_every = max(1, round(steps_per_s / cfg.sim.publish_rate_hz))
-        truth_hz = cfg.sim.truth_rate_hz or cfg.sim.publish_rate_hz
-        self.truth_every = self.publish_every * max(1, round(cfg.sim.publish_rate_hz / truth_hz))  # steps
-        self.status_every = max(1, round(steps_per_s / cfg.sim.status_rate_hz))
+        self.every = outputs.Every.of(cfg)  # physics steps between publications of each output
         self.seq = 0
         self.pacer = Pacer(0.0 if opts.lockstep else opts.speed, w.time)  # and the real-time factor reached
         self._last_status: tuple[str, str] = ("", "")
@@ -88,6 +84,7 @@ class SimNode:
         self.pub_contacts = session.declare_publisher(keys.truth_contacts, congestion_control=cc)
         self.pub_head = session.declare_publisher(keys.truth_head, congestion_control=cc)
         self.pub_status = session.declare_publisher(keys.sim_status)
+        self.pub_holder = session.declare_publisher(keys.holder, congestion_control=cc)
         self.pub_errors = session.declare_publisher(keys.errors("sim"), reliability=zenoh.Reliability.RELIABLE)
         self.rejects = Rejects(self.pub_errors, "sim", lambda: self.world.stamp_ns, logger)
         self.alive_tokens: set[str] = set()  # touched only on the liveliness callback thread
@@ -172,10 +169,8 @@ class SimNode:
         names = ", ".join(missing)
         if "safety" in missing:
             self.safety.event(watchdog.Tick(waited))
-        timeout = self.cfg.sim.lockstep.timeout_s
-        self._hold(
-            f"lockstep: {names} did not judge sim time {t * 1e-9:.3f} s within {timeout:g} s: holding", by="lockstep"
-        )
+        why = f"did not judge sim time {t * 1e-9:.3f} s within {self.cfg.sim.lockstep.timeout_s:g} s: holding"
+        self._hold(f"lockstep: {names} {why}", by="lockstep")
 
     def _hold(self, reason: str, *, by: str) -> None:
         """Hold the arm where it is now, as trajectory ``by`` (who held it), and say so on sim/status."""
@@ -191,6 +186,8 @@ class SimNode:
         if truth:
             self.pub_contacts.put(outputs.contacts(self.world, js.seq).encode())
             self.pub_head.put(head_truth(self.world).encode())
+        if self.world.holder.present and self.world.steps % self.every.holder == 0:
+            self.pub_holder.put(outputs.holder(self.world, self.world.steps // self.every.holder).encode())
 
     def _publish_status(self) -> None:
         ex = self.executor
@@ -209,7 +206,7 @@ class SimNode:
         logger.info(
             "sim running: %.0f Hz physics, joint_states at %.0f Hz, speed %s",
             1 / dt,
-            1 / (dt * self.publish_every),
+            1 / (dt * self.every.publish),
             f"lockstep ({self.period_ns / 1e6:g} ms grid)" if lockstep else (self.opts.speed or "max"),
         )
         self._publish_state()
@@ -231,9 +228,11 @@ class SimNode:
                 self._take_trajectories()
             q, qd, qdd = ex.reference(w.time + dt)  # the state after this step is at t + dt
             w.step(q, qd, qdd)
-            if w.steps % self.publish_every == 0:
-                self._publish_state(truth=w.steps % self.truth_every == 0)
-            if w.steps % self.status_every == 0 or (ex.state.value, ex.trajectory_id) != self._last_status:
+            if w.holder_let_go:  # the holder's switch is wired to the controller's safety input: a protective stop
+                self._hold(f"{HOLDER_RELEASED} (it let go {w.holder.why})", by="holder")
+            if w.steps % self.every.publish == 0:
+                self._publish_state(truth=w.steps % self.every.truth == 0)
+            if w.steps % self.every.status == 0 or (ex.state.value, ex.trajectory_id) != self._last_status:
                 self._publish_status()
             ahead = pacer.after_step(w.time)
             if not viewer.frame():

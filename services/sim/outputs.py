@@ -2,9 +2,30 @@
 
 from __future__ import annotations
 
-from common.messages import JOINT_NAMES, Contacts, JointState, SimStatus
+from dataclasses import dataclass
+
+from common.config import FeedingConfig
+from common.messages import JOINT_NAMES, Contacts, HolderState, JointState, SimStatus
 from services.sim.core import ExecState, Executor
 from services.sim.physics import SimWorld
+
+
+@dataclass(frozen=True, slots=True)
+class Every:
+    """How many physics steps lie between two publications of each output."""
+
+    publish: int  # robot/joint_states
+    truth: int  # sim/truth/* (a multiple of publish)
+    status: int  # sim/status
+    holder: int  # robot/holder (a multiple of publish)
+
+    @classmethod
+    def of(cls, cfg: FeedingConfig) -> Every:
+        s = cfg.sim
+        publish = max(1, round(1.0 / (s.timestep * s.publish_rate_hz)))
+        truth = publish * max(1, round(s.publish_rate_hz / (s.truth_rate_hz or s.publish_rate_hz)))
+        holder = publish * max(1, round(s.publish_rate_hz / cfg.tool.compliance.rate_hz))
+        return cls(publish, truth, max(1, round(1.0 / (s.timestep * s.status_rate_hz))), holder)
 
 
 def joint_state(w: SimWorld, seq: int) -> JointState:
@@ -13,6 +34,12 @@ def joint_state(w: SimWorld, seq: int) -> JointState:
     return JointState(
         stamp_ns=w.stamp_ns, seq=seq, name=JOINT_NAMES, position=tuple(q), velocity=tuple(qd), effort=tuple(tau)
     )
+
+
+def holder(w: SimWorld, seq: int) -> HolderState:
+    """robot/holder: the spoon holder's hall sensor and its coupling's switch."""
+    r = w.holder.reading(w.data)
+    return HolderState(stamp_ns=w.stamp_ns, seq=seq, deflection=r.deflection, force=r.force, released=r.released)
 
 
 def contacts(w: SimWorld, seq: int) -> Contacts:

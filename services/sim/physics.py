@@ -25,6 +25,7 @@ import numpy.typing as npt
 from common.config import FeedingConfig
 from common.messages import HAND_SPEED
 from common.scene import REGION_GROUP, SPOON_TIP_BODY, build_model, hand_rest, index_scene
+from services.sim.holder import Holder
 from services.sim.tissue import TissueContacts
 
 logger = logging.getLogger(__name__)
@@ -72,6 +73,9 @@ class SimWorld:
             self._apply_imperfections()
         self.head_rest = np.array(cfg.scene.head_center, dtype=np.float64)
         self.tissue = TissueContacts(m, i, damping=cfg.scene.tissue.damping)
+        # The holder's hall sensor has noise whether or not the imperfections are on: it is a sensor's, seeded.
+        self.holder = Holder(m, cfg.tool.compliance, np.random.default_rng([self.imperfect.seed, 1]))
+        self.holder_let_go = False  # the holder's coupling let the spoon go in the last step
         self.hand_rest = np.array(hand_rest(cfg, "right"))  # where the raised hand's anchor rests
         self.hand_target: Array | None = None  # where the raised hand's anchor is going; None: the lap
         self.hand_speed = HAND_SPEED
@@ -138,8 +142,16 @@ class SimWorld:
         if dist > 0.0:
             anchor += delta * (min(dist, self.hand_speed * dt) / dist)
 
+    def reseat_spoon(self) -> None:
+        """The caregiver puts a released spoon back on its holder (a no-op while it is on)."""
+        self.holder.reseat(self.model, self.data)
+        self.tissue.leave_out(())
+        mujoco.mj_forward(self.model, self.data)
+
     def reset(self, q: Array) -> None:
         mujoco.mj_resetData(self.model, self.data)
+        self.holder.reseat(self.model, self.data)
+        self.tissue.leave_out(())
         self.data.qpos[self.idx.arm_qpos] = q
         self.data.ctrl[self.idx.arm_actuators] = q
         mujoco.mj_forward(self.model, self.data)
@@ -189,6 +201,9 @@ class SimWorld:
         implicit = self.kd * (d.qvel[i.arm_dof] - v_before) if m.opt.integrator == IMPLICITFAST else 0.0
         self._effort = d.actuator_force[i.arm_actuators] - implicit
         self._move_hand_anchor(m.opt.timestep)
+        self.holder_let_go = self.holder.check(m, d, self.tissue.touches)
+        if self.holder_let_go:
+            self.tissue.leave_out(self.holder.geoms)
         self.steps += 1
 
     def open_viewer(self):  # type: ignore[no-untyped-def]

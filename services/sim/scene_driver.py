@@ -66,6 +66,8 @@ class SceneDriver:
             self.yaw_speed = cmd.head_yaw_speed
         if cmd.head_motion:
             self.play(draw(cmd.head_motion, cmd.head_motion_seed))
+        if cmd.reseat_spoon:
+            self.world.reseat_spoon()
         if cmd.park_hand:
             self.world.set_hand(None)
         elif cmd.hand_center is not None:

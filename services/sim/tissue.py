@@ -56,6 +56,7 @@ class TissueContacts:
         self.idx = idx
         self.damping = damping
         self.robot = idx.robot_geoms
+        self._all_robot = idx.robot_geoms
         self.person = idx.person_geoms
         self.regions = idx.person_regions
         self.stiffness = np.array([REGIONS[r].stiffness for r in self.regions])
@@ -65,6 +66,10 @@ class TissueContacts:
         self._jac_r = np.zeros((3, model.nv))
         self._jac_p = np.zeros((3, model.nv))
         self._zero3 = np.zeros(3)
+
+    def leave_out(self, geoms: npt.ArrayLike) -> None:
+        """Robot geoms that touch no one from now on (a spoon off its holder); ``()``: every one touches again."""
+        self.robot = self._all_robot[~np.isin(self._all_robot, np.asarray(geoms, dtype=np.int64))]
 
     def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Set ``data.qfrc_applied`` to this step's tissue forces (after ``mj_step1``, before ``mj_step2``)."""

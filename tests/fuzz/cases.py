@@ -31,6 +31,7 @@ from common.messages import (
     JOINT_NAMES,
     FkRequest,
     HeadPose,
+    HolderState,
     IkRequest,
     JointState,
     JointTrajectory,
@@ -142,6 +143,8 @@ TARGETS: tuple[Target, ...] = (
         ("sim", "safety"),
         {c: ("sim",) for c in ("out_of_limits", "far_from_current", "unknown_joint")},
     ),
+    # The holder's sensors: one that does not decode is reported and unheard (its silence is a fault).
+    Target("robot/holder", "holder", "put", HolderState, ("safety",), {}),
     # A stop line: whatever arrives holds the arm (a hold is no motion); one that does not decode is also reported.
     Target("robot/stop", "stop", "put", StopRequest, ("sim",), {}),
     Target(
@@ -258,6 +261,9 @@ def _base(target: Target, ctx: Context, rng: np.random.Generator) -> Message:
             estimator_names=("tracking",),
             estimator_filtered_n=(0.0,),
         )
+    if m is HolderState:
+        stamp = ctx.stamps.get(target.name, 0)
+        return HolderState(stamp_ns=stamp, seq=int(rng.integers(0, 2**31)), deflection=0.0, force=0.0, released=False)
     if m is StopRequest:
         return StopRequest(source="fuzz", reason="fuzz", stamp_ns=ctx.stamps.get(target.name, 0))
     if m is SceneCommand:

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from common.config import FeedingConfig, load_config, with_compliant_spoon
+from common.config import FeedingConfig, load_config, with_rigid_spoon
 from common.impact import impact_model, load_speed_limits
 from common.messages import JointTrajectory, SceneCommand
 from common.model import build_robot_model
@@ -497,16 +497,16 @@ class TrialResult:
         return self.tripped and not self.contact and self.profile not in THREATS
 
 
-def trial_config(trial: Trial, *, compliant: bool) -> FeedingConfig:
+def trial_config(trial: Trial, *, rigid: bool) -> FeedingConfig:
     cfg = load_config()
     imp = dataclasses.replace(cfg.sim.imperfections, seed=trial.noise_seed)
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, imperfections=imp))
-    return with_compliant_spoon(cfg) if compliant else cfg
+    return with_rigid_spoon(cfg) if rigid else cfg
 
 
-def run_trial(trial: Trial, *, compliant: bool = False, duration_scale: float = 1.0) -> TrialResult:
+def run_trial(trial: Trial, *, rigid: bool = False, duration_scale: float = 1.0) -> TrialResult:
     """Run one trial through the runner, imperfections on (``duration_scale`` < 1: shortened, for tests)."""
-    cfg = trial_config(trial, compliant=compliant)
+    cfg = trial_config(trial, rigid=rigid)
     cyc = plan_cycle(trial.mouth_shift)
     start_s = SETTLE_S
     if trial.profile in ("hand_seen", "hand_unseen"):

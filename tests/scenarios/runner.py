@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from common.collision import SceneChecker
 from common.config import FeedingConfig, load_config
-from common.messages import JOINT_NAMES, JointState, JointTrajectory, TrajectoryPoint
+from common.messages import HOLDER_RELEASED, JOINT_NAMES, JointState, JointTrajectory, TrajectoryPoint
 from common.model import build_robot_model
 from common.trajectory import Limits
 from services.perception.config import PerceptionConfig, load_perception_config
@@ -30,8 +30,10 @@ from services.perception.core import Perception
 from services.safety.config import SafetyConfig, load_safety_config
 from services.safety.core import Monitor, MonitorState
 from services.safety.estimators import Kinematics
+from services.safety.holder import HolderWatch
 from services.safety.proximity import person_guard
 from services.safety.speed import speed_check
+from services.sim import outputs
 from services.sim.core import Executor
 from services.sim.physics import SimWorld
 from services.sim.truth import head_truth
@@ -168,6 +170,7 @@ def run(
         scene=retract_scene(base, scfg.retract.clearance),
         joint_velocity=min(base.sim.velocity_limits),
         speed=speed,
+        holder=HolderWatch(expected=cfg.tool.compliance.enabled, stale_after_s=scfg.holder_stale_s),
     )
     kin = Kinematics(robot)
 
@@ -191,7 +194,8 @@ def run(
         world.set_hand(kin.tool_position(q0 + (q_to - q0) * blend), tracked=scenario.hand_tracked)
 
     dt = cfg.sim.timestep
-    publish_every = max(1, round(1.0 / (dt * cfg.sim.publish_rate_hz)))
+    every = outputs.Every.of(cfg)
+    publish_every = every.publish
     tick_every = max(1, round(1.0 / (dt * scfg.heartbeat_hz)))
     lean = np.array(scenario.head_lean)
     lean_len = float(np.linalg.norm(lean))
@@ -241,6 +245,11 @@ def run(
         if state != last_exec:
             monitor.on_sim_status(world.time, *state)
             last_exec = state
+        if world.holder_let_go:  # the holder's switch on the controller's safety input: a protective stop
+            executor.hold(world.time, world.q(), reason=HOLDER_RELEASED)
+        outs = []
+        if world.holder.present and (k + 1) % every.holder == 0:  # robot/holder, from the first step
+            outs.append(monitor.on_holder(outputs.holder(world, k), world.time + 1.0))
         c = world.contacts()
         true_n = c.table_n if scenario.contact_group == "table" else c.person_n
         if true_n > peak_true:
@@ -266,12 +275,13 @@ def run(
                 effort=tuple(tau),
             )
             seq += 1
-            out = monitor.on_joint_state(js, world.time + 1.0)  # +1 s: past the start-up period
+            outs.append(monitor.on_joint_state(js, world.time + 1.0))  # +1 s: past the start-up period
             if monitor.state is MonitorState.OK:
                 peak_est = max([peak_est] + [e.filtered_n for e in monitor.estimates.values() if e.armed])
                 v = monitor.speed_verdict
                 if v is not None:
                     peak_use = max(peak_use, v.measured.ratio, v.commanded.ratio if v.commanded else 0.0)
+        for out in outs:
             if out.trajectories and math.isnan(trip_t):
                 trip_t, trip_reason, true_at_trip = world.time, monitor.reason, true_n
                 x_hold = world.site_pose(world.idx.tool_site)[0]

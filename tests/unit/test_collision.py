@@ -8,6 +8,7 @@ import pytest
 
 from common.collision import SceneChecker as SharedChecker
 from common.config import FeedingConfig, load_config
+from common.scene import SPOON_TIP_BODY
 from services.planner.collision import SELF_CLEARANCE, SceneChecker
 from services.planner.path import PlanningError
 from services.sim.physics import SimWorld
@@ -54,7 +55,7 @@ def test_the_person_is_in_the_scene_unless_left_out(cfg: FeedingConfig, planner_
     let every person contact through unseen); left out, the person is not reported."""
     assert planner_checker.first_contact(AT_MOUTH) is None
     hit = planner_checker.first_contact(INTO_HEAD)
-    assert hit is not None and hit[:2] == ("spoon", "head") and hit[2] < 0.0
+    assert hit is not None and hit[:2] == (SPOON_TIP_BODY, "head") and hit[2] < 0.0  # the holder's sliding spoon
     assert SharedChecker(cfg).first_contact(INTO_HEAD) is not None
     assert planner_checker.first_contact(INTO_HEAD, person=False) is None
     assert planner_checker.path_contact(np.vstack([AT_MOUTH, INTO_HEAD]), person=False) == ""

@@ -46,6 +46,7 @@ def test_every_target_is_a_key_of_the_contract() -> None:
     assert {t.key(keys) for t in TARGETS} == {
         keys.joint_states,
         keys.trajectory,
+        keys.holder,
         keys.stop,
         keys.safety_trajectory,
         keys.sim_status,

@@ -12,7 +12,7 @@ import re
 import numpy as np
 import pytest
 
-from common.config import DEFAULT_CONFIG
+from common.config import DEFAULT_CONFIG, load_config, with_rigid_spoon
 from services.perception.config import load_perception_config
 from services.safety.config import SafetyConfig, load_safety_config
 from tests.scenarios.definitions import SCENARIOS
@@ -74,14 +74,18 @@ def test_retract_backs_the_spoon_off_a_leaning_head() -> None:
 
 
 def test_speed_check_holds_an_approach_too_fast_for_the_face() -> None:
-    """An approach reaching the face at ~0.18 m/s: held by the speed check before contact; without it, > 25 N."""
+    """An approach reaching the face at ~0.18 m/s: held by the speed check before contact; without it, > 25 N with
+    the rigid spoon and under 25 N with the holder (its spring and the sensed push, not the speed check)."""
     r = run(SCENARIOS["too_fast_to_face"])
     assert r.prevented and r.trip_reason.startswith("speed:"), r.trip_reason
     # It comes in from the plate's side: the nearest head point is the temple (skull and forehead), or the face.
     assert re.search(r"spoon_tip towards the (face|skull)", r.trip_reason) and r.peak_true_n == 0.0, r.trip_reason
     base = load_safety_config(DEFAULT_CONFIG)
-    unchecked = run(SCENARIOS["too_fast_to_face"], scfg=dataclasses.replace(base, speed_check=False))
-    assert unchecked.peak_true_n > FORCE_TARGET_N  # the impact the limit exists to prevent
+    off = dataclasses.replace(base, speed_check=False)
+    rigid = run(SCENARIOS["too_fast_to_face"], cfg=with_rigid_spoon(load_config()), scfg=off)
+    assert rigid.peak_true_n > FORCE_TARGET_N  # the impact the limit exists to prevent
+    held = run(SCENARIOS["too_fast_to_face"], scfg=off)
+    assert 0.0 < held.peak_true_n < FORCE_TARGET_N and held.trip_reason.startswith("holder:"), held
 
 
 @pytest.mark.parametrize("name", ["nominal", "large_initial_error"])
@@ -100,8 +104,9 @@ def test_paper_monitor_trips_on_the_large_initial_error_trial() -> None:
 
 
 def test_paper_monitor_misses_the_lean_in() -> None:
-    """The paper's monitor does not see the head pressing on a waiting spoon: its target is the waypoint."""
-    r = run(SCENARIOS["lean_in"], scfg=monitor_config("paper", load_safety_config(DEFAULT_CONFIG)))
+    """The paper's monitor does not see the head pressing on its rigid spoon: its target is the waypoint."""
+    paper = monitor_config("paper", load_safety_config(DEFAULT_CONFIG))
+    r = run(SCENARIOS["lean_in"], cfg=with_rigid_spoon(load_config()), scfg=paper)
     assert r.peak_true_n > 10.0 and not r.tripped
 
 

@@ -32,7 +32,7 @@ def test_scene_has_the_paper_objects(model: mujoco.MjModel, cfg: FeedingConfig) 
     head = model.geom("head")
     assert head.size[0] == pytest.approx(0.15)
     assert model.geom("torso").size[:3] == pytest.approx([0.08, 0.15, 0.19])
-    assert model.opt.timestep == pytest.approx(0.002)
+    assert model.opt.timestep == pytest.approx(cfg.sim.timestep)
     d = mujoco.MjData(model)
     mujoco.mj_forward(model, d)
     head_pos = d.xpos[model.body("head").id]
