@@ -11,8 +11,10 @@ from common.messages.robot import PHASES
 # The planner's state on planner/status and its control queryable planner/control
 # (services/planner, docs/planner.md).
 
-PLANNER_STATES: tuple[str, ...] = ("idle", "running", "paused", "returning", "done", "aborted")
-"""Sequencer states: returning = going home slowly after an abort."""
+PLANNER_STATES: tuple[str, ...] = ("idle", "running", "paused", "returning", "done", "aborted", "fault")
+"""Sequencer states: returning = going home slowly after an abort; fault = the planner itself failed (an
+unexpected error, its traceback in the planner's log): the arm holds, the reason says what failed, and only a
+start or home moves it again."""
 
 PLANNER_COMMANDS: tuple[str, ...] = ("start", "pause", "resume", "abort", "home", "set", "status")
 """Commands on planner/control: home takes the arm home slowly from rest (idle, done or aborted); set changes

@@ -40,6 +40,7 @@ from common.messages import (
     PlannerStatus,
     SafetyStatus,
     SimStatus,
+    StopRequest,
 )
 from common.model import RobotModel
 from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder, outside_workspace
@@ -56,6 +57,7 @@ from services.planner.sequencer import (
     Command,
     Event,
     Execute,
+    Fault,
     Hold,
     Home,
     Pause,
@@ -86,6 +88,8 @@ class Outputs(Protocol):
     def status(self, status: PlannerStatus) -> None: ...
 
     def error(self, key: str, reason: str) -> None: ...
+
+    def stop(self, request: StopRequest) -> None: ...
 
 
 class LockstepLink(Protocol):
@@ -343,6 +347,16 @@ class Planner:
         self._send(hold_trajectory(f"planner-hold-{self._holds}", SERVICE, js.position, js.stamp_ns))
         logger.info("hold sent (%s)", reason)
 
+    def stop_arm(self, reason: str, epoch: int | None = None) -> None:
+        """Ask the sim for its own hold (robot/stop: it holds at its own state, needing nothing of this planner's),
+        unless ``epoch`` is cancelled or the safety service has tripped (it holds the arm, or retracts it: a stop
+        would cut the retract short)."""
+        with self._lock:
+            if (epoch is not None and epoch != self.epoch) or self.seq.safety is False:
+                return
+            stamp = self._js.stamp_ns if self._js is not None else 0
+        self.out.stop(StopRequest(source=SERVICE, reason=reason[:256], stamp_ns=stamp))
+
     def fail(self, epoch: int, failure: Failed) -> None:
         """The segment of ``epoch`` failed: report it on planner/errors and tell the sequencer."""
         with self._lock:
@@ -473,12 +487,18 @@ class Planner:
     def _work(self) -> None:
         while (job := self._jobs.get()) is not None:
             epoch, cmd, as_of = job
-            if self.lockstep_ns:
-                self._wait_released(as_of)
-            if isinstance(cmd, Execute):
-                self._segment(epoch, cmd.index, returning=False)
-            elif isinstance(cmd, ReturnHome):
-                self._segment(epoch, len(self.cfg.waypoints) - 1, returning=True)
+            try:
+                if self.lockstep_ns:
+                    self._wait_released(as_of)
+                if isinstance(cmd, Execute):
+                    self._segment(epoch, cmd.index, returning=False)
+                elif isinstance(cmd, ReturnHome):
+                    self._segment(epoch, len(self.cfg.waypoints) - 1, returning=True)
+            except Exception as exc:  # a bug: it must end in a hold, not a dead worker and the last motion going on
+                reason = f"planner fault: {type(exc).__name__}: {exc} (the traceback is in the planner's log)"
+                logger.exception("%s: holding", reason)
+                self.stop_arm(reason)
+                self.apply(Fault(reason))
             with self._lock:
                 if self._jobs.empty():
                     self._busy = False

@@ -2,7 +2,8 @@
 (services/planner/core.py), and puts what the planner says on the bus.
 
 Inputs: robot/joint_states, sim/status, safety/status, perception/person, planner/control
-(a queryable). Outputs: robot/trajectory, planner/status, planner/errors. A message that does
+(a queryable). Outputs: robot/trajectory, robot/stop (the sim's own hold, when the planner's own motions
+cannot be trusted to stop the arm), planner/status, planner/errors. A message that does
 not decode, or that the planner finds implausible, is logged and reported on planner/errors
 (common.rejects); a malformed command gets an error reply.
 """
@@ -26,6 +27,7 @@ from common.messages import (
     PlannerStatus,
     SafetyStatus,
     SimStatus,
+    StopRequest,
 )
 from common.model import RobotModel
 from common.plausible import UR5E_JOINT_VELOCITY
@@ -63,6 +65,12 @@ class PlannerNode:
         self.session, self.keys = session, keys
         self.pub_traj = session.declare_publisher(
             keys.trajectory,
+            reliability=zenoh.Reliability.RELIABLE,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+        )
+        self.pub_stop = session.declare_publisher(
+            keys.stop,
             reliability=zenoh.Reliability.RELIABLE,
             congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.REAL_TIME,
@@ -106,6 +114,9 @@ class PlannerNode:
 
     def trajectory(self, traj: JointTrajectory) -> None:
         self.pub_traj.put(traj.encode())
+
+    def stop(self, request: StopRequest) -> None:
+        self.pub_stop.put(request.encode())
 
     def status(self, status: PlannerStatus) -> None:
         self.pub_status.put(status.encode())

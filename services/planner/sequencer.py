@@ -25,6 +25,7 @@ class State(enum.Enum):
     RETURNING = "returning"  # going home slowly after an abort
     DONE = "done"
     ABORTED = "aborted"
+    FAULT = "fault"  # the planner itself failed (a bug): holding, until a start or home
 
 
 # -- events
@@ -77,7 +78,12 @@ class GiveUp:
     reason: str  # why the cycle cannot go on (the person did not come back in time): the spoon goes home
 
 
-Event = Start | Pause | Resume | Abort | Home | SegmentDone | SegmentFailed | Safety | GiveUp
+@dataclass(frozen=True, slots=True)
+class Fault:
+    reason: str  # what went wrong in the planner (the exception, in words): the traceback is in its log
+
+
+Event = Start | Pause | Resume | Abort | Home | SegmentDone | SegmentFailed | Safety | GiveUp | Fault
 
 HOME_REQUESTED = "home requested"
 
@@ -162,6 +168,10 @@ def transition(seq: Sequencer, event: Event) -> Transition:  # noqa: C901 - one 
             # The safety service's hold preempted the segment just before its verdict arrived: say why.
             return Transition(replace(tripped, reason=reason))
         return Transition(tripped)
+    if isinstance(event, Fault):
+        # Whatever ran is cancelled and held: nothing the planner was doing can be trusted to end on its own.
+        hold = () if seq.safety is False else (Hold(event.reason),)  # tripped: the safety service holds
+        return Transition(replace(seq, state=State.FAULT, reason=event.reason), (Cancel(), *hold), True, event.reason)
     if isinstance(event, Start):
         if s in ACTIVE:
             return _refuse(seq, f"already {s.value}: pause, resume or abort it first")

@@ -1,4 +1,4 @@
-"""The sequencer's state machine: a full cycle, pause/resume, abort home, failures, and safety that wins."""
+"""The sequencer's state machine: a full cycle, pause/resume, abort home, failures, faults, and safety that wins."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from services.planner.sequencer import (
     Abort,
     Cancel,
     Execute,
+    Fault,
     Hold,
     Home,
     Pause,
@@ -142,3 +143,21 @@ def test_home_is_refused_while_moving_or_tripped() -> None:
     tripped = transition(Sequencer(n_waypoints=N), Safety(ok=False, reason="tripped"))
     tr = transition(tripped.seq, Home())
     assert not tr.accepted and "reset" in tr.message
+
+
+def test_a_fault_cancels_and_holds_from_any_state_and_latches_until_start_or_home() -> None:
+    """A planner fault cancels what runs and holds, whatever the state (tripped: the safety service holds); it
+    stays fault, late reports and pause/resume/abort change nothing, and only a start or home moves again."""
+    why = "planner fault: RuntimeError: boom (the traceback is in the planner's log)"
+    running = transition(Sequencer(n_waypoints=N, safety=True), Start(cycles=1)).seq
+    for seq in (running, transition(running, Pause()).seq, transition(running, Abort()).seq, Sequencer(n_waypoints=N)):
+        tr = transition(seq, Fault(why))
+        assert tr.accepted and tr.seq.state is State.FAULT and tr.seq.reason == why
+        assert tr.commands == (Cancel(), Hold(why))
+    fault = transition(running, Fault(why)).seq
+    for event in (SegmentDone(), SegmentFailed("late"), Pause(), Resume(), Abort()):
+        assert transition(fault, event).seq == fault and transition(fault, event).commands == ()
+    assert transition(fault, Start(cycles=1)).commands == (Execute(0),)
+    assert transition(fault, Home()).commands == (ReturnHome(),)
+    tripped = transition(running, Safety(ok=False, reason="tripped")).seq
+    assert transition(tripped, Fault(why)).commands == (Cancel(),)
