@@ -24,7 +24,6 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from typing import Protocol
 
 import numpy as np
 
@@ -50,6 +49,7 @@ from services.planner.collision import SceneChecker
 from services.planner.follow import Pace
 from services.planner.mouth import MouthEstimate, MouthFrame, MouthTracker, horizontal
 from services.planner.path import tilt
+from services.planner.ports import LockstepLink, Outputs
 from services.planner.segments import IkClient
 from services.planner.sequencer import (
     Abort,
@@ -78,32 +78,6 @@ logger = logging.getLogger(__name__)
 SERVICE = "planner"
 _TILT_EVERY_S = 0.004  # s of wall time between two spoon-tilt samples of a LIN segment
 JS_RESYNC_S = 2.0  # s of wall time without a plausible joint state: a restarted sim is taken (stale_joint_states)
-
-
-class Outputs(Protocol):
-    """What the planner says on the bus."""
-
-    def trajectory(self, traj: JointTrajectory) -> None: ...
-
-    def status(self, status: PlannerStatus) -> None: ...
-
-    def error(self, key: str, reason: str) -> None: ...
-
-    def stop(self, request: StopRequest) -> None: ...
-
-
-class LockstepLink(Protocol):
-    """The planner's part in lockstep (common.lockstep_link.Participant)."""
-
-    def sent(self, key: str) -> None: ...
-
-    def arrived(self, key: str) -> None: ...
-
-    def ack(self, stamp_ns: int) -> None: ...
-
-    def upstream_done(self) -> int: ...
-
-    def close(self) -> None: ...
 
 
 class Planner:

@@ -110,7 +110,7 @@ class PlannerNode:
             keys.planner_control,
         )
 
-    # -- Outputs (core.Outputs): what the planner says
+    # -- Outputs (ports.Outputs): what the planner says
 
     def trajectory(self, traj: JointTrajectory) -> None:
         self.pub_traj.put(traj.encode())

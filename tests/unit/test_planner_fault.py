@@ -33,7 +33,7 @@ ROBOT = build_robot_model(FEEDING)
 
 
 class Recorded:
-    """What the planner puts on the bus (core.Outputs), kept in order; ``wait`` blocks until a condition holds."""
+    """What the planner puts on the bus (ports.Outputs), kept in order; ``wait`` blocks until a condition holds."""
 
     def __init__(self) -> None:
         self.changed = threading.Condition()
