@@ -8,6 +8,8 @@ jerk-limited motion (services/planner/online.py) from the state the arm is comma
 ``lead_s`` of wall time from now (in sim time at the sim's measured pace, and longer when planning
 takes longer), stamped with that moment (``start_ns``): the sim takes it over from exactly that
 state, queued if it arrives early. The retract is planned once, from the mouth as last perceived, and not followed.
+A hand-over the sim refuses is planned again from the motion the sim goes on with, unless that motion must not
+go on (services/planner/handover.py): then the sim holds (robot/stop) and the segment ends with the sim's reason.
 """
 
 from __future__ import annotations
@@ -16,15 +18,14 @@ import logging
 import math
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from common.errors import TrajectoryRejected
-from common.messages import SimStatus
-from common.trajectory import Limits, Plan, plan_trajectory
+from common.trajectory import Limits, plan_trajectory
+from services.planner.handover import Halt, Refusals, Sent, refused
 from services.planner.mouth import Approach, GiveUp, Go, MouthFrame, Wait
 from services.planner.online import (
     JointMotion,
@@ -49,22 +50,8 @@ logger = logging.getLogger(__name__)
 Array = npt.NDArray[np.float64]
 
 _MAX_LEAD_S = 1.8  # s of sim time: the sim queues a start at most MAX_AHEAD_S (2 s) ahead
-_REFUSED_AFTER_S = 0.3  # s of sim time (x the pace above real time) after its start, a trajectory not taken is refused
 _LATE_DROP_S = 1.0  # s of sim time past its start: dropped unsent (the sim takes one up to 2 s late, if it fits)
 _MAX_DROPS = 5  # trajectories dropped in a row: the planner cannot keep up with the sim, the segment fails
-
-
-@dataclass(slots=True)
-class _Sent:
-    trajectory_id: str
-    motion: JointMotion
-    plan: Plan  # the joint trajectory as the sim interpolates it
-    handover: float  # s of sim time the motion was planned to start
-    started: float | None = None  # s of sim time the sim took it (sim/status)
-
-    @property
-    def start(self) -> float:
-        return self.handover if self.started is None else self.started
 
 
 class Pace:
@@ -108,8 +95,8 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
     node.show(progress=0.0)
     node.publish_status(index=index, mode="lin")
     frozen: MouthFrame | None = None if follow else (node.mouth_estimate().frame or node.mouth_rest)
-    sent: _Sent | None = None  # the last trajectory sent
-    running: _Sent | None = None  # the last one the sim took (what it executes, unless it finished)
+    sent: Sent | None = None  # the last trajectory sent
+    running: Sent | None = None  # the last one the sim took (what it executes, unless it finished)
     ours: set[str] = set()
     count = 0
     last_target: tuple[Array, float] | None = None
@@ -122,6 +109,7 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
     carried = 1.0  # the share of the mouth's offset from rest the target takes (less for a retract into the arm)
     blocked = ""  # why the last motion planned was not sent (it would put the arm into itself or the furniture)
     drops = 0
+    refusals = Refusals(mcfg.max_refused_handovers)
     lead_wall = node.lead_wall  # s of wall time; grows when planning takes longer (a loaded machine), kept across
     pace = node.pace
     base = node.segment_name(index)
@@ -145,9 +133,16 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
             if taken and sent.started is None:
                 sent.started = st.started_ns * 1e-9
                 running = sent
-        if sent is not None and sent.started is None and st is not None and _refused(st, sent, speed):
+                refusals.taken()
+        if sent is not None and sent.started is None and st is not None and refused(st, sent, speed):
             # Not taken at its start: the sim refused the hand-over (its reason is on sim/errors) and goes on with
-            # the motion it had. Plan the next one from that.
+            # the motion it had. Plan the next one from that, unless that motion must not go on.
+            answer = refusals.refused(st, sent, w.name)
+            if isinstance(answer, Halt):
+                logger.warning("%s: the sim holds (robot/stop)", answer.reason)
+                node.stop_arm(answer.reason, epoch)
+                node.fail(epoch, Failed(Input.TRAJECTORY, answer.reason))
+                return
             logger.info(
                 "%s: %s was not taken over (refused by the sim): planning from %s",
                 w.name,
@@ -325,7 +320,7 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
             ):
                 return  # cancelled while planning: nothing sent
             ours.add(tid)
-            sent = _Sent(tid, motion, plan, handover)
+            sent = Sent(tid, motion, plan, handover, stopping=stop_here)
             last_target, last_plan_t, last_kind = (target.copy(), target_yaw), now, kind
             logger.debug(
                 "sent %s: %d points, %.2f s, tip %.3f m/s, body model %.2f",
@@ -348,16 +343,6 @@ def run_mouth_segment(node: Planner, epoch: int, index: int) -> None:  # noqa: C
                     _finish(node, epoch, index, np.array(js.position), target, rot)
                     return
         node.pause(js)
-
-
-def _refused(st: SimStatus, sent: _Sent, speed: float) -> bool:
-    """The sim refused ``sent``, as its status says: its reason names the refusal, or a status stamped well after
-    the hand-over shows another motion. Judged on the statuses seen, not on the joint states' clock: a status late
-    on its way (the planner's callbacks behind, a loaded machine) must not read as a refusal, or the next motion
-    would be planned from the one the arm has left, and the hand-over would step the reference."""
-    if st.reason.startswith(f"hand-over of {sent.trajectory_id!r} refused"):
-        return True
-    return st.stamp_ns * 1e-9 > sent.handover + _REFUSED_AFTER_S * max(speed, 1.0)
 
 
 def _contact(node: Planner, motion: JointMotion) -> str:

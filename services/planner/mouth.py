@@ -61,6 +61,7 @@ class MouthConfig:
     yaw_rate: float  # rad/s, the spoon's turn about the vertical
     yaw_acceleration: float  # rad/s²
     yaw_jerk: float  # rad/s³
+    max_refused_handovers: int  # hand-overs the sim refuses in a row before the segment ends in its hold
 
     def check(self) -> list[str]:
         """Problems, as 'name: why' (empty: fine)."""
@@ -91,6 +92,8 @@ class MouthConfig:
         ):
             if not getattr(self, name) > 0:
                 out.append(f"{name} must be positive")
+        if self.max_refused_handovers < 1:
+            out.append(f"max_refused_handovers must be at least 1, got {self.max_refused_handovers}")
         for name in ("still_s", "dwell_s", "resume_turn_deg", "resume_speed"):
             if getattr(self, name) < 0:
                 out.append(f"{name} must be >= 0")

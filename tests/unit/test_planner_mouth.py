@@ -11,12 +11,11 @@ import pytest
 
 from common.config import load_config
 from common.impact import impact_model, load_speed_limits
-from common.messages import PersonPercept, SimStatus
+from common.messages import PersonPercept
 from common.model import build_robot_model
 from common.scene import mouth_rest
 from services.ik.seeds import load_ik_config
 from services.ik.solver import IkSolver
-from services.planner.follow import _refused, _Sent
 from services.planner.mouth import Approach, GiveUp, Go, MouthFrame, MouthTracker, Wait
 from services.planner.online import TipState, generate, plan_motion, tool_yaw
 from services.planner.segments import waypoint_pose
@@ -201,32 +200,3 @@ def test_a_new_target_continues_the_motion_without_a_jump(kit) -> None:  # noqa:
     acc = np.array([second.at(float(t)).acceleration for t in ts])
     jerk = np.abs(np.diff(acc, axis=0) / np.diff(ts)[:, None])
     assert jerk.max() <= MC.max_jerk * 1.05  # jerk-limited throughout
-
-
-def _status(stamp_s: float, trajectory_id: str, reason: str = "") -> SimStatus:
-    return SimStatus(
-        stamp_ns=round(stamp_s * 1e9),
-        real_time_factor=1.0,
-        speed=1.0,
-        state="executing",
-        trajectory_id=trajectory_id,
-        phase="approach",
-        waypoint="near_person",
-        progress=0.5,
-        reason=reason,
-        started_ns=round((stamp_s - 0.5) * 1e9),
-    )
-
-
-def test_a_hand_over_counts_as_refused_only_on_the_sims_own_word() -> None:
-    """The follower plans from the motion the sim has refused or taken, as its statuses say: a status still from
-    before the hand-over (late on its way) is no refusal, however far the joint states have gone; the sim's reason,
-    or a status stamped 0.3 s after the hand-over still on the old motion, is."""
-    sent = _Sent("near-r3", None, None, handover=10.0)  # type: ignore[arg-type]  # only the id and hand-over count
-    assert not _refused(_status(9.9, "near-r2"), sent, 1.0)
-    assert not _refused(_status(10.2, "near-r2"), sent, 1.0)
-    assert _refused(_status(10.31, "near-r2"), sent, 1.0)
-    assert not _refused(_status(10.31, "near-r2"), sent, 2.0)  # at twice real time, 0.6 s of sim time
-    refusal = "hand-over of 'near-r3' refused, the arm goes on with 'near-r2': ..."
-    assert _refused(_status(10.01, "near-r2", refusal), sent, 1.0)
-    assert not _refused(_status(10.01, "near-r2", refusal.replace("r3", "r1")), sent, 1.0)

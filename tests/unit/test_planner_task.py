@@ -89,7 +89,11 @@ def test_config_errors_name_the_key(tmp_path: Path) -> None:
     bad.write_text(text.replace("max_step = 0.01 ", "max_step = 0.0 ", 1))
     with pytest.raises(ConfigError, match="planner.max_step must be positive"):
         load_planner_config(bad)
+    bad.write_text(text.replace("max_refused_handovers = 5 ", "max_refused_handovers = 0 ", 1))
+    with pytest.raises(ConfigError, match="planner.mouth.max_refused_handovers must be at least 1, got 0"):
+        load_planner_config(bad)
     cfg = load_planner_config(DEFAULT_CONFIG)
+    assert cfg.mouth.max_refused_handovers == 5  # [planner.mouth], a handful in a row
     with pytest.raises(ConfigError, match="names must be unique"):
         dataclasses.replace(cfg, waypoints=(cfg.waypoints[0], cfg.waypoints[0])).check()
 
