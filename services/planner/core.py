@@ -24,7 +24,6 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from typing import Protocol
 
 import numpy as np
 
@@ -40,6 +39,7 @@ from common.messages import (
     PlannerStatus,
     SafetyStatus,
     SimStatus,
+    StopRequest,
 )
 from common.model import RobotModel
 from common.plausible import UR5E_JOINT_VELOCITY, JointStateFilter, StampOrder, outside_workspace
@@ -49,6 +49,7 @@ from services.planner.collision import SceneChecker
 from services.planner.follow import Pace
 from services.planner.mouth import MouthEstimate, MouthFrame, MouthTracker, horizontal
 from services.planner.path import tilt
+from services.planner.ports import LockstepLink, Outputs
 from services.planner.segments import IkClient
 from services.planner.sequencer import (
     Abort,
@@ -56,6 +57,7 @@ from services.planner.sequencer import (
     Command,
     Event,
     Execute,
+    Fault,
     Hold,
     Home,
     Pause,
@@ -76,30 +78,6 @@ logger = logging.getLogger(__name__)
 SERVICE = "planner"
 _TILT_EVERY_S = 0.004  # s of wall time between two spoon-tilt samples of a LIN segment
 JS_RESYNC_S = 2.0  # s of wall time without a plausible joint state: a restarted sim is taken (stale_joint_states)
-
-
-class Outputs(Protocol):
-    """What the planner says on the bus."""
-
-    def trajectory(self, traj: JointTrajectory) -> None: ...
-
-    def status(self, status: PlannerStatus) -> None: ...
-
-    def error(self, key: str, reason: str) -> None: ...
-
-
-class LockstepLink(Protocol):
-    """The planner's part in lockstep (common.lockstep_link.Participant)."""
-
-    def sent(self, key: str) -> None: ...
-
-    def arrived(self, key: str) -> None: ...
-
-    def ack(self, stamp_ns: int) -> None: ...
-
-    def upstream_done(self) -> int: ...
-
-    def close(self) -> None: ...
 
 
 class Planner:
@@ -343,6 +321,16 @@ class Planner:
         self._send(hold_trajectory(f"planner-hold-{self._holds}", SERVICE, js.position, js.stamp_ns))
         logger.info("hold sent (%s)", reason)
 
+    def stop_arm(self, reason: str, epoch: int | None = None) -> None:
+        """Ask the sim for its own hold (robot/stop: it holds at its own state, needing nothing of this planner's),
+        unless ``epoch`` is cancelled or the safety service has tripped (it holds the arm, or retracts it: a stop
+        would cut the retract short)."""
+        with self._lock:
+            if (epoch is not None and epoch != self.epoch) or self.seq.safety is False:
+                return
+            stamp = self._js.stamp_ns if self._js is not None else 0
+        self.out.stop(StopRequest(source=SERVICE, reason=reason[:256], stamp_ns=stamp))
+
     def fail(self, epoch: int, failure: Failed) -> None:
         """The segment of ``epoch`` failed: report it on planner/errors and tell the sequencer."""
         with self._lock:
@@ -473,12 +461,18 @@ class Planner:
     def _work(self) -> None:
         while (job := self._jobs.get()) is not None:
             epoch, cmd, as_of = job
-            if self.lockstep_ns:
-                self._wait_released(as_of)
-            if isinstance(cmd, Execute):
-                self._segment(epoch, cmd.index, returning=False)
-            elif isinstance(cmd, ReturnHome):
-                self._segment(epoch, len(self.cfg.waypoints) - 1, returning=True)
+            try:
+                if self.lockstep_ns:
+                    self._wait_released(as_of)
+                if isinstance(cmd, Execute):
+                    self._segment(epoch, cmd.index, returning=False)
+                elif isinstance(cmd, ReturnHome):
+                    self._segment(epoch, len(self.cfg.waypoints) - 1, returning=True)
+            except Exception as exc:  # a bug: it must end in a hold, not a dead worker and the last motion going on
+                reason = f"planner fault: {type(exc).__name__}: {exc} (the traceback is in the planner's log)"
+                logger.exception("%s: holding", reason)
+                self.stop_arm(reason)
+                self.apply(Fault(reason))
             with self._lock:
                 if self._jobs.empty():
                     self._busy = False
