@@ -92,6 +92,8 @@ class ProximityConfig:
     latency_s: float  # s, the perception latency assumed (capture to arrival); the track's age allows for it
     frame_rate_hz: float  # Hz, the perception frame rate assumed
     lost_after_frames: int  # frames missed in a row (beyond the latency) after which a track is lost
+    reach: float  # m from the perceived head centre to the spoon within which the arm is within reach of the person
+    silent_after_frames: int  # frames missed in a row after which a moving arm within reach holds (perception silent)
 
     @property
     def track_timeout_s(self) -> float:
@@ -100,6 +102,13 @@ class ProximityConfig:
         The assumed latency, ``lost_after_frames`` frame periods, and half a period of slack for the
         capture times' jitter on the sim's steps."""
         return self.latency_s + (self.lost_after_frames + 0.5) / self.frame_rate_hz
+
+    @property
+    def silence_timeout_s(self) -> float:
+        """s of sim time from the head track's newest capture: older, an arm moving within ``reach`` of the person
+        holds (perception silent). The latency, ``silent_after_frames`` frame periods and half a period of slack,
+        as :attr:`track_timeout_s`."""
+        return self.latency_s + (self.silent_after_frames + 0.5) / self.frame_rate_hz
 
 
 @dataclass(frozen=True, slots=True)
@@ -163,6 +172,11 @@ def check_safety_config(cfg: SafetyConfig) -> SafetyConfig:
     if px.latency_s < 0 or px.frame_rate_hz <= 0 or px.lost_after_frames < 1 or px.settle_frames < 1:
         raise ConfigError(
             "safety.proximity: latency_s >= 0, frame_rate_hz > 0, lost_after_frames >= 1 and settle_frames >= 1"
+        )
+    if px.reach < cfg.safety_radius or px.silent_after_frames < 1:
+        raise ConfigError(
+            f"safety.proximity: reach {px.reach} m must be >= the safety sphere's {cfg.safety_radius} m and "
+            f"silent_after_frames {px.silent_after_frames} >= 1"
         )
     return cfg
 

@@ -35,7 +35,7 @@ from services.safety.estimators import (
     Sample,
     TrackingEstimator,
 )
-from services.safety.proximity import Alert, PersonGuard, Spoon, TrackEstimate
+from services.safety.proximity import Alert, PersonGuard, Spoon, TrackEstimate, closest_points
 from services.safety.reference import ReferenceTracker
 from services.safety.speed import SpeedCheck, SpeedVerdict
 
@@ -272,7 +272,7 @@ class Monitor:
             self.estimates[e.name] = e
             if e.over:
                 tripped.append(e)
-        self.alert = self._guard(t, q, v, x, inside)
+        self.alert = self._guard(t, q, v, x, inside, moving=self._moving(t, v))
         if self.state is MonitorState.TRIPPED and self.reaction.phase is not reaction.Phase.NONE:
             return self._react(t, q, x)  # latched: the reaction goes on, judged on this state
         too_fast = self._speed_check(t, q, v)
@@ -327,12 +327,22 @@ class Monitor:
             event = Fresh()
         return self._apply(event, wall, retract=retract)
 
-    def _guard(self, t: float, q: Array, v: Array, tip: Array, inside: bool) -> Alert | None:
+    def _guard(self, t: float, q: Array, v: Array, tip: Array, inside: bool, *, moving: bool) -> Alert | None:
         if self.guard is None:
             return None
         flange, twist = self.kin.flange_and_twist(q, v)
         spoon = Spoon(tip=tip, flange=flange, velocity=twist[:3], omega=twist[3:])
-        return self.guard.check(spoon, t=t, near_face=inside)
+        # Within reach of the person: the spoon (flange to tip) within `reach` of the head as last perceived (the
+        # scene's rest position before any frame), by the arm's own FK: what the monitor knows, never the truth.
+        near, _ = closest_points(flange, tip, self.head_center, self.head_center)
+        in_reach = float(np.linalg.norm(near - self.head_center)) < self.cfg.proximity.reach
+        return self.guard.check(spoon, t=t, near_face=inside, moving_in_reach=moving and in_reach)
+
+    def _moving(self, t: float, v: Array) -> bool:
+        """The arm moves: a joint measured, or commanded by the mirrored reference, at ``still_velocity`` or faster
+        (the speed below which a reset counts the arm as still)."""
+        commanded = self.reference.velocity(t)
+        return max(float(np.max(np.abs(v))), float(np.max(np.abs(commanded)))) >= self.cfg.still_velocity
 
     def _speed_check(self, t: float, q: Array, v: Array) -> str | None:
         """Why the measured or commanded approach speeds exceed the body-model limit, or None."""

@@ -191,18 +191,28 @@ class PersonGuard:
         settled = track.samples >= self.cfg.settle_frames
         return TrackEstimate(position=est[0], velocity=est[1] if settled else np.zeros(3), age=t - last)
 
-    def check(self, spoon: Spoon, *, t: float, near_face: bool) -> Alert | None:
+    def check(self, spoon: Spoon, *, t: float, near_face: bool, moving_in_reach: bool = False) -> Alert | None:
         """The first warning that applies to this spoon state at sim time ``t`` s, or None.
 
         ``near_face``: the spoon is inside the safety sphere, where a lost head track is itself a
         threat (fail-safe: the guard cannot see the head, so the spoon must not stay there moving).
+        ``moving_in_reach``: the arm moves within reach of the person (``reach``), where perception
+        silent for longer than ``silence_timeout_s`` is one too (the guard is blind to a person who
+        can reach the spoon; an arm at rest needs no hold).
         """
-        if near_face:
-            last = self.head.last_t
-            age = math.inf if last is None else t - last
-            if age > self.cfg.track_timeout_s:
-                seen = "never seen" if last is None else f"{age * 1000:.0f} ms old"
-                return Alert(f"head track lost near the face ({seen})", False, 0.0, math.nan)
+        last = self.head.last_t
+        age = math.inf if last is None else t - last
+        seen = "never seen" if last is None else f"{age * 1000:.0f} ms old"
+        if near_face and age > self.cfg.track_timeout_s:
+            return Alert(f"head track lost near the face ({seen})", False, 0.0, math.nan)
+        if moving_in_reach and age > self.cfg.silence_timeout_s:
+            return Alert(
+                f"perception silent while the arm moves within reach of the person (head track {seen}, "
+                f"> {self.cfg.silence_timeout_s * 1000:.0f} ms)",
+                False,
+                0.0,
+                math.nan,
+            )
         return self._head(spoon, t) or self._hand(spoon, t)
 
     def _head(self, spoon: Spoon, t: float) -> Alert | None:

@@ -419,3 +419,95 @@ def test_a_restarted_sim_faults_once_and_is_judged_afresh_so_a_reset_can_clear_i
     assert max(e.filtered_n for e in m.estimates.values()) < 1.0
     reply = m.reset(0.03 + 0.08).reply
     assert reply is not None and reply.ok, reply
+
+
+# -- perception silent while the arm moves within reach of the person (issue "Safe by default", req. 4)
+
+FRAME_S = 1.0 / SCFG.proximity.frame_rate_hz
+PLATE = np.array([-2.034, -0.978, 2.114, -1.136, -3.605, 1.571])  # [ik.seeds] plate: tip 0.61 m from the head
+MOUTH = np.array([-3.876, -2.064, 2.533, -0.470, -5.447, 1.571])  # [ik.seeds] mouth
+
+
+def _guarded_monitor() -> Monitor:
+    scfg = dataclasses.replace(SCFG, startup_s=0.0, estimators=("tracking",))
+    robot = build_robot_model(CFG)
+    limits = Limits(
+        lower=robot.lower, upper=robot.upper, velocity=np.full(6, 1e3), start_tolerance=0.05, samples_per_segment=1
+    )
+    head = np.array(CFG.scene.head_center)
+    return Monitor(scfg, robot, head_center=head, limits=limits, guard=person_guard(CFG, scfg.proximity))
+
+
+def _run_silent(
+    m: Monitor, start: np.ndarray, goal: np.ndarray | None, *, silent_from: float, until: float, missed: int = 0
+) -> list[tuple[float, str]]:
+    """Frames of a still head at 30 Hz, each taken ``latency_s`` after its capture; none captured after
+    ``silent_from`` s but the frames ``missed`` periods on (``missed`` 0: silent for good). The arm follows the
+    mirrored reference exactly: a 6 s move from ``start`` to ``goal`` from t = 0.2 s, or held (``goal`` None).
+    Returns the (sim time, reason) of every hold the monitor sent."""
+    head = np.array(CFG.scene.head_center)
+    captures = [k * FRAME_S for k in range(round(until / FRAME_S) + 1)]
+    resume = silent_from + missed * FRAME_S
+    captures = [c for c in captures if c <= silent_from + 1e-9 or (missed and c >= resume - 1e-9)]
+    m.tick(0.0)
+    m.on_joint_state(_js(0.0, start), wall=0.0)
+    if goal is not None:
+        traj = JointTrajectory(
+            id="move",
+            source="test",
+            phase="approach",
+            joint_names=JOINT_NAMES,
+            points=(TrajectoryPoint(positions=tuple(goal), velocities=(0.0,) * 6, time_from_start=6.0),),
+        )
+        m.on_trajectory(traj)
+    holds: list[tuple[float, str]] = []
+    started = False
+    for k in range(1, round(until / 0.004) + 1):
+        t = 0.004 * k
+        while captures and captures[0] + SCFG.proximity.latency_s <= t + 1e-9:
+            m.on_person(_percept(head, captures.pop(0)))
+        if goal is not None and not started and t >= 0.2:
+            m.on_sim_status(t, "executing", "move")
+            started = True
+        q, v = m.reference.reference(t), m.reference.velocity(t)
+        out = m.on_joint_state(_js(t, q, v, seq=k), wall=t)
+        m.tick(t)
+        holds += [(t, m.reason) for tr in out.trajectories if tr.phase == "hold"]
+    return holds
+
+
+def test_perception_silent_while_the_arm_moves_within_reach_holds() -> None:
+    """Away from the face, within reach of the person, the arm moving: no frame for longer than the silence
+    bound (latency + 5.5 frames, 243 ms) holds the arm, and not before; the reason says why."""
+    m = _guarded_monitor()
+    silent_from = 1.0
+    holds = _run_silent(m, PLATE, MOUTH, silent_from=silent_from, until=2.0)
+    assert len(holds) == 1, holds
+    t, reason = holds[0]
+    bound = SCFG.proximity.silence_timeout_s
+    assert bound == pytest.approx(0.060 + 5.5 / 30.0)
+    assert silent_from + bound < t <= silent_from + bound + 0.008, t
+    assert reason.startswith("person: perception silent while the arm moves within reach of the person")
+    assert m.state is S.TRIPPED
+    tip = m.kin.tool_position(m.reference.reference(t))
+    assert float(np.linalg.norm(tip - np.array(CFG.scene.head_center))) > SCFG.safety_radius  # not near the face
+    refused = m.reset(wall=t + 0.01)  # the hold stopped the arm: a still arm needs no hold, so the reset is judged
+    assert refused.reply is not None
+
+
+def test_dropouts_of_normal_running_do_not_hold_a_moving_arm() -> None:
+    """Four frames missed in a row (1 in 6 million at 2 % dropouts) stays under the bound: no hold."""
+    m = _guarded_monitor()
+    assert _run_silent(m, PLATE, MOUTH, silent_from=1.0, until=2.0, missed=5) == []  # 4 frames between missing
+    assert m.state is S.OK
+
+
+def test_perception_silent_needs_no_hold_for_a_still_arm_or_one_out_of_reach() -> None:
+    """A held arm within reach, or an arm moving out of the person's reach (near home), is not held for silence."""
+    held = _guarded_monitor()
+    assert _run_silent(held, PLATE, None, silent_from=1.0, until=2.0) == []
+    assert held.state is S.OK
+    away = _guarded_monitor()
+    assert _run_silent(away, Q0, Q0 + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]), silent_from=1.0, until=2.0) == []
+    assert away.state is S.OK
+
