@@ -231,6 +231,13 @@ class Monitor:
         """The perceived head's filtered centre and velocity at sim time ``t`` s (None: no guard, or no track)."""
         return None if self.guard is None else self.guard.head_estimate(t)
 
+    def mirror_joint_state(self, js: JointState) -> None:
+        """A joint state not judged (a newer one waits behind it): the reference mirror alone takes it, as where the
+        arm was then (the sim's holds and plans begin at such states)."""
+        if self.last_js is not None and js.stamp_ns <= self.last_js.stamp_ns:
+            return
+        self.reference.on_joint_state(js.stamp_ns * 1e-9, np.array(js.position), np.array(js.velocity))
+
     def on_joint_state(self, js: JointState, wall: float) -> Outgoing:
         """Run every estimator on one joint state received at wall time ``wall`` s."""
         self.judged += 1

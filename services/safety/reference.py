@@ -23,6 +23,9 @@ Array = npt.NDArray[np.float64]
 _KEEP_TRAJECTORIES = 16
 _KEEP_STATES = 64
 _KEEP_PLANS = 4
+HOLD_EXTRAPOLATE_S = 0.0045
+"""s of sim time: the sim's at-once hold at t is drawn from the newest joint state at most this much before t (one
+250 Hz period and slack), moved on by its velocity to t."""
 
 
 class ReferenceTracker:
@@ -121,10 +124,17 @@ class ReferenceTracker:
                 self._begin(stop_plan(q, v, 1.0, duration=stopping_s), t)
                 self.phase, self.active_id = "hold", trajectory_id
                 return
-            # The sim holds where the arm is at t: the first joint state at or after t (it may
-            # not have arrived yet, e.g. after this process was stopped and its inbox dropped).
+            # The sim holds where the arm is at the step it takes the hold, t: the arm until then, not after. A hold
+            # taken between two joint states (the sim steps at 2 ms, publishes at 4) was drawn from the next one,
+            # where the arm had gone on (decelerating, or pushed by what it hit): 0.34 mm after a cough, read as
+            # 3.0-3.3 N of tracking force for as long as the arm was held, with no contact (docs/safety.md).
+            # So: the newest joint state up to t moved on by its velocity; else the first after t (it may not have
+            # arrived yet, e.g. after this process was stopped and its inbox dropped).
+            held = self._position_at(t)
             after = next(((ts, q) for ts, q, _ in self.states if ts >= t - 1e-9), None)
-            if after is not None:
+            if held is not None:
+                self._begin(hold_plan(held), t)
+            elif after is not None:
                 self._begin(hold_plan(after[1]), t)
             else:
                 self.hold_from = t
@@ -136,6 +146,18 @@ class ReferenceTracker:
             self.active_id = ""  # done: the same id executing again later is a new trajectory
             if self.unmirrored:  # it ended where we cannot say: the arm rests where it is now
                 self.hold_from, self.unmirrored = t, ""
+
+    def _position_at(self, t: float) -> Array | None:
+        """Joint positions at sim time ``t``: the newest joint state at or before ``t``, at most
+        ``HOLD_EXTRAPOLATE_S`` older, moved on by its measured velocity (rad (6,)); None when there is none."""
+        before = None
+        for ts, q, v in self.states:
+            if ts <= t + 1e-9:
+                before = (ts, q, v)
+        if before is None or t - before[0] > HOLD_EXTRAPOLATE_S:
+            return None
+        ts, q, v = before
+        return np.asarray(q + v * max(t - ts, 0.0), dtype=np.float64)
 
     def hold_now(self, t: float, q: Array) -> None:
         """The monitor commanded a hold at ``q``: follow it at once (before the sim's status arrives)."""

@@ -121,7 +121,10 @@ class MonitorWorker:
                     js = states[i]
                     assert js is not None
                     self.out.send(self.monitor.on_joint_state(js, self.clock()))
-                # else: an older joint state waiting behind a newer one: judge the newest only
+                elif (js := states[i]) is not None:
+                    # An older joint state waiting behind a newer one: judge the newest only, but the mirror keeps
+                    # where the arm was (a hold the sim took between the two begins there).
+                    self.monitor.mirror_joint_state(js)
 
     def work_lockstep(self, stop: threading.Event) -> None:
         """The worker in lockstep: every joint state judged in order, each once the frames released by its time are in.

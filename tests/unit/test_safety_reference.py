@@ -169,3 +169,20 @@ def test_a_joint_state_from_before_a_hand_over_is_judged_on_the_motion_it_was_co
     assert np.allclose(ref.reference(0.992), on_a, atol=1e-12)
     assert np.allclose(ref.reference(1.0), handover[0], atol=1e-9)
     assert not np.allclose(ref.reference(1.5), Q0 + 0.4 * 0.75, atol=1e-3)  # on b from then on
+
+
+def test_a_hold_the_sim_took_between_two_joint_states_is_where_the_arm_was_then() -> None:
+    """The sim holds at once at the step it takes the hold (2 ms steps, joint states every 4 ms): the mirror's hold
+    is the joint state before it moved on by its velocity, not the next one, where the arm had gone on (pushed, or
+    decelerating), whichever arrives first."""
+    v = np.array([0.2, -0.1, 0.15, 0.0, 0.1, 0.0])  # rad/s
+    pushed = np.array([0.0, 0.0, 0.0006, 0.0, 0.0, 0.0])  # rad: what the arm went on by after the hold
+    for status_first in (True, False):
+        ref = ReferenceTracker(LIMITS, Q0)
+        ref.on_joint_state(1.000, Q0, v)
+        ref.on_joint_state(1.004, Q0 + v * 0.004, v)
+        if not status_first:
+            ref.on_joint_state(1.008, Q0 + v * 0.006 + pushed, np.zeros(6))
+        ref.on_sim_status(1.006, "holding", "safety-hold-1", "")
+        ref.on_joint_state(1.012, Q0 + v * 0.006 + pushed, np.zeros(6))
+        assert np.allclose(ref.reference(1.5), Q0 + v * 0.006, atol=1e-12), status_first
