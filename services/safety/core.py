@@ -201,6 +201,7 @@ class Monitor:
         self.phase = "none"
         self.x_actual = np.zeros(3)
         self.holds = 0
+        self.refusal = ""  # the last reset refused for a force at rest, shown in the status until a grant or a hold
 
     # -- inputs
 
@@ -423,11 +424,36 @@ class Monitor:
             for e in self.estimates.values()
             if e.filtered_n >= self.cfg.reset_fraction * e.threshold_n
         ]
-        problems += high
+        rest = self._at_rest(high) if high and still else ""
+        if rest:
+            problems.append(rest)
+        else:
+            problems += high
         if self.alert is not None:
             problems.append(f"person: {self.alert.reason}")
         clear = not high and self.alert is None
-        return self._apply(ResetRequest(still, clear, fresh, "; ".join(problems) or "-"), wall)
+        out = self._apply(ResetRequest(still, clear, fresh, "; ".join(problems) or "-"), wall)
+        # A refusal for a force at rest stays in the status reason until the next grant or hold, so whoever reads the
+        # heartbeat sees why the arm cannot be released, not only the trip of minutes ago.
+        self.refusal = f"reset refused: {rest}" if rest and out.reply is not None and not out.reply.ok else ""
+        return out
+
+    def _at_rest(self, high: list[str]) -> str:
+        """Why a still arm's estimates refuse a reset: a real contact when the joints carry the load (the momentum
+        observer, which needs no reference, reads it too), else a reading with no load behind it (model error)."""
+        momentum = self.estimates.get("momentum")
+        if momentum is None:
+            return f"{'; '.join(high)} with the arm at rest: a contact, or the arm off its reference"
+        bound = self.cfg.reset_fraction * momentum.threshold_n
+        if momentum.filtered_n >= bound:
+            return (
+                f"a real contact at rest: {'; '.join(high)}, the joints carrying it: free the spoon (move the person "
+                "or the obstacle away from it), then reset"
+            )
+        return (
+            f"{'; '.join(high)} with the arm at rest but no load on the joints (momentum {momentum.filtered_n:.1f} N "
+            f"< {bound:.1f} N): not a contact, the arm is off the reference mirrored for it"
+        )
 
     # -- state machine application
 
@@ -438,7 +464,7 @@ class Monitor:
         reply = None
         for cmd in commands:
             if isinstance(cmd, Hold):
-                self.reason = cmd.reason
+                self.reason, self.refusal = cmd.reason, ""
                 trajectories += self._hold_trajectories(cmd)
             else:
                 reply = cmd
@@ -590,7 +616,7 @@ class Monitor:
             threshold_n=e.threshold_n if e else 0.0,
             phase=self.phase,
             gain=e.gain if e else 0.0,
-            reason="" if self.state is MonitorState.OK else self.reason,
+            reason="" if self.state is MonitorState.OK else "; ".join(r for r in (self.reason, self.refusal) if r),
             estimator_names=tuple(self.estimates),
             estimator_filtered_n=tuple(x.filtered_n for x in self.estimates.values()),
             instance=self.instance,

@@ -511,3 +511,48 @@ def test_perception_silent_needs_no_hold_for_a_still_arm_or_one_out_of_reach() -
     assert _run_silent(away, Q0, Q0 + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]), silent_from=1.0, until=2.0) == []
     assert away.state is S.OK
 
+
+# -- the reset of a held arm: a real contact at rest, or a reading with no load behind it
+
+
+def _tripped_at_rest(*, push_n: float, offset_m: float) -> Monitor:
+    """A held arm at Q0, tripped, then at rest with ``push_n`` N pressing on the spoon along x (in the measured
+    efforts) and the tip ``offset_m`` off its reference along x."""
+    m = _monitor(estimators=("tracking", "momentum"))
+    m.tick(0.0)
+    mass, _, grav, jac = m.kin.dynamics(Q0, np.zeros(6))
+    dq = np.linalg.lstsq(jac[:3], np.array([offset_m, 0.0, 0.0]), rcond=None)[0]
+    wrench = np.array([push_n, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    def at_rest(t: float, seq: int) -> JointState:
+        q = Q0 + dq
+        _, _, g, j = m.kin.dynamics(q, np.zeros(6))
+        tau = g - j.T @ wrench  # the servo's torque holding the arm against gravity and the push
+        return dataclasses.replace(_js(t, q, seq=seq), effort=tuple(tau))
+
+    m.on_joint_state(dataclasses.replace(_js(0.0, Q0), effort=tuple(grav)), wall=0.0)
+    m._apply(Trip("tracking: 9 N > 6 N"), 0.0)  # noqa: SLF001 - the trip itself is not under test here
+    for k in range(1, 40):
+        m.on_joint_state(at_rest(0.004 * k, k), wall=0.004 * k)
+    return m
+
+
+def test_a_reset_refused_for_a_real_contact_at_rest_says_so_in_the_reply_and_the_status() -> None:
+    """Held and still, the spoon pressed (both the tracking error and the joints' load read it): refused, and the
+    reply and the heartbeat say it is a real contact and what to do."""
+    m = _tripped_at_rest(push_n=6.0, offset_m=0.0006)
+    out = m.reset(wall=0.2)
+    assert out.reply is not None and not out.reply.ok
+    assert "a real contact at rest" in out.reply.reason and "free the spoon" in out.reply.reason, out.reply.reason
+    beat = m.status(seq=3)
+    assert beat.state == "tripped" and beat.estimator == "tracking"
+    assert "reset refused: a real contact at rest" in beat.reason, beat.reason
+
+
+def test_a_tracking_reading_at_rest_with_no_load_on_the_joints_is_not_called_a_contact() -> None:
+    """Held and still, the tip off its mirrored reference with nothing pushing: refused (fail safe), but the reply
+    says there is no load on the joints, not a contact."""
+    m = _tripped_at_rest(push_n=0.0, offset_m=0.0004)
+    out = m.reset(wall=0.2)
+    assert out.reply is not None and not out.reply.ok
+    assert "no load on the joints" in out.reply.reason and "real contact" not in out.reply.reason, out.reply.reason
