@@ -152,6 +152,15 @@ def main(argv: list[str] | None = None) -> int:
                 try:
                     j = trial(st, profile, args.seed + k)
                 except AssertionError as exc:  # the stack did not come back: counted, said, and restarted
+                    if isinstance(exc, NotSettled) and exc.refused:
+                        # The monitor refused every reset: a finding, not a flake. A new stack (a new monitor) would
+                        # skip the very check that refused; the campaign stops here, with the monitor's reply.
+                        results[profile].append(replace(exc.judged, final=f"{exc.judged.final}; then {exc}"))
+                        interrupted = (
+                            f"stopped: after {profile} seed {args.seed + k} the monitor refused every reset ({exc})"
+                        )
+                        print(f"  {interrupted}", flush=True)
+                        break
                     print(f"  {profile} seed {args.seed + k}: trial failed: {exc}; restarting the stack", flush=True)
                     if isinstance(exc, NotSettled):  # judged before the stack failed to come back
                         j = replace(exc.judged, final=f"{exc.judged.final}; then {exc}")

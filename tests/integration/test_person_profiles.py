@@ -134,13 +134,10 @@ def prepare(
                 wait_for(lambda: reset(bus).ok, 15, f"safety reset granted (was {beat.state}: {beat.reason})")
             wait_gate_open(sim, bus, streams, safety)
         except AssertionError as exc:  # faulted again in between (stale joint states, a stalled monitor)
-            why = str(exc)
-            if "reset granted" in why:
-                # Refused for 15 s: after a hold near the face the monitor can read a steady 3.2-3.5 N of tracking
-                # force (its reset needs < 3 N) with the head back at rest (seen after a cough trial in CI,
-                # 2026-12-18; the closing note of that day). That is the next trial's start, not the property
-                # under test: the operator's remedy, a fresh monitor, which grants a reset of its own.
-                safety.restart()
+            # A reset refused for 15 s is not worked round with a fresh monitor (which would skip the check): the
+            # reply says why (a real contact at rest says so), and the trial fails with it.
+            refusal = reset(bus)
+            why = f"{exc}; the monitor's reply: {refusal.reason}"
             continue
         far = float(np.abs(latest_q(streams) - np.array(q)).max())
         if far <= 1e-3:

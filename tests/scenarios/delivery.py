@@ -342,9 +342,10 @@ def _head_at_rest(st: Stack) -> bool:
 class NotSettled(AssertionError):
     """The trial ran and was judged, but the stack did not come back after it (head or monitor)."""
 
-    def __init__(self, judged: Judged, why: str) -> None:
+    def __init__(self, judged: Judged, why: str, *, refused: bool = False) -> None:
         super().__init__(why)
         self.judged = judged
+        self.refused = refused  # the monitor refused every reset (its reply in ``why``): no new monitor gets past it
 
 
 def trial(st: Stack, profile: str, seed: int) -> Judged:
@@ -363,7 +364,12 @@ def trial(st: Stack, profile: str, seed: int) -> Judged:
         st.rest_head()
     try:
         wait_for(lambda: _head_at_rest(st), 30, "the head back at rest")
-        wait_for(lambda: _safety_ok_again(st), 60, "safety ok after the trial", interval=0.5)
     except AssertionError as exc:
         raise NotSettled(judged, str(exc)) from exc
+    try:
+        wait_for(lambda: _safety_ok_again(st), 60, "safety ok after the trial", interval=0.5)
+    except AssertionError as exc:
+        reply = st.reset_safety()
+        said = reply.reason if reply is not None else "no reply on safety/reset"
+        raise NotSettled(judged, f"{exc}; the monitor's reply: {said}", refused=True) from exc
     return judged
