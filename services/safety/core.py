@@ -45,7 +45,7 @@ from services.safety.estimators import (
     TrackingEstimator,
 )
 from services.safety.holder import HolderWatch
-from services.safety.proximity import Alert, PersonGuard, Spoon, TrackEstimate
+from services.safety.proximity import Alert, PersonGuard, Spoon, TrackEstimate, closest_points
 from services.safety.reference import ReferenceTracker
 from services.safety.speed import SpeedCheck, SpeedVerdict
 
@@ -213,6 +213,7 @@ class Monitor:
         self.phase = "none"
         self.x_actual = np.zeros(3)
         self.holds = 0
+        self.refusal = ""  # the last reset refused for a force at rest, shown in the status until a grant or a hold
 
     # -- inputs
 
@@ -255,6 +256,13 @@ class Monitor:
     def head_estimate(self, t: float) -> TrackEstimate | None:
         """The perceived head's filtered centre and velocity at sim time ``t`` s (None: no guard, or no track)."""
         return None if self.guard is None else self.guard.head_estimate(t)
+
+    def mirror_joint_state(self, js: JointState) -> None:
+        """A joint state not judged (a newer one waits behind it): the reference mirror alone takes it, as where the
+        arm was then (the sim's holds and plans begin at such states)."""
+        if self.last_js is not None and js.stamp_ns <= self.last_js.stamp_ns:
+            return
+        self.reference.on_joint_state(js.stamp_ns * 1e-9, np.array(js.position), np.array(js.velocity))
 
     def on_joint_state(self, js: JointState, wall: float) -> Outgoing:
         """Run every estimator on one joint state received at wall time ``wall`` s."""
@@ -302,7 +310,7 @@ class Monitor:
             self.estimates[e.name] = e
             if e.over:
                 tripped.append(e)
-        self.alert = self._guard(t, q, v, x, inside)
+        self.alert = self._guard(t, q, v, x, inside, moving=self._moving(t, v))
         if self.state is MonitorState.TRIPPED and self.reaction.phase is not reaction.Phase.NONE:
             return self._react(t, q, x)  # latched: the reaction goes on, judged on this state
         too_fast = self._speed_check(t, q, v)
@@ -357,12 +365,22 @@ class Monitor:
             event = Fresh()
         return self._apply(event, wall, retract=retract)
 
-    def _guard(self, t: float, q: Array, v: Array, tip: Array, inside: bool) -> Alert | None:
+    def _guard(self, t: float, q: Array, v: Array, tip: Array, inside: bool, *, moving: bool) -> Alert | None:
         if self.guard is None:
             return None
         flange, twist = self.kin.flange_and_twist(q, v)
         spoon = Spoon(tip=tip, flange=flange, velocity=twist[:3], omega=twist[3:])
-        return self.guard.check(spoon, t=t, near_face=inside)
+        # Within reach of the person: the spoon (flange to tip) within `reach` of the head as last perceived (the
+        # scene's rest position before any frame), by the arm's own FK: what the monitor knows, never the truth.
+        near, _ = closest_points(flange, tip, self.head_center, self.head_center)
+        in_reach = float(np.linalg.norm(near - self.head_center)) < self.cfg.proximity.reach
+        return self.guard.check(spoon, t=t, near_face=inside, moving_in_reach=moving and in_reach)
+
+    def _moving(self, t: float, v: Array) -> bool:
+        """The arm moves: a joint measured, or commanded by the mirrored reference, at ``still_velocity`` or faster
+        (the speed below which a reset counts the arm as still)."""
+        commanded = self.reference.velocity(t)
+        return max(float(np.max(np.abs(v))), float(np.max(np.abs(commanded)))) >= self.cfg.still_velocity
 
     def _speed_check(self, t: float, q: Array, v: Array) -> str | None:
         """Why the measured or commanded approach speeds exceed the body-model limit, or None."""
@@ -436,14 +454,39 @@ class Monitor:
             for e in self.estimates.values()
             if e.filtered_n >= self.cfg.reset_fraction * e.threshold_n
         ]
-        problems += high
+        rest = self._at_rest(high) if high and still else ""
+        if rest:
+            problems.append(rest)
+        else:
+            problems += high
         holder = self.holder.problem(self.last_js.stamp_ns * 1e-9) if self.last_js is not None else None
         if holder is not None:
             problems.append(holder)
         if self.alert is not None:
             problems.append(f"person: {self.alert.reason}")
         clear = not high and self.alert is None and holder is None
-        return self._apply(ResetRequest(still, clear, fresh, "; ".join(problems) or "-"), wall)
+        out = self._apply(ResetRequest(still, clear, fresh, "; ".join(problems) or "-"), wall)
+        # A refusal for a force at rest stays in the status reason until the next grant or hold, so whoever reads the
+        # heartbeat sees why the arm cannot be released, not only the trip of minutes ago.
+        self.refusal = f"reset refused: {rest}" if rest and out.reply is not None and not out.reply.ok else ""
+        return out
+
+    def _at_rest(self, high: list[str]) -> str:
+        """Why a still arm's estimates refuse a reset: a real contact when the joints carry the load (the momentum
+        observer, which needs no reference, reads it too), else a reading with no load behind it (model error)."""
+        momentum = self.estimates.get("momentum")
+        if momentum is None:
+            return f"{'; '.join(high)} with the arm at rest: a contact, or the arm off its reference"
+        bound = self.cfg.reset_fraction * momentum.threshold_n
+        if momentum.filtered_n >= bound:
+            return (
+                f"a real contact at rest: {'; '.join(high)}, the joints carrying it: free the spoon (move the person "
+                "or the obstacle away from it), then reset"
+            )
+        return (
+            f"{'; '.join(high)} with the arm at rest but no load on the joints (momentum {momentum.filtered_n:.1f} N "
+            f"< {bound:.1f} N): not a contact, the arm is off the reference mirrored for it"
+        )
 
     # -- state machine application
 
@@ -454,7 +497,7 @@ class Monitor:
         reply = None
         for cmd in commands:
             if isinstance(cmd, Hold):
-                self.reason = cmd.reason
+                self.reason, self.refusal = cmd.reason, ""
                 trajectories += self._hold_trajectories(cmd)
             else:
                 reply = cmd
@@ -606,7 +649,7 @@ class Monitor:
             threshold_n=e.threshold_n if e else 0.0,
             phase=self.phase,
             gain=e.gain if e else 0.0,
-            reason="" if self.state is MonitorState.OK else self.reason,
+            reason="" if self.state is MonitorState.OK else "; ".join(r for r in (self.reason, self.refusal) if r),
             estimator_names=tuple(self.estimates),
             estimator_filtered_n=tuple(x.filtered_n for x in self.estimates.values()),
             instance=self.instance,
