@@ -77,7 +77,7 @@ def run_cycle(out: Path) -> tuple[float, float, dict[str, float]]:
             if start is None and any(st.state == "running" for _, st in seen):
                 start = next((w, st) for w, st in seen if st.state == "running")
                 cpu0 = {n: _cpu_s(p.pid) for n, p in procs.items()}
-            done = next(((w, st) for w, st in seen if st.state in ("done", "aborted")), None)
+            done = next(((w, st) for w, st in seen if st.state in ("done", "aborted", "fault")), None)
             if done is not None:
                 break
             time.sleep(0.05)

@@ -65,6 +65,9 @@ def robot_words(p: PlannerStatus | None, age: float | None, sim: SimStatus | Non
     if p.state == "aborted":
         why = f": {p.reason}" if p.reason else ""
         return f"Stopped{why}" + (" (holding still)" if holding else "")
+    if p.state == "fault":
+        why = f" ({p.reason})" if p.reason else ""
+        return f"The robot has a fault and holds still{why}. Ask your caregiver: Return home starts again"
     return "Ready. Press Next bite when you are ready"
 
 

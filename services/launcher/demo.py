@@ -424,8 +424,9 @@ class Demo:
                     self.done_ns = st.stamp_ns
                     self.say("demo finished: the arm is back home")
                     return
-                if st.state == "aborted":
-                    raise ServiceError(f"the planner aborted the cycle: {st.reason}; see {self.log_dir}/planner.log")
+                if st.state in ("aborted", "fault"):
+                    what = "aborted the cycle" if st.state == "aborted" else "faulted"
+                    raise ServiceError(f"the planner {what}: {st.reason}; see {self.log_dir}/planner.log")
             self.stop.wait(0.02)
 
     def summary(self) -> None:

@@ -371,7 +371,7 @@ class FuzzStack:
                 reply = decode_any(r.ok.payload.to_bytes())
         assert isinstance(reply, PlannerReply) and reply.ok, f"start refused: {reply}"
         final = self.wait(
-            lambda: obs.planner is not None and obs.planner.state in ("done", "aborted") and obs.planner,
+            lambda: obs.planner is not None and obs.planner.state in ("done", "aborted", "fault") and obs.planner,
             timeout,
             "the feeding cycle's end",
         )

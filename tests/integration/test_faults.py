@@ -180,7 +180,7 @@ def _full_cycle(st: Stack, what: str) -> PlannerStatus:
     st.wait(lambda: _ready_to_start(st), 60, f"{what}: the planner starting a cycle")
     st.wait(lambda: (p := _planner(st)) is not None and p.state == "running", 10, f"{what}: the planner running")
     done = st.wait(
-        lambda: (p := _planner(st)) is not None and p.state in ("done", "aborted") and p,
+        lambda: (p := _planner(st)) is not None and p.state in ("done", "aborted", "fault") and p,
         CYCLE_TIMEOUT_S,
         f"{what}: the cycle ending",
     )
@@ -219,7 +219,7 @@ def test_a_fault_mid_cycle_holds_or_ends_the_segment_and_the_stack_recovers(
     st.wait(lambda: _ready_to_start(st), 90, "a first cycle starting")
     st.wait(lambda: (p := _planner(st)) is not None and p.state == "running", 10, "the planner saying it runs")
     under_way = st.wait(
-        lambda: (p := _planner(st)) is not None and (p.state in ("done", "aborted") or p.index >= 2) and p,
+        lambda: (p := _planner(st)) is not None and (p.state in ("done", "aborted", "fault") or p.index >= 2) and p,
         60,
         "the cycle under way (third segment)",
     )
@@ -274,7 +274,7 @@ def test_a_fault_mid_cycle_holds_or_ends_the_segment_and_the_stack_recovers(
     st.wait(lambda: st.control("status") is not None, 60, "the planner answering again")
     # What was running when the fault hit ends (done, or aborted by the fault) before the next start.
     st.wait(
-        lambda: (p := _planner(st)) is not None and p.state in ("done", "aborted", "idle"),
+        lambda: (p := _planner(st)) is not None and p.state in ("done", "aborted", "fault", "idle"),
         CYCLE_TIMEOUT_S,
         "the interrupted cycle ending",
     )

@@ -204,7 +204,7 @@ def hybrid(stack: Stack) -> Iterator[CycleMeasure]:
         mark = stack.mark()
         reply = stack.control("start", cycles=1)
         assert reply.ok and reply.state == "running", reply
-        final = stack.wait_state(planner, ("done", "aborted"), 60)
+        final = stack.wait_state(planner, ("done", "aborted", "fault"), 60)
         assert final.state == "done", f"{final}\n{planner.log()[-3000:]}"
         assert final.reached == len(CFG.waypoints)
         result = measure(stack, mark, final)
@@ -238,7 +238,7 @@ def test_joint_strategy_curves_the_feeding_paths(stack: Stack, hybrid: CycleMeas
     try:
         mark = stack.mark()
         assert stack.control("start").ok
-        final = stack.wait_state(planner, ("done", "aborted"), 60)
+        final = stack.wait_state(planner, ("done", "aborted", "fault"), 60)
         assert final.state == "done", f"{final}\n{planner.log()[-3000:]}"
         joint = measure(stack, mark, final)
     finally:

@@ -152,7 +152,7 @@ class Stack:
             self.alive(
                 "planner",
                 lambda: any(
-                    (s.waypoint == "near_person" and s.state == "running") or s.state in ("done", "aborted")
+                    (s.waypoint == "near_person" and s.state == "running") or s.state in ("done", "aborted", "fault")
                     for s in self.this_cycle(t0)
                 ),
                 90,
@@ -161,7 +161,7 @@ class Stack:
             self.scene(at_near_person)
         final = self.alive(
             "planner",
-            lambda: next((s for s in self.this_cycle(t0) if s.state in ("done", "aborted")), None),
+            lambda: next((s for s in self.this_cycle(t0) if s.state in ("done", "aborted", "fault")), None),
             timeout,
             "the cycle to end",
         )

@@ -152,7 +152,7 @@ def run_cycle(stack: FuzzStack, probe: Probe, *, timeout: float) -> CycleResult:
 
     def ended() -> PlannerStatus | None:
         st = probe.planner_state()[1]
-        return st if st is not None and st.state in ("done", "aborted") else None
+        return st if st is not None and st.state in ("done", "aborted", "fault") else None
 
     final = stack.wait(ended, timeout, "the feeding cycle's end")
     assert isinstance(final, PlannerStatus)

@@ -69,6 +69,13 @@ def test_a_trip_says_why() -> None:
     assert v["safety"] == "stopped" and "momentum 9 N" in v["safety_text"] and v["robot"].startswith("Stopped")
 
 
+def test_a_planner_fault_reads_as_a_fault_not_as_ready() -> None:
+    """A planner in fault says it holds still and why, never 'Ready. Press Next bite'."""
+    v = view(Inputs(planner(state="fault", reason="planner fault: RuntimeError: boom"), 0.1, safety(), 0.05))
+    assert v["robot"].startswith("The robot has a fault and holds still (planner fault: RuntimeError: boom)")
+    assert "Next bite" not in v["robot"]
+
+
 @pytest.mark.parametrize("age", [None, STALE_S + 0.01])
 def test_nothing_old_reads_ok(age: float | None) -> None:
     v = view(Inputs(planner(), age, safety(), age))
