@@ -80,7 +80,9 @@ def streams(sim: ServiceProcess, bus: zenoh.Session) -> dict[str, Timed]:
 
 
 def start_safety(hub: str, logdir: Path, *extra: str, name: str = "safety") -> ServiceProcess:
-    return ServiceProcess("services.safety", ["--connect", hub, *extra], logdir, name=name)
+    # No perception runs in this module (the gate, the heartbeat, the contact estimators): without the person
+    # guard, a monitor that never sees the person does not hold a moving arm for that (test_safety_scenarios has it).
+    return ServiceProcess("services.safety", ["--connect", hub, "--no-person-guard", *extra], logdir, name=name)
 
 
 def latest_q(streams: dict[str, Timed]) -> np.ndarray:
@@ -317,7 +319,7 @@ def test_contact_estimators_stop_a_head_leaning_into_the_spoon(
     The default, with the guard, is in test_safety_scenarios.py."""
     contacts = Timed(bus, KEYS.truth_contacts)
     trajs = Timed(bus, KEYS.all_trajectories)
-    safety = start_safety(hub, logdir, "--no-person-guard", name="safety_lean")
+    safety = start_safety(hub, logdir, name="safety_lean")
     try:
         wait_gate_open(sim, bus, streams, safety)
         t0 = time.monotonic()
