@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import threading
 import tomllib
 from pathlib import Path
+
+import zenoh
 
 from common.cli import run_service, service_parser
 from common.config import load_config
@@ -36,7 +39,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="secure mode: the operator's Zenoh config less its password (app/operator-link.json5 of `feeding "
         "secure-config`); a reset from the page then needs the operator's password, which the router checks",
     )
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="the bus is open, without credentials or access control (feeding demo --insecure passes it): the page "
+        "says at the top, and the log at start, that any process that can reach the bus can move the arm (said too "
+        "whenever the app's own session has no credential)",
+    )
     return parser
+
+
+def open_bus(args: argparse.Namespace, conf: zenoh.Config) -> str:
+    """Why the bus the app is on is open ('' when it has no reason to think so): --insecure, or a session without
+    a credential (a bus that lets the app in without one lets anyone in)."""
+    if args.insecure:
+        return "--insecure"
+    if not json.loads(conf.get_json("transport/auth/usrpwd/user")):
+        return "the app's session has no credential (no --zenoh-config with a user and password)"
+    return ""
 
 
 def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
@@ -50,12 +70,20 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> None:
     link = args.operator_link
     if link is not None and not link.is_file():
         raise ConfigError(f"--operator-link {link}: no such file (app/operator-link.json5 of a secure deployment)")
-    session = open_session(options_from_args(args))
+    opts = options_from_args(args)
+    why_open = open_bus(args, opts.to_config())
+    if why_open:
+        logger.warning(
+            "the open bus (%s): any process that can reach the bus can move the arm; the page says so at the top. "
+            "Run feeding demo without --insecure for the secure deployment",
+            why_open,
+        )
+    session = open_session(opts)
     try:
         bridge = Bridge(session, Keys(args.namespace), operator_link=link)
         scene = None if args.no_scene else SceneView(feeding, bridge.scene)
         limits = _limits(args.config)
-        app = make_app(bridge, scene.png if scene else (lambda: None), limits=limits)
+        app = make_app(bridge, scene.png if scene else (lambda: None), limits=limits, open_bus=bool(why_open))
         server = uvicorn.Server(
             uvicorn.Config(app, host=args.host, port=args.port, log_level="warning", lifespan="off")
         )

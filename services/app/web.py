@@ -21,16 +21,19 @@ import anyio
 import zenoh
 from starlette.applications import Starlette
 from starlette.requests import Request
-from starlette.responses import FileResponse, Response
+from starlette.responses import FileResponse, HTMLResponse, Response
 from starlette.routing import Route, WebSocketRoute
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from common.errors import ConfigError
 from services.app.bridge import Bridge, Reply
 from services.app.words import view
 
 logger = logging.getLogger(__name__)
 
 PAGE = Path(__file__).resolve().parent / "page"
+OPEN_BUS_HIDDEN = 'id="open-bus" class="open-bus" role="alert" hidden>'
+"""The page's open-bus banner as index.html has it, hidden: the server shows it on the open bus."""
 PUSH_S = 0.1  # s of wall time between two state messages to a page (it counts 1 s of silence as a lost link)
 WS_SOURCE = "the page's WebSocket"  # where a refused page message came from, in the app's error reports
 ACTIONS = ("bite", "pause", "resume", "stop", "home", "reset", "speed", "distance")
@@ -76,12 +79,26 @@ def _log_stop(msg: dict[str, Any]) -> None:
         )
 
 
-def make_app(bridge: Bridge, scene_png: Callable[[], bytes | None], *, limits: dict[str, float]) -> Starlette:
+def page_html(*, open_bus: bool) -> str:
+    """index.html, its open-bus banner shown when ``open_bus`` (ConfigError if the page lost the banner)."""
+    html = (PAGE / "index.html").read_text(encoding="utf-8")
+    if html.count(OPEN_BUS_HIDDEN) != 1:
+        raise ConfigError(
+            f"{PAGE / 'index.html'} must hold its open-bus banner once, as {OPEN_BUS_HIDDEN!r}: restore it"
+        )
+    return html.replace(OPEN_BUS_HIDDEN, OPEN_BUS_HIDDEN.replace(" hidden>", ">")) if open_bus else html
+
+
+def make_app(
+    bridge: Bridge, scene_png: Callable[[], bytes | None], *, limits: dict[str, float], open_bus: bool = False
+) -> Starlette:
     """The app on ``bridge``; ``scene_png``: the latest scene render (None: none yet); ``limits``: the ranges the
-    page offers (speed_min, distance_min, distance_max)."""
+    page offers (speed_min, distance_min, distance_max); ``open_bus``: the bus has no credentials or access control
+    (``feeding demo --insecure``), and the page says at the top that anyone on it can move the arm."""
+    page_html(open_bus=open_bus)  # a page without its banner fails here, at start, not at the first visit
 
     async def page(_: Request) -> Response:
-        return FileResponse(PAGE / "index.html", headers={"Cache-Control": "no-store"})
+        return HTMLResponse(page_html(open_bus=open_bus), headers={"Cache-Control": "no-store"})
 
     async def static(request: Request) -> Response:
         name = request.path_params["name"]
@@ -97,7 +114,14 @@ def make_app(bridge: Bridge, scene_png: Callable[[], bytes | None], *, limits: d
 
     async def socket(ws: WebSocket) -> None:
         await ws.accept()
-        await ws.send_json({"type": "hello", "limits": limits, "reset_needs_password": bridge.reset_needs_password})
+        await ws.send_json(
+            {
+                "type": "hello",
+                "limits": limits,
+                "reset_needs_password": bridge.reset_needs_password,
+                "open_bus": open_bus,
+            }
+        )
 
         async def push() -> None:
             while True:

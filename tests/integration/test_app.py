@@ -71,6 +71,10 @@ def test_the_page_shows_the_robot_ready_and_safe(app: App) -> None:
     wait_text(app.driver, "robot", lambda t: t.startswith("Ready"), 30, "the robot ready")
     assert app.driver.find_element(By.ID, "safety").get_attribute("aria-live") == "assertive"  # type: ignore[attr-defined]
     assert app.driver.find_element(By.ID, "robot").get_attribute("aria-live") == "polite"  # type: ignore[attr-defined]
+    # This stack is an open peer bus and the app's session has no credential: the page says so, first thing.
+    banner = app.driver.find_element(By.ID, "open-bus")  # type: ignore[attr-defined]
+    assert banner.is_displayed() and banner.get_attribute("role") == "alert"
+    assert "Any process that can reach the bus can move the arm" in banner.text, banner.text
     screenshot(app.driver, "app-ready.png")
 
 

@@ -3,14 +3,17 @@ and every command checked before anything is sent (services/app; no browser, no 
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from common.messages import PlannerStatus, SafetyStatus
+from services.app.__main__ import build_parser, open_bus
 from services.app.bridge import Reply
-from services.app.web import ACTIONS, run_action
+from services.app.web import ACTIONS, page_html, run_action
 from services.app.words import STALE_S, Inputs, view
 
 PAGE = Path(__file__).resolve().parents[2] / "services" / "app" / "page"
@@ -154,3 +157,36 @@ def test_commands_are_checked_before_anything_is_sent() -> None:
         ("reset", {}),  # not a string: no password (the bridge refuses it in secure mode)
     ]
     assert set(ACTIONS) == {"bite", "pause", "resume", "stop", "home", "reset", "speed", "distance"}
+
+
+@pytest.mark.parametrize("open_bus", [False, True])
+def test_the_page_warns_of_the_open_bus_at_its_top_only_on_it(open_bus: bool) -> None:
+    """On the open bus the page's first element is a visible alert saying that anyone on the bus can move the arm;
+    otherwise that element is hidden."""
+    html = page_html(open_bus=open_bus)
+    body = html.split("<body>", 1)[1]
+    first = re.search(r"<(p|header|main)\b[^>]*>", body)
+    assert first is not None and 'id="open-bus"' in first.group(0) and 'role="alert"' in first.group(0)
+    assert ("hidden" in first.group(0)) is not open_bus
+    assert "Any process that can reach the bus can move the arm" in body
+    css = (PAGE / "app.css").read_text()
+    assert re.search(r"\.open-bus \{[^}]*background: var\(--alert\);[^}]*color: var\(--alert-text\)", css)
+
+
+@pytest.mark.parametrize(
+    ("argv", "credential", "why"),
+    [
+        ([], False, "the app's session has no credential"),
+        (["--insecure"], True, "--insecure"),
+        ([], True, ""),
+    ],
+)
+def test_the_app_calls_the_bus_open_when_told_or_when_it_has_no_credential(
+    argv: list[str], credential: bool, why: str
+) -> None:
+    """--insecure (the demo's open bus), or a session config with no user and password, makes the app warn."""
+    conf = zenoh.Config()
+    if credential:
+        conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": "app", "password": "pw"}))
+    reason = open_bus(build_parser().parse_args(argv), conf)
+    assert reason.startswith(why) and bool(reason) is bool(why)
