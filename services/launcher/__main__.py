@@ -202,17 +202,26 @@ def _add_run_args(d: argparse.ArgumentParser) -> None:
     )
     d.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go (default: runs/)")
     d.add_argument("--namespace", default="", help="key prefix for every service")
+    bus = d.add_mutually_exclusive_group()
+    bus.add_argument(
+        "--secure",
+        action="store_true",
+        help="the default, named for scripts that say it: a secure deployment generated into the run directory, a "
+        "Zenoh router and every service as its client with its own credential (TLS client certificate and password) "
+        "under the router's access control (only the planner moves the arm, only the safety service speaks for "
+        "safety, resets only from the operator; docs/deployment.md)",
+    )
+    bus.add_argument(
+        "--insecure",
+        action="store_true",
+        help="the open bus instead: Zenoh peers on loopback (or, with --router, a router) with no credentials and no "
+        "access control, so that any process that can reach the bus can read every key and move the arm; said at "
+        "start, in logs/demo.log and on the app's page",
+    )
     d.add_argument(
         "--router",
         action="store_true",
-        help="run a Zenoh router (feeding router) and every service as its client, instead of peers",
-    )
-    d.add_argument(
-        "--secure",
-        action="store_true",
-        help="like --router, with a secure deployment generated into the run directory: TLS with client "
-        "certificates, a password per service, and access control (only the planner moves the arm, only the "
-        "safety service speaks for safety, resets only from the operator; docs/deployment.md)",
+        help="with --insecure: an open Zenoh router (feeding router) and every service as its client, instead of peers",
     )
     d.add_argument(
         "--strategy",
@@ -420,6 +429,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "secure-config":
             return _secure_config(args)
         if args.command in ("demo", "replicate"):
+            if args.router and not args.insecure:
+                raise ConfigError(
+                    "--router alone would run an open bus through a router without credentials: add --insecure for "
+                    "that, or leave --router out (the default already runs every service as a client of a router, "
+                    "each with its own credential)"
+                )
             setup_logging("WARNING", "feeding")
             stop = threading.Event()
             install_stop_handlers(stop)

@@ -8,11 +8,13 @@ a line per waypoint reached (its error on the actual pose, from
 is recorded to ``runs/<UTC time>/run.mcap``. Ctrl-C stops every child cleanly;
 a child that dies ends the demo with its error.
 
-``--router`` runs a ``feeding router`` and every service as its client. ``--secure`` does the same
-with a secure deployment generated into the run directory (services.launcher.secure): TLS with
-client certificates, one user/password per service, and the router's access control, so that
-only the planner moves the arm and only the safety service speaks for safety; the demo itself
-watches with the read-only observer credential.
+By default the demo runs the secure deployment, generated into the run directory
+(services.launcher.secure): a ``feeding router`` and every service as its client, with TLS client
+certificates, one user/password per service, and the router's access control, so that only the
+planner moves the arm and only the safety service speaks for safety; the demo itself watches with
+the read-only observer credential. ``--insecure`` runs the open bus instead (Zenoh peers, or with
+``--router`` an open router), on which any process that can reach it can move the arm: the demo
+says so at start, in ``logs/demo.log`` and (``--app``) on the app's page.
 """
 
 from __future__ import annotations
@@ -44,6 +46,12 @@ from services.planner.task import PlannerConfig, load_planner_config
 from services.report.paper import paper_threshold, paper_value
 
 logger = logging.getLogger(__name__)
+
+OPEN_BUS_WARNING = (
+    "WARNING: --insecure: the open bus on {hub}, without credentials or access control: any process that can "
+    "reach the bus can read every key and move the arm. Leave --insecure out for the secure deployment."
+)
+"""What the demo says at start on the open bus (``hub``: its endpoint), on stdout and in logs/demo.log."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,6 +149,7 @@ class Demo:
     ) -> None:
         """``run_dir``: where the recording and logs go (default: ``args.runs``/<UTC time>); ``report``: write
         the report at the end (``feeding replicate`` writes its own, even after an aborted cycle)."""
+        self.t_launch = time.monotonic()  # wall clock of the start-up figure (launch to services up)
         self.args = args
         self.stop = stop
         self.write_report = report
@@ -153,14 +162,15 @@ class Demo:
         self.mcap = self.run_dir / "run.mcap"
         self.keys = Keys(args.namespace)
         self.secure: Deployment | None = None
-        if args.secure:
+        self.insecure = bool(getattr(args, "insecure", False))  # the open bus, only when asked for by name
+        if not self.insecure:
             # Fresh secrets for every run, in the run directory (0700): nothing outlives the run's own files.
             spec = SecureSpec(namespace=args.namespace, host="localhost", bind="127.0.0.1", port=_free_port())
             self.secure = generate(self.run_dir / "secure", spec)
             self.hub = spec.connect
         else:
             self.hub = f"tcp/127.0.0.1:{_free_port()}"
-        self.routed = bool(args.router or args.secure)  # every service a client of a router, no peer links
+        self.routed = self.secure is not None or bool(args.router)  # every service a client of a router, no peers
         self.children: list[Child] = []
         self.recorder: Child | None = None
         self.feeding = load_config(args.config)
@@ -168,11 +178,18 @@ class Demo:
         self.results: list[tuple[str, float, float]] = []  # waypoint, position error m, orientation error rad
         self.done_ns = 0  # sim time the planner reported done
         self.app_port: int | None = getattr(args, "app", None)  # --app: the feeding app instead of one cycle
+        self.transcript = self.log_dir / "demo.log"  # what the demo says, stamped: the run's own log of it
+        self.t_up: float | None = None  # wall clock when every service was up
+        self.t_running: float | None = None  # wall clock when the demo first saw the planner running
+        self.t_done: float | None = None  # wall clock when it saw the planner done
 
     # -- output
 
     def say(self, text: str) -> None:
         print(text, flush=True)
+        stamp = datetime.now(UTC).isoformat(timespec="milliseconds")
+        with self.transcript.open("a", encoding="utf-8") as f:
+            f.writelines(f"{stamp} {line}\n" for line in text.splitlines() or [""])
 
     # -- services
 
@@ -187,7 +204,7 @@ class Demo:
         if self.secure is not None:
             # Its own credential; the file names the router and says client (no listener, no peer links).
             return ["--zenoh-config", str(self.secure.client_config(service))]
-        if self.args.router:
+        if self.routed:
             return ["--mode", "client", "--connect", self.hub]  # every service talks through the router only
         return ["--listen", self.hub] if service == "sim" else ["--connect", self.hub]
 
@@ -286,10 +303,12 @@ class Demo:
 
     def run(self) -> int:
         self.say(f"feeding demo: run directory {self.run_dir}")
+        if self.insecure:
+            self.say(OPEN_BUS_WARNING.format(hub=self.hub))
         self.start_services()
         if self.secure is not None:
             session = open_session(SessionOptions(mode="", zenoh_config=self.secure.client_config(OBSERVER)))
-        elif self.args.router:
+        elif self.routed:
             session = open_session(SessionOptions(mode="client", connect=(self.hub,)))
         else:
             session = open_session(SessionOptions(connect=(self.hub,), listen=("tcp/127.0.0.1:0",)))
@@ -323,7 +342,11 @@ class Demo:
                     self.start_safety()
                 self.wait(lambda: self.watch.safety_state() == "ok", timeout, "the safety monitor's ok")
             how = "clients of the router on" if self.routed else "Zenoh peers on"
-            self.say(f"services up: {', '.join(c.name for c in self.children)} ({how} {self.hub})")
+            self.t_up = time.monotonic()
+            self.say(
+                f"services up: {', '.join(c.name for c in self.children)} ({how} {self.hub}) "
+                f"in {self.t_up - self.t_launch:.1f} s"
+            )
             if self.secure is not None:
                 auth = "a TLS client certificate and a password" if self.secure.spec.tls else "a password"
                 self.say(
@@ -366,6 +389,8 @@ class Demo:
         args = [*self._common("app"), "--port", str(self.app_port)]
         if self.secure is not None:
             args += ["--operator-link", str(self.secure.operator_link)]
+        else:
+            args.append("--insecure")  # the page says that anyone on the bus can move the arm
         self.children.append(Child("app", "services.app", args, self.log_dir))
         self.say(f"feeding app: open http://127.0.0.1:{self.app_port}/ in a browser; Ctrl-C stops everything")
         if self.secure is not None:
@@ -387,6 +412,8 @@ class Demo:
             if self.stop.is_set():
                 raise KeyboardInterrupt
             st, js = self.watch.snapshot()
+            if st is not None and st.state == "running" and self.t_running is None:
+                self.t_running = time.monotonic()
             if self.watch.statuses != last_count:
                 last_count, last_wall = self.watch.statuses, time.monotonic()
             elif time.monotonic() - last_wall > self.cfg.startup_timeout:
@@ -402,6 +429,7 @@ class Demo:
                     )
                 if st.state == "done":
                     self.done_ns = st.stamp_ns
+                    self.t_done = time.monotonic()
                     self.say("demo finished: the arm is back home")
                     return
                 if st.state == "aborted":
@@ -426,6 +454,11 @@ class Demo:
         self.say(f"  worst waypoint error     {worst_p * 1e3:.2f} mm, {np.degrees(worst_r):.2f}° (actual pose, by FK)")
         cycle = (self.done_ns - start) / 1e9
         self.say(f"  cycle time               {cycle:.2f} s of sim time (paper: {paper_value('total_time_s')})")
+        if self.t_up is not None and self.t_running is not None and self.t_done is not None:
+            self.say(
+                f"  wall time                start-up {self.t_up - self.t_launch:.1f} s (launch to services up), "
+                f"cycle {self.t_done - self.t_running:.1f} s (planner running to done), {self.bus_words()}"
+            )
         self.say(
             f"  peak joint velocity      {w.peak_velocity:.3f} rad/s "
             f"(paper: {paper_value('peak_joint_velocity')}, bound < {paper_threshold('peak_joint_velocity'):g} rad/s)"
@@ -440,6 +473,12 @@ class Demo:
         self.say(f"recording: {self.mcap}")
         self.say(f"  {self._describe_recording()}")
         self.say(f"logs: {self.log_dir}")
+
+    def bus_words(self) -> str:
+        """The bus the figures were taken on, in a few words."""
+        if self.secure is not None:
+            return "secure deployment"
+        return "open bus through a router (--insecure --router)" if self.routed else "open peer bus (--insecure)"
 
     def _describe_recording(self) -> str:
         from common.recording.files import recording_info

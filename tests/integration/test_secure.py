@@ -5,7 +5,8 @@ client certificates, a password per principal, the policy of ``services.launcher
 safety service run as its clients with their own credentials. Each negative check is followed by an act that
 is allowed and ordered after it (a later put on the same session, or a motion the sim executes only while its
 gate stays open), so "it never arrived" is read off the bus, not off a timeout. With the router's access
-control disabled the negative tests fail (checked by hand, docs/deployment.md).
+control disabled the negative tests fail (checked by hand, docs/deployment.md). ``feeding demo`` runs such a
+deployment by default: tests/integration/test_demo.py acts beside it with these helpers.
 """
 
 from __future__ import annotations
@@ -449,3 +450,4 @@ def test_the_feeding_app_stops_the_arm_and_resets_only_with_the_operators_passwo
     finally:
         app.stop()
     move_allowed(stack, sessions["planner"], "after-the-app")  # the app's hold ends with the next motion
+
