@@ -313,6 +313,14 @@ def _router(args: argparse.Namespace) -> int:
     from common.session import listen_endpoints, open_session, options_from_args
 
     def body(a: argparse.Namespace, stop: threading.Event) -> None:
+        if a.zenoh_config is not None and not a.zenoh_config.exists():
+            # docker compose up before the deployment was generated: the mounted folder is empty or missing.
+            raise ConfigError(
+                f"no router config at {a.zenoh_config}: generate the secure deployment first, `feeding secure-config "
+                "DIR`, and start the router with --zenoh-config DIR/router/router.json5 (for docker/compose.yaml: "
+                "`.venv/bin/feeding secure-config docker/generated --compose`, then `docker compose up` again; "
+                "docs/deployment.md)"
+            )
         opts = options_from_args(a)
         if a.realtime_priority > 0:  # before the session, so that Zenoh's threads inherit it
             raise_priority(-5, realtime=a.realtime_priority)

@@ -43,7 +43,7 @@ KEYS = Keys()
 # The monitor faults on joint states older than 0.1 s; on this shared 2-core machine the router's path was
 # seen past that under load (test_multihost.py). These tests are about who may act, so the monitor allows 0.3 s.
 STALE_AFTER_S = 0.3
-STRANGERS = ("observer", "perception", "stolen-password")  # authenticated, without the right to act
+STRANGERS = ("observer", "perception", APP, "stolen-password")  # authenticated, without the right to act or reset
 
 
 def client_json(dep: Deployment, name: str) -> dict:
@@ -451,3 +451,18 @@ def test_the_feeding_app_stops_the_arm_and_resets_only_with_the_operators_passwo
         app.stop()
     move_allowed(stack, sessions["planner"], "after-the-app")  # the app's hold ends with the next motion
 
+
+def test_a_router_without_its_config_says_to_generate_the_deployment(tmp_path: Path) -> None:
+    """`feeding router --zenoh-config` on a missing file (compose's router before `feeding secure-config`) exits 2
+    and names the command that writes it."""
+    missing = tmp_path / "generated" / "router" / "router.json5"
+    done = subprocess.run(
+        [sys.executable, "-m", "services.launcher", "router", "--zenoh-config", str(missing)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO,
+    )
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert f"no router config at {missing}" in done.stderr, done.stderr
+    assert "feeding secure-config docker/generated --compose" in done.stderr, done.stderr
