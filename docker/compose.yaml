@@ -3,7 +3,9 @@
 #   .venv/bin/feeding secure-config docker/generated --compose   # fresh secrets; see docs/deployment.md
 #   docker build -f docker/Dockerfile -t feeding-stack .
 #   docker compose -f docker/compose.yaml up
-# Each container mounts only its own folder of docker/generated at /etc/feeding/zenoh (read-only).
+# Each container mounts only its own folder of docker/generated at /etc/feeding/zenoh (read-only). There is no open
+# variant: without the first step the router exits saying to run it (the engine has then made the folders of
+# docker/generated itself, Docker as root's: remove them, or generate as root).
 # FEEDING_GENERATED (that folder), FEEDING_RUNS (the recordings' folder) and FEEDING_ROUTER_PORT (the router's port
 # on the host) move them; tests/integration/test_compose_up.py runs the stack that way, with podman.
 name: feeding
