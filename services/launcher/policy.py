@@ -17,10 +17,11 @@ ingress ``declare_liveliness_subscriber`` (and ``liveliness_query``) and egress
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from common.keys import OPERATOR, Keys
+from common.lockstep import CONSUMERS
 
 SERVICE_PRINCIPALS: tuple[str, ...] = ("sim", "perception", "ik", "planner", "safety", "recorder")
 """The services a secure deployment runs, each with its own credential (the names of common/keys.py)."""
@@ -53,9 +54,11 @@ def grants(keys: Keys) -> dict[str, Grant]:
     the feeding app, robot/stop (a hold, no motion) from those two. Every
     principal may read the whole namespace except that the planner and the safety service never
     receive the sim's ground truth (sim/truth/**): they see the person through perception only.
+    Each lockstep consumer (common.lockstep.CONSUMERS: perception, recorder, planner, safety) may put
+    its own acknowledgements and declare its own consumer token, so that ``--lockstep`` runs secure too.
     """
     every = (keys.everything,)
-    return {
+    base = {
         "sim": Grant(publishes=(keys.joint_states, keys.space("sim")), reads=every),
         "perception": Grant(publishes=(keys.space("perception"),), reads=every),
         # ik/fk from its own credential: the container's health check asks it
@@ -85,6 +88,14 @@ def grants(keys: Keys) -> dict[str, Grant]:
         ),
         OBSERVER: Grant(asks=(keys.ik_fk,), reads=every),  # ik/fk: the demo's and health checks' readiness probe
     }
+    for name in CONSUMERS:  # its own ack and token only: no consumer acknowledges for another
+        g = base[name]
+        base[name] = replace(
+            g,
+            publishes=(*g.publishes, keys.lockstep_ack(name)),
+            tokens=(*g.tokens, keys.lockstep_consumer(name)),
+        )
+    return base
 
 
 # (rule suffix, flows, messages, permission, the Grant field it takes its keys from)

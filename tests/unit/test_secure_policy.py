@@ -8,6 +8,7 @@ import pytest
 import zenoh
 
 from common.keys import SERVICES, Keys
+from common.lockstep import CONSUMERS
 from services.launcher.policy import (
     APP,
     OBSERVER,
@@ -107,3 +108,11 @@ def test_the_access_control_block_loads_in_zenoh(tls: bool) -> None:
     assert {p["id"] for p in acl["policies"]} == set(PRINCIPALS)
     rule_ids = {r["id"] for r in acl["rules"]}
     assert all(set(p["rules"]) <= rule_ids for p in acl["policies"])
+
+
+def test_each_lockstep_consumer_acknowledges_for_itself_only() -> None:
+    """sim/lockstep/ack/<name> and the consumer token sim/lockstep/consumer/<name>: that consumer's (and the sim's own
+    sim/** for the acks), no other principal's, so `feeding demo --lockstep` runs secure and no one acks for another."""
+    for name in CONSUMERS:
+        assert holders("publishes", KEYS.lockstep_ack(name)) == {name, "sim"}, name
+        assert holders("tokens", KEYS.lockstep_consumer(name)) == {name}, name
