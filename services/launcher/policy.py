@@ -49,9 +49,9 @@ def grants(keys: Keys) -> dict[str, Grant]:
 
     Writes are the point: only the planner puts on robot/trajectory (the safety service's own motions
     go on safety/trajectory), only the safety service on safety/** (heartbeats, its motions, its
-    liveliness token, answering resets), only the sim on robot/joint_states and sim/** (sim/scene,
+    liveliness token, answering resets), only the sim on robot/joint_states, robot/holder and sim/** (sim/scene,
     the test hook, also the operator), resets only from the operator, planner control from the operator and
-    the feeding app, robot/stop (a hold, no motion) from those two. Every
+    the feeding app, robot/stop (a hold, no motion) from those two and from the planner (its fault's stop). Every
     principal may read the whole namespace except that the planner and the safety service never
     receive the sim's ground truth (sim/truth/**): they see the person through perception only.
     Each lockstep consumer (common.lockstep.CONSUMERS: perception, recorder, planner, safety) may put
@@ -59,12 +59,13 @@ def grants(keys: Keys) -> dict[str, Grant]:
     """
     every = (keys.everything,)
     base = {
-        "sim": Grant(publishes=(keys.joint_states, keys.space("sim")), reads=every),
+        # robot/holder: the spoon holder's sensors reach the bus through the robot's controller, as the joints' do
+        "sim": Grant(publishes=(keys.joint_states, keys.holder, keys.space("sim")), reads=every),
         "perception": Grant(publishes=(keys.space("perception"),), reads=every),
         # ik/fk from its own credential: the container's health check asks it
         "ik": Grant(publishes=(keys.space("ik"),), serves=(keys.ik_query, keys.ik_fk), asks=(keys.ik_fk,), reads=every),
         "planner": Grant(
-            publishes=(keys.trajectory, keys.space("planner")),
+            publishes=(keys.trajectory, keys.stop, keys.space("planner")),  # robot/stop: its own fault's stop
             serves=(keys.planner_control,),
             asks=(keys.ik_query, keys.ik_fk),
             reads=every,

@@ -54,8 +54,8 @@ def test_only_the_safety_service_speaks_for_safety() -> None:
 
 
 def test_only_the_sim_publishes_the_robots_state_and_the_sims_keys() -> None:
-    """robot/joint_states and sim/** are the sim's; sim/scene (the test hook) also the operator's."""
-    for key in (KEYS.joint_states, KEYS.sim_status, KEYS.truth_head, KEYS.truth_contacts, KEYS.errors("sim")):
+    """robot/joint_states, robot/holder and sim/** are the sim's; sim/scene (the test hook) also the operator's."""
+    for key in (KEYS.joint_states, KEYS.holder, KEYS.sim_status, KEYS.truth_head, KEYS.truth_contacts, KEYS.errors("sim")):
         assert holders("publishes", key) == {"sim"}, key
     assert holders("publishes", KEYS.scene_command) == {"sim", OPERATOR}
 
@@ -69,8 +69,9 @@ def test_resets_only_from_the_operator_and_planner_control_also_from_the_app() -
 
 
 def test_the_app_may_stop_the_arm_but_not_move_it() -> None:
-    """robot/stop (a hold, no motion) from the feeding app and the operator; no trajectory, no scene, no safety key."""
-    assert holders("publishes", KEYS.stop) == {APP, OPERATOR}
+    """robot/stop (a hold, no motion) from the feeding app, the operator and the planner (its fault's stop); the app
+    puts no trajectory, no scene, no safety key."""
+    assert holders("publishes", KEYS.stop) == {APP, OPERATOR, "planner"}
     app = GRANTS[APP]
     for key in (KEYS.trajectory, KEYS.safety_trajectory, KEYS.safety_status, KEYS.scene_command, KEYS.joint_states):
         assert not any(zenoh.KeyExpr(p).includes(zenoh.KeyExpr(key)) for p in app.publishes), key
