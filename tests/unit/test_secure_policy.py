@@ -55,7 +55,14 @@ def test_only_the_safety_service_speaks_for_safety() -> None:
 
 def test_only_the_sim_publishes_the_robots_state_and_the_sims_keys() -> None:
     """robot/joint_states, robot/holder and sim/** are the sim's; sim/scene (the test hook) also the operator's."""
-    for key in (KEYS.joint_states, KEYS.holder, KEYS.sim_status, KEYS.truth_head, KEYS.truth_contacts, KEYS.errors("sim")):
+    for key in (
+        KEYS.joint_states,
+        KEYS.holder,
+        KEYS.sim_status,
+        KEYS.truth_head,
+        KEYS.truth_contacts,
+        KEYS.errors("sim"),
+    ):
         assert holders("publishes", key) == {"sim"}, key
     assert holders("publishes", KEYS.scene_command) == {"sim", OPERATOR}
 
