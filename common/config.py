@@ -152,7 +152,7 @@ class Compliance:
     release_n: float = 10.0  # N along the spoon: the breakaway coupling lets go (spring force at the release travel)
     lateral_release_n: float = 8.0  # N across the spoon at the bowl: the coupling's detent lets go
     sensor_noise: float = 0.00005  # m, std of the hall sensor's deflection reading
-    rate_hz: float = 100.0  # Hz of sim time, robot/holder (deflection and the coupling's switch)
+    rate_hz: float = 125.0  # Hz of sim time, robot/holder (deflection and the coupling's switch)
 
 
 @dataclass(frozen=True, slots=True)
@@ -300,6 +300,11 @@ def _check(cfg: FeedingConfig) -> None:
         raise ConfigError(
             f"sim.truth_rate_hz {s.truth_rate_hz:g} must divide publish_rate_hz {s.publish_rate_hz:g} "
             "(ground truth goes with every N-th joint state), or be 0 (with every one)"
+        )
+    if cfg.tool.compliance.enabled and not _divides(cfg.tool.compliance.rate_hz, s.publish_rate_hz):
+        raise ConfigError(
+            f"tool.compliance.rate_hz {cfg.tool.compliance.rate_hz:g} must divide sim.publish_rate_hz "
+            f"{s.publish_rate_hz:g} (the holder's reading goes with every N-th joint state)"
         )
     if any(v <= 0 for v in s.velocity_limits):
         raise ConfigError("sim.velocity_limits must be positive")
