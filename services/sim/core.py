@@ -166,6 +166,13 @@ class Executor:
         """The duration of the controlled stop the arm is in or came to rest by (0: none, or a hold at once)."""
         return self.plan.duration if self.state is ExecState.HOLDING else 0.0
 
+    def halt(self, t: float, q: Array, *, reason: str, deceleration: float) -> None:
+        """A controlled stop at ``deceleration`` rad/s² (:meth:`stop`), or with 0 a hold at once where the arm is."""
+        if deceleration > 0:
+            self.stop(t, reason=reason, deceleration=deceleration)
+        else:
+            self.hold(t, q, reason=reason)
+
     def stop(self, t: float, *, reason: str, deceleration: float) -> None:
         """A controlled stop from the commanded reference at ``t`` (common.trajectory.stop_plan): no jump in the
         reference's position, velocity or acceleration, so the servo brakes with no transient. One already under

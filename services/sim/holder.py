@@ -15,6 +15,7 @@ switch are what robot/holder publishes (``reading``).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import mujoco
@@ -26,6 +27,8 @@ from common.scene import SPOON_MOUNT_JOINT, SPOON_TIP_BODY
 from services.sim.tissue import Touch
 
 Array = npt.NDArray[np.float64]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +94,7 @@ class Holder:
                 return False
             self.why = f"across the spoon at {lateral:.1f} N"
         self._set_released(model, True)
+        logger.warning("the spoon holder let go %s at sim time %.3f s", self.why, data.time)
         return True
 
     def reseat(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -99,6 +103,8 @@ class Holder:
             return
         data.qpos[self.qadr] = 0.0
         data.qvel[self.dofadr] = 0.0
+        if self.released:
+            logger.info("the spoon re-seated on its holder at sim time %.3f s", data.time)
         self._set_released(model, False)
         self.why = ""
 

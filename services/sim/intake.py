@@ -70,9 +70,6 @@ def stop(ex: Executor, w: SimWorld, payload: bytes, *, deceleration: float) -> s
     who = req.source if req is not None else "unknown"
     reason = f"stop requested by {who}" + (f": {req.reason}" if req is not None and req.reason else "")
     logger.warning("%s: stopping", reason)
-    if deceleration > 0:
-        ex.stop(w.time, reason=reason, deceleration=deceleration)
-    else:
-        ex.hold(w.time, w.q(), reason=reason)
+    ex.halt(w.time, w.q(), reason=reason, deceleration=deceleration)
     ex.trajectory_id, ex.phase, ex.waypoint = f"stop:{who}", "hold", ""
     return report

@@ -172,9 +172,9 @@ class SimNode:
         why = f"did not judge sim time {t * 1e-9:.3f} s within {self.cfg.sim.lockstep.timeout_s:g} s: holding"
         self._hold(f"lockstep: {names} {why}", by="lockstep")
 
-    def _hold(self, reason: str, *, by: str) -> None:
-        """Hold the arm where it is now, as trajectory ``by`` (who held it), and say so on sim/status."""
-        self.executor.hold(self.world.time, self.world.q(), reason=reason)
+    def _hold(self, reason: str, *, by: str, decel: float = 0.0) -> None:
+        """Hold the arm as trajectory ``by`` (who held it): where it is now, or a controlled stop at ``decel``."""
+        self.executor.halt(self.world.time, self.world.q(), reason=reason, deceleration=decel)
         self.executor.trajectory_id, self.executor.phase, self.executor.waypoint = by, "hold", ""
         self._publish_status()
 
@@ -228,8 +228,9 @@ class SimNode:
                 self._take_trajectories()
             q, qd, qdd = ex.reference(w.time + dt)  # the state after this step is at t + dt
             w.step(q, qd, qdd)
-            if w.holder_let_go:  # the holder's switch is wired to the controller's safety input: a protective stop
-                self._hold(f"{HOLDER_RELEASED} (it let go {w.holder.why})", by="holder")
+            if w.holder_let_go:  # its switch on the controller's safety input: a controlled stop (the spoon is off)
+                why, decel = f"{HOLDER_RELEASED} (it let go {w.holder.why})", self.cfg.sim.stop_deceleration
+                self._hold(why, by="holder", decel=decel)
             if w.steps % self.every.publish == 0:
                 self._publish_state(truth=w.steps % self.every.truth == 0)
             if w.steps % self.every.status == 0 or (ex.state.value, ex.trajectory_id) != self._last_status:

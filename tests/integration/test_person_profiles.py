@@ -131,6 +131,8 @@ def prepare(
         beat = wait_alive(safety, lambda t0=t0: next(iter(streams["safety"].since(t0)), None), 30, "a heartbeat")[1]
         try:
             if beat.state != "ok":
+                # The caregiver's check before a reset: a spoon that came off is put back (a no-op while it is on).
+                bus.put(KEYS.scene_command, SceneCommand(reseat_spoon=True).encode())
                 wait_for(lambda: reset(bus).ok, 15, f"safety reset granted (was {beat.state}: {beat.reason})")
             wait_gate_open(sim, bus, streams, safety)
         except AssertionError as exc:  # faulted again in between (stale joint states, a stalled monitor)

@@ -37,8 +37,10 @@ KEYS = Keys()
 
 @pytest.fixture(scope="module")
 def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
-    """The sim at real time with its imperfections on (friction, payload, sensor noise)."""
-    proc = ServiceProcess("services.sim", ["--listen", hub, "--speed", "1", "--imperfect"], logdir, name="sim")
+    """The sim at real time with its imperfections on (friction, payload, sensor noise), with the paper's rigid spoon:
+    a head pressing 15 N on the held spoon is what the force-limited holder would let go of at 10 N."""
+    args = ["--listen", hub, "--speed", "1", "--imperfect", "--rigid-spoon"]
+    proc = ServiceProcess("services.sim", args, logdir, name="sim")
     try:
         yield proc
     finally:
@@ -67,7 +69,7 @@ def streams(sim: ServiceProcess, bus: zenoh.Session) -> Iterator[dict[str, Timed
 @pytest.fixture(scope="module")
 def safety(sim: ServiceProcess, perception: ServiceProcess, hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """One monitor for the module, never restarted: every trip is reset through safety/reset."""
-    proc = start_safety(hub, logdir, "--reaction", "hold", name="safety_reset")
+    proc = start_safety(hub, logdir, "--reaction", "hold", "--rigid-spoon", name="safety_reset")
     try:
         yield proc
     finally:

@@ -245,8 +245,8 @@ def run(
         if state != last_exec:
             monitor.on_sim_status(world.time, *state)
             last_exec = state
-        if world.holder_let_go:  # the holder's switch on the controller's safety input: a protective stop
-            executor.hold(world.time, world.q(), reason=HOLDER_RELEASED)
+        if world.holder_let_go:  # the holder's switch on the controller's safety input: a controlled stop
+            executor.stop(world.time, reason=HOLDER_RELEASED, deceleration=cfg.sim.stop_deceleration)
         outs = []
         if world.holder.present and (k + 1) % every.holder == 0:  # robot/holder, from the first step
             outs.append(monitor.on_holder(outputs.holder(world, k), world.time + 1.0))
