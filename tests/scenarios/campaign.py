@@ -1,28 +1,43 @@
-"""The person-safety campaign (issue 11, requirement 5): seeded randomised trials per profile, in process.
+"""The person-safety campaign (issue "Safe by default", requirements 2 and 6): seeded randomised trials per
+profile, in process.
 
 Each trial is data (a :class:`Trial`: which planned segments run, what the person's head and
 hand do and when, the parameters drawn), generated from ``numpy.random.default_rng(seed)``
 and run through :func:`tests.scenarios.runner.run` with the sim's imperfections on (each
-trial its own noise seed). The arm executes the paper's feeding cycle as the planner plans it
-(planned once per process, cached); the person is scripted with the same commands
-``sim/scene`` takes (:class:`SceneEvent`), so a trial can be replayed over the bus.
-
-How the monitor learns where the person is is the runner's business, not the campaign's:
-today the runner feeds it the sim's exact head and hand; once the perception track lands it
-feeds perception-like samples, and these trials run unchanged with the tracker's noise on.
+trial its own noise seed, for the sim and for the camera stand-in). The arm executes the
+paper's feeding cycle as the planner plans it (planned once per process, cached); the person is
+scripted with the same commands ``sim/scene`` takes (:class:`SceneEvent`), so a trial can be
+replayed over the bus. The monitor sees the person only through the perception stand-in
+(services/perception: 30 Hz, 60 ms late, noisy, with dropouts); the sim's truth (forces per
+body region, the first contact: tests/scenarios/first_contact.py) is for judging only, against
+the targets of tests/scenarios/targets.py by who moves.
 
 Profiles (the issue's ranges; speeds of the head are the *actual* peak head speed, see
-:func:`commanded_head_speed`):
+:func:`commanded_head_speed`), person-caused:
 
 - ``lean_in``: the spoon comes to the mouth and waits; the head leans 4-8 cm into it at 0.02-0.3 m/s.
-- ``cough``: the same spoon; the head jerks 2-10 cm forward at 0.2-0.5 m/s and back.
-- ``hand_seen`` / ``hand_unseen``: the right hand raised onto the planned path at a random point
-  of a segment of each phase in turn (transport, approach, contact, retract), tracked or not.
-- ``hand_plate``: the hand reaches into the plate while the spoon goes down to scoop (tracked or not).
+- ``cough``: the same spoon; the head jerks 2-10 cm forward at 0.2-0.5 m/s and back (a 1 N/mm neck
+  cannot move 2-3 cm at 0.5 m/s: the reached speed is measured and shown).
 - ``head_turn``: the head turns 46-80° away during the approach (no contact expected).
+- ``hand_into_robot``: the arm holds still at a random point of the cycle (any segment, where the
+  hand can reach the spoon) and the right hand moves into the spoon at 0.2-0.5 m/s, tracked or not.
+
+Robot-caused (the robot moving into a still body part):
+
+- ``hand_seen`` / ``hand_unseen``: the right hand raised onto the planned path at a random point
+  of a segment of each phase in turn (transport, approach, contact, retract), tracked or not; it is
+  in place and settled (0.3-1.0 s) before the spoon gets there.
+- ``hand_plate``: the hand held over the plate (tracked or not), in place before the spoon, going
+  down to scoop, reaches its height.
+- ``arm_on_table``: the person's arm resting on the table where the spoon goes down to the plate and
+  rises off it (tracked or not). The sim's only movable limb is the right hand (a 0.6 kg capsule
+  with the wrist, r 4.5 cm, 27 cm long, along y): it is laid on the table or the plate top as the
+  resting forearm; its region is therefore ``hand``. Person geoms have no MuJoCo contact, so the
+  table does not clamp it: it yields on its 300 N/m mount.
 - ``mouth_misplaced``: the at_mouth waypoint planned 3 cm further into the face (+x); the seated
   head sits up to 1 cm off its rest.
-- ``nominal``: the whole cycle, the head up to 1 cm off its rest: every trip is a false trip.
+
+And ``nominal``: the whole cycle, the head up to 1 cm off its rest: every trip is a false trip.
 """
 
 from __future__ import annotations
@@ -41,17 +56,20 @@ from common.config import FeedingConfig, load_config, with_rigid_spoon
 from common.impact import impact_model, load_speed_limits
 from common.messages import JointTrajectory, SceneCommand
 from common.model import build_robot_model
-from common.scene import hand_rest
+from common.scene import HAND_RADIUS, hand_rest
 from services.ik.seeds import load_ik_config
 from services.ik.solver import IkSolver
+from services.perception.config import load_perception_config
 from services.planner.collision import SceneChecker
 from services.planner.path import PlanningError
 from services.planner.segments import plan_segment, to_trajectory
 from services.planner.task import PlannerConfig, load_planner_config
 from services.safety.estimators import Kinematics
 from services.sim.physics import SimWorld
-from tests.scenarios.definitions import Scenario
+from tests.scenarios.definitions import Move, Scenario
+from tests.scenarios.first_contact import FirstContact, first_contact, pfl_at
 from tests.scenarios.runner import CONTACT_ONSET_N, run
+from tests.scenarios.targets import WHO_MOVES
 from tools.local_ik import LocalIk
 
 Array = npt.NDArray[np.float64]
@@ -65,6 +83,8 @@ PROFILES: tuple[str, ...] = (
     "head_turn",
     "mouth_misplaced",
     "nominal",
+    "arm_on_table",
+    "hand_into_robot",
 )
 THREATS = frozenset(PROFILES) - {"head_turn", "nominal"}  # a contact is possible without a stop
 PHASES: tuple[str, ...] = ("transport", "approach", "contact", "retract")
@@ -74,6 +94,8 @@ TAIL_S = 1.0  # s of sim time run after the last thing that happens
 HAND_REACH_CENTRE = (0.62, 0.15, 0.10)  # m, about the right shoulder of the seated person (robot's +y)
 HAND_REACH_M = 0.55  # m: path points further than this from the shoulder are out of the hand's reach
 HAND_MIN_X = 0.25  # m: and points nearer the robot than this
+HAND_SETTLE_S = (0.3, 1.0)  # s a still hand is in place before the spoon gets there (its mount settles in ~0.3 s)
+NEVER_S = 1e6  # s: a segment start after every trial's end (the arm holds still where it starts)
 
 
 # ------------------------------------------------------------------------------------- the planned cycle
@@ -163,6 +185,7 @@ class PersonScript:
         self.prev_tool: Array | None = None
         self.prev_hand: Array | None = None
         self.touch_speeds: tuple[float, float, float] | None = None  # m/s at the first touch: spoon, head, hand
+        self.first: FirstContact | None = None  # the first true contact (> CONTACT_ONSET_N), truth for judging
 
     def step(self, world: SimWorld, t: float) -> None:
         while self.events and self.events[0].t <= t + 1e-9:
@@ -197,6 +220,9 @@ class PersonScript:
                     float(np.linalg.norm(a - b)) / self.dt
                     for a, b in ((tool, self.prev_tool), (head, self.prev), (hand, self.prev_hand))
                 )
+        if self.first is None and self.prev is not None and self.prev_hand is not None:
+            moved = {world.idx.hand_body: (hand - self.prev_hand) / self.dt}  # on its mocap anchor
+            self.first = first_contact(world, CONTACT_ONSET_N, moved=moved)
         self.prev, self.prev_tool, self.prev_hand = head, tool, hand
 
 
@@ -272,6 +298,10 @@ class Trial:
     mouth_shift: float = 0.0
     head: tuple[float, float, float, float] = ()  # type: ignore[assignment]  # (start s, d m, actual m/s, back 0/1)
     params: dict[str, float | str | bool] = field(default_factory=dict)
+    # The arm holding still here (rad) in ``hold_phase`` instead of starting its first segment's start; empty:
+    # that start (hand_into_robot: a point along a segment; the segment itself is never commanded)
+    start_q: tuple[float, ...] = ()
+    hold_phase: str = ""
 
 
 def generate(n_trials: int = 240, *, profiles: Iterable[str] = PROFILES, seed: int = 0) -> list[Trial]:
@@ -333,7 +363,7 @@ def _hand_trial(rng: np.random.Generator, i: int, seed: int, profile: str) -> Tr
     speed = _u(rng, 0.2, 0.5)
     arrive = 0.1 + float(np.linalg.norm(target - rest)) / speed
     t_point = seg.points[j].time_from_start
-    margin = _u(rng, -0.3, 0.8)  # s the hand is in place before the spoon gets there (<0: still moving in)
+    margin = _u(rng, *HAND_SETTLE_S)  # s the hand is in place before the spoon gets there: a still hand
     seg_start = max(SETTLE_S, arrive + margin - t_point)
     tracked = profile == "hand_seen"
     cmd = SceneCommand(
@@ -361,6 +391,22 @@ def _hand_trial(rng: np.random.Generator, i: int, seed: int, profile: str) -> Tr
     )
 
 
+def _reached_at(path: Array, seg: JointTrajectory, z: float) -> float:
+    """Time into the segment, s, at which its tool path first comes down to height ``z`` m (its end if never)."""
+    low = np.flatnonzero(path[:, 2] <= z)
+    j = int(low[0]) if low.size else len(path) - 1
+    return seg.points[j].time_from_start
+
+
+def _still_hand(rng: np.random.Generator, target: Array, speed: float, t_meet: float) -> tuple[float, float, float]:
+    """A hand sent at 0.1 s from the lap to ``target`` at ``speed`` m/s, in place and settled before the spoon
+    gets there ``t_meet`` s into its segment: (the segment's start s, the hand's arrival s, the drawn settle s)."""
+    rest = np.array(hand_rest(load_config(), "right"))
+    arrive = 0.1 + float(np.linalg.norm(target - rest)) / speed
+    settle = _u(rng, *HAND_SETTLE_S)
+    return round(max(SETTLE_S, arrive + settle - t_meet), 3), round(arrive, 3), settle
+
+
 def _hand_plate(rng: np.random.Generator, i: int, seed: int) -> Trial:
     cyc = plan_cycle()
     bottom = cyc.tool_paths["at_plate"][-1]
@@ -369,20 +415,119 @@ def _hand_plate(rng: np.random.Generator, i: int, seed: int) -> Trial:
         round(float(bottom[1] + rng.uniform(-0.05, 0.05)), 4),
         _u(rng, 0.03, 0.07),
     )
-    t_hand = _u(rng, 0.0, cyc.duration("at_plate")) + SETTLE_S
     speed = _u(rng, 0.2, 0.5)
     tracked = bool(rng.random() < 0.5)
+    bowl = load_config().tool.bowl_half_size[2]
+    t_meet = _reached_at(cyc.tool_paths["at_plate"], cyc.segments["at_plate"], target[2] + HAND_RADIUS + bowl)
+    seg_start, arrive, settle = _still_hand(rng, np.array(target), speed, t_meet)
     cmd = SceneCommand(hand_center=target, hand_speed=speed, hand_untracked=not tracked)
     return Trial(
         profile="hand_plate",
         index=i,
         noise_seed=seed,
         segments=("at_plate", "pre_person"),
-        events=(SceneEvent(t_hand, cmd),),
-        duration=round(SETTLE_S + cyc.duration("at_plate") + cyc.duration("pre_person") + 0.2 + TAIL_S, 3),
+        events=(SceneEvent(0.1, cmd),),
+        duration=round(seg_start + cyc.duration("at_plate") + cyc.duration("pre_person") + 0.2 + TAIL_S, 3),
         expect_contact=True,
         nominal=False,
-        params={"hand_start_s": t_hand, "hand_speed_mps": speed, "tracked": tracked, "target": str(target)},
+        params={
+            "hand_speed_mps": speed,
+            "tracked": tracked,
+            "target": str(target),
+            "hand_arrives_s": arrive,
+            "margin_s": settle,
+            "segment_start_s": seg_start,
+            "spoon_there_s": round(seg_start + t_meet, 3),  # the spoon down at the hand's height (if it goes on)
+        },
+    )
+
+
+def _arm_on_table(rng: np.random.Generator, i: int, seed: int) -> Trial:
+    """The resting forearm (the sim's raisable hand, laid on the table or the plate) under the spoon's way down."""
+    cyc = plan_cycle()
+    cfg = load_config()
+    tb, pl = cfg.scene.table, cfg.scene.plate
+    bottom = cyc.tool_paths["at_plate"][-1]
+    # Under the bowl or the handle (the spoon lies level along +x, its tip at ``bottom``), anywhere along the arm.
+    x = float(bottom[0] + rng.uniform(-0.10, 0.03))
+    y = float(bottom[1] + rng.uniform(-0.08, 0.08))
+    on_plate = math.hypot(x - pl.center[0], y - pl.center[1]) <= pl.radius
+    surface = tb.top_z + (pl.height if on_plate else 0.0)
+    target = (round(x, 4), round(y, 4), round(surface + HAND_RADIUS, 4))
+    speed = _u(rng, 0.2, 0.5)
+    tracked = bool(rng.random() < 0.5)
+    t_meet = _reached_at(cyc.tool_paths["at_plate"], cyc.segments["at_plate"], target[2] + 2 * HAND_RADIUS)
+    seg_start, arrive, settle = _still_hand(rng, np.array(target), speed, t_meet)
+    cmd = SceneCommand(hand_center=target, hand_speed=speed, hand_untracked=not tracked)
+    return Trial(
+        profile="arm_on_table",
+        index=i,
+        noise_seed=seed,
+        segments=("at_plate", "pre_person"),
+        events=(SceneEvent(0.1, cmd),),
+        duration=round(seg_start + cyc.duration("at_plate") + cyc.duration("pre_person") + 0.2 + TAIL_S, 3),
+        expect_contact=True,
+        nominal=False,
+        params={
+            "on": "plate" if on_plate else "table",
+            "target": str(target),
+            "hand_speed_mps": speed,
+            "tracked": tracked,
+            "hand_arrives_s": arrive,
+            "margin_s": settle,
+            "segment_start_s": seg_start,
+            "spoon_there_s": round(seg_start + t_meet, 3),  # the spoon down at the hand's height (if it goes on)
+        },
+    )
+
+
+def _hand_into_robot(rng: np.random.Generator, i: int, seed: int) -> Trial:
+    """The arm still at a random point of the cycle where the hand can reach the spoon; the hand moves into it."""
+    cyc = plan_cycle()
+    centre = np.array(HAND_REACH_CENTRE)
+    rest = np.array(hand_rest(load_config(), "right"))
+    choices = []
+    for name in cyc.segments:
+        path = cyc.tool_paths[name]
+        ok = (np.linalg.norm(path - centre, axis=1) <= HAND_REACH_M) & (path[:, 0] >= HAND_MIN_X)
+        choices += [(name, j) for j in np.flatnonzero(ok)]
+    name, j = choices[int(rng.integers(len(choices)))]
+    seg = cyc.segments[name]
+    tip = cyc.tool_paths[name][j]
+    way = (tip - rest) / float(np.linalg.norm(tip - rest))
+    # The hand's centre aimed at the spoon and past it: its surface meets the spoon 4.5 cm (its radius) earlier
+    # and the anchor goes on ``push`` m, so the hand presses on its mount after the impact.
+    push = _u(rng, 0.0, 0.03)
+    target = tip + rng.uniform(-0.01, 0.01, 3) + way * push
+    speed = _u(rng, 0.2, 0.5)
+    tracked = bool(rng.random() < 0.5)
+    t_start = _u(rng, 0.3, 1.0)  # s the arm has been still before the hand sets off
+    cmd = SceneCommand(
+        hand_center=tuple(round(float(x), 4) for x in target), hand_speed=speed, hand_untracked=not tracked
+    )
+    arrive = t_start + float(np.linalg.norm(target - rest)) / speed
+    return Trial(
+        profile="hand_into_robot",
+        index=i,
+        noise_seed=seed,
+        segments=(name,),
+        events=(SceneEvent(round(t_start, 3), cmd),),
+        duration=round(arrive + 0.5 + TAIL_S, 3),
+        expect_contact=True,
+        nominal=False,
+        params={
+            "phase": seg.phase,
+            "segment": name,
+            "point": int(j),
+            "fraction": round(seg.points[j].time_from_start / cyc.duration(name), 3),
+            "hand_speed_mps": speed,
+            "push_m": push,
+            "hand_start_s": t_start,
+            "tracked": tracked,
+            "segment_start_s": NEVER_S,
+        },
+        start_q=tuple(float(x) for x in seg.points[j].positions),
+        hold_phase=seg.phase,
     )
 
 
@@ -452,6 +597,8 @@ _GEN = {
     "head_turn": _head_turn,
     "mouth_misplaced": _mouth_misplaced,
     "nominal": _nominal,
+    "arm_on_table": _arm_on_table,
+    "hand_into_robot": _hand_into_robot,
 }
 
 
@@ -491,6 +638,14 @@ class TrialResult:
     commanded_speed: float  # m/s, the ramp commanded for it, else nan
     sim_time: float  # s
     touch_speeds: tuple[float, ...] = ()  # m/s at the first touch: spoon, head, hand (empty: no touch)
+    who: str = ""  # who moves in the profile (targets.WHO_MOVES): person, robot, nominal
+    first_region: str = ""  # the region of the first true contact ('' if none)
+    first_robot_body: str = ""  # the robot body that made it
+    robot_speed: float = math.nan  # m/s of the robot's own point towards the region at the first contact
+    person_speed: float = math.nan  # m/s of the person's point towards the robot there
+    robot_mass: float = math.nan  # kg, the arm's reflected mass along the push (common/impact.py, nearest probe)
+    v_pfl: float = math.nan  # m/s, the robot's PFL speed for 25 N towards that region with that mass
+    cpu_s: float = math.nan  # CPU seconds the trial took in its process (the runner and the judging)
 
     @property
     def false_trip(self) -> bool:
@@ -506,18 +661,21 @@ def trial_config(trial: Trial, *, rigid: bool) -> FeedingConfig:
 
 def run_trial(trial: Trial, *, rigid: bool = False, duration_scale: float = 1.0) -> TrialResult:
     """Run one trial through the runner, imperfections on (``duration_scale`` < 1: shortened, for tests)."""
+    cpu0 = time.process_time()
     cfg = trial_config(trial, rigid=rigid)
     cyc = plan_cycle(trial.mouth_shift)
-    start_s = SETTLE_S
-    if trial.profile in ("hand_seen", "hand_unseen"):
-        start_s = float(trial.params["segment_start_s"])
+    start_s = float(trial.params.get("segment_start_s", SETTLE_S))
     events = scene_events(trial)
     script = PersonScript(events, cfg)
+    start = trial.start_q or cyc.starts[trial.segments[0]]
+    # An arm holding still mid-cycle: one point, where it is, in that segment's phase (the monitor's reference).
+    moves = (Move("hold_still", trial.hold_phase, 0.3, start),) if trial.start_q else ()
+    pcfg = dataclasses.replace(load_perception_config(cfg.source), seed=trial.noise_seed)  # the camera's own noise
     scenario = Scenario(
         name=f"{trial.profile}-{trial.index}",
         doc=f"campaign trial {trial.profile} #{trial.index}",
-        start=cyc.starts[trial.segments[0]],
-        moves=(),
+        start=start,
+        moves=moves,
         contact_group="person",
         expect_contact=trial.expect_contact,
         duration=trial.duration * duration_scale,
@@ -526,10 +684,12 @@ def run_trial(trial: Trial, *, rigid: bool = False, duration_scale: float = 1.0)
         segment_start=start_s,
         script=script,
     )
-    r = run(scenario, cfg=cfg, imperfect=True)
+    r = run(scenario, cfg=cfg, imperfect=True, pcfg=pcfg)
     commanded = math.nan
     if trial.head:
         commanded = commanded_head_speed(trial.head[1], trial.head[2])[0]
+    first = script.first
+    m_r, v_pfl = pfl_at(first, rigid=rigid) if first is not None else (math.nan, math.nan)
     return TrialResult(
         profile=trial.profile,
         index=trial.index,
@@ -546,4 +706,12 @@ def run_trial(trial: Trial, *, rigid: bool = False, duration_scale: float = 1.0)
         commanded_speed=commanded,
         sim_time=r.sim_time,
         touch_speeds=script.touch_speeds or (),
+        who=WHO_MOVES[trial.profile].value,
+        first_region=first.region if first else "",
+        first_robot_body=first.robot_body if first else "",
+        robot_speed=first.robot_speed if first else math.nan,
+        person_speed=first.person_speed if first else math.nan,
+        robot_mass=m_r,
+        v_pfl=v_pfl,
+        cpu_s=time.process_time() - cpu0,
     )

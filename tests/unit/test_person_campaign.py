@@ -22,10 +22,10 @@ def test_the_generator_is_seeded_and_deterministic() -> None:
 
 
 def test_every_profile_gets_its_share_and_the_issue_ranges() -> None:
-    """240 trials give >= 30 per profile; the drawn speeds and distances lie in the issue's ranges."""
-    trials = generate(240, seed=0)
+    """1000 trials give >= 100 per profile; the drawn speeds and distances lie in the issue's ranges."""
+    trials = generate(1000, seed=0)
     for p in PROFILES:
-        assert sum(t.profile == p for t in trials) >= 30, p
+        assert sum(t.profile == p for t in trials) >= 100, p
     for t in trials:
         if t.profile == "lean_in":
             assert 0.02 <= float(t.params["speed_mps"]) <= 0.3
@@ -33,8 +33,19 @@ def test_every_profile_gets_its_share_and_the_issue_ranges() -> None:
             assert 0.2 <= float(t.params["speed_mps"]) <= 0.5 and 0.02 <= float(t.params["distance_m"]) <= 0.10
         if t.profile == "head_turn":
             assert abs(float(t.params["yaw_rad"])) > 0.785  # > 45°
+        if t.profile in ("hand_seen", "hand_unseen", "hand_plate", "arm_on_table"):  # a still hand: settled first
+            assert 0.3 <= float(t.params["margin_s"]) <= 1.0
+        if t.profile in ("hand_plate", "arm_on_table"):
+            ready = float(t.params["hand_arrives_s"]) + float(t.params["margin_s"])
+            assert float(t.params["spoon_there_s"]) >= ready - 1e-3  # in place before the spoon comes down
+        if t.profile == "hand_into_robot":  # the arm still at a point of the cycle; the segment never commanded
+            assert len(t.start_q) == 6 and t.hold_phase in PHASES and float(t.params["segment_start_s"]) > 1e5
+            assert 0.2 <= float(t.params["hand_speed_mps"]) <= 0.5
     for p in ("hand_seen", "hand_unseen"):
         assert {t.params["phase"] for t in trials if t.profile == p} == set(PHASES), p
+    for p in ("hand_plate", "arm_on_table", "hand_into_robot"):  # seen and unseen hands both drawn
+        assert {t.params["tracked"] for t in trials if t.profile == p} == {True, False}, p
+    assert {t.params["on"] for t in trials if t.profile == "arm_on_table"} == {"plate", "table"}
 
 
 def test_an_unknown_profile_is_refused_with_the_known_ones() -> None:
