@@ -1,19 +1,22 @@
-"""The person-safety campaign (issue 11): seeded randomised trials per profile, in process, imperfections on.
+"""The person-safety campaign (issue "Safe by default", 2 and 6): seeded randomised trials per profile, in process.
 
-Run:  .venv/bin/python bench/person.py [--trials 240] [--profile NAME ...] [--seed 0] [--rigid-spoon]
+Run:  .venv/bin/python bench/person.py [--trials N] [--profile NAME ...] [--seed 0] [--rigid-spoon]
                                        [--jobs 2] [--json PATH]
 
-Profiles (tests/scenarios/campaign.py): lean_in, cough, hand_seen, hand_unseen, hand_plate,
-head_turn, mouth_misplaced, nominal. Each trial runs the planned feeding cycle's segments with
-the default monitor in the loop (tests/scenarios/runner.py): the sim's world and executor, its
-imperfections on (each trial its own noise seed), the sim's exact head and hand fed to the
-monitor (until the perception track lands). Per profile: trials; those with a true contact
-(> 0.5 N on the person) and how many of them the monitor held (detected); threats held before
-any contact (prevented); latency from the first true contact to the physics step at which the sim
-holds (sim time; negative: held before the contact); peak true force per touched body region
-(p50 / p99 / max over the trials that touched it); the worst region against its ISO/TS 15066 limit;
-trials over 25 N; false trips (nominal: per hour of nominal feeding); the actual peak head speed
-towards the spoon (head profiles).
+Default: 100 trials per profile (1000 for the ten), the force-limited spoon holder (config/feeding.toml
+[tool.compliance]); ``--rigid-spoon``: the paper's rigid spoon. Profiles (tests/scenarios/campaign.py),
+person-caused: lean_in, cough, head_turn, hand_into_robot; robot-caused: hand_seen, hand_unseen,
+hand_plate, arm_on_table, mouth_misplaced; and nominal. Each trial runs the planned feeding cycle's
+segments with the default monitor in the loop (tests/scenarios/runner.py): the sim's world and
+executor, its imperfections on (each trial its own noise seed, also the camera's), the monitor fed
+only the perception stand-in's frames. Judged on the sim's truth against the targets by who moves
+(tests/scenarios/targets.py), per profile and body region: trials, true contacts (> 0.5 N on the
+region), how many of them the sim held (detected), p50 / p99 / max true force against the region's
+target, the robot's own speed towards the region at the first contact against its PFL speed for 25 N
+(judged where the person moves into the robot outside the head), latency from the first true contact
+to the physics step at which the sim holds (sim time; negative: held before the contact), false trips
+per hour of nominal feeding. Then the per-profile table (prevented, worst region against ISO, head
+speeds) and the CPU seconds one trial of each profile took. The same seed gives the same tables.
 """
 
 from __future__ import annotations
@@ -31,9 +34,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tests.scenarios.campaign import PROFILES, Trial, TrialResult, generate, run_trial  # noqa: E402
-from tests.scenarios.campaign_table import markdown, summary  # noqa: E402
+from tests.scenarios.campaign_table import (  # noqa: E402
+    cpu_per_trial,
+    markdown,
+    summary,
+    target_markdown,
+    target_rows,
+)
 
-MIN_PER_PROFILE = 30
+MIN_PER_PROFILE = 100  # the issue's: >= 100 trials per profile
 
 
 def _run(args: tuple[Trial, bool]) -> TrialResult:
@@ -43,7 +52,11 @@ def _run(args: tuple[Trial, bool]) -> TrialResult:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--trials", type=int, default=240, help="trials in all, split evenly over the profiles")
+    p.add_argument(
+        "--trials",
+        type=int,
+        help=f"trials in all, split evenly over the profiles (default {MIN_PER_PROFILE} per profile)",
+    )
     p.add_argument("--profile", action="append", choices=PROFILES, help="a profile to run (repeatable; default all)")
     p.add_argument("--seed", type=int, default=0, help="the generator's seed (numpy default_rng)")
     p.add_argument("--rigid-spoon", action="store_true", help="the paper's rigid spoon (default: the holder)")
@@ -52,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--allow-few", action="store_true", help=f"allow fewer than {MIN_PER_PROFILE} trials per profile")
     args = p.parse_args(argv)
     profiles = tuple(args.profile or PROFILES)
+    if args.trials is None:
+        args.trials = MIN_PER_PROFILE * len(profiles)
     if args.trials < MIN_PER_PROFILE * len(profiles) and not args.allow_few:
         p.error(f"--trials {args.trials} gives fewer than {MIN_PER_PROFILE} per profile; raise it or --allow-few")
     trials = generate(args.trials, profiles=profiles, seed=args.seed)
@@ -67,7 +82,11 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t0
     holder = "rigid" if args.rigid_spoon else "force-limited"
     print(f"person-safety campaign: {len(results)} trials, seed {args.seed}, {holder} spoon holder, imperfections on")
+    print(target_markdown(results))
+    print()
     print(markdown(results))
+    cpu = cpu_per_trial(results)
+    print("\nCPU s per trial, mean / max: " + "; ".join(f"{k} {a:.1f} / {b:.1f}" for k, (a, b) in cpu.items()))
     sim = sum(r.sim_time for r in results)
     print(f"\n{sim:.0f} s of sim time in {wall:.0f} s wall on {args.jobs} jobs")
     print(
@@ -77,7 +96,14 @@ def main(argv: list[str] | None = None) -> int:
         out = {
             "seed": args.seed,
             "holder": holder,
+            "trials_run": len(results),
+            "targets": [{**dataclasses.asdict(r), "met": r.met} for r in target_rows(results)],
+            "targets_markdown": target_markdown(results),
             "summary": {k: dataclasses.asdict(v) for k, v in summary(results).items()},
+            "summary_markdown": markdown(results),
+            "cpu_s_per_trial": {k: {"mean": a, "max": b} for k, (a, b) in cpu.items()},
+            "wall_s": wall,
+            "jobs": args.jobs,
             "trials": [dataclasses.asdict(r) for r in results],
         }
         args.json.write_text(json.dumps(_clean(out), indent=1, default=str))
