@@ -250,7 +250,7 @@ def _head_free(distance: float, commanded: float) -> tuple[float, float]:
 
 @functools.cache
 def _free_world() -> SimWorld:
-    """The world the head is calibrated in: the arm folded at home, far from the head (perfect sim, 2 ms)."""
+    """The world the head is calibrated in: the arm folded at home, far from the head (perfect sim, sim.timestep)."""
     return SimWorld(load_config())
 
 
