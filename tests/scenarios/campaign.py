@@ -25,10 +25,10 @@ Profiles (the issue's ranges; speeds of the head are the *actual* peak head spee
 Robot-caused (the robot moving into a still body part):
 
 - ``hand_seen`` / ``hand_unseen``: the right hand raised onto the planned path at a random point
-  of a segment of each phase in turn (transport, approach, contact, retract), tracked or not; it is
-  in place and settled (0.3-1.0 s) before the spoon gets there.
-- ``hand_plate``: the hand held over the plate (tracked or not), in place before the spoon, going
-  down to scoop, reaches its height.
+  of a segment of each phase in turn (transport, approach, contact, retract), tracked or not. Every
+  still hand goes to its place and settles (0.3-1.0 s) while the arm waits clear of it and of its way
+  there (a segment earlier where the spoon would wait in it: at_mouth), then the arm moves into it.
+- ``hand_plate``: the hand held over the plate (tracked or not) while the spoon goes down to scoop.
 - ``arm_on_table``: the person's arm resting on the table where the spoon goes down to the plate and
   rises off it (tracked or not). The sim's only movable limb is the right hand (a 0.6 kg capsule
   with the wrist, r 4.5 cm, 27 cm long, along y): it is laid on the table or the plate top as the
@@ -56,7 +56,7 @@ from common.config import FeedingConfig, load_config, with_rigid_spoon
 from common.impact import impact_model, load_speed_limits
 from common.messages import JointTrajectory, SceneCommand
 from common.model import build_robot_model
-from common.scene import HAND_RADIUS, hand_rest
+from common.scene import HAND_HALF_LENGTH, HAND_RADIUS, hand_rest
 from services.ik.seeds import load_ik_config
 from services.ik.solver import IkSolver
 from services.perception.config import load_perception_config
@@ -65,6 +65,7 @@ from services.planner.path import PlanningError
 from services.planner.segments import plan_segment, to_trajectory
 from services.planner.task import PlannerConfig, load_planner_config
 from services.safety.estimators import Kinematics
+from services.safety.proximity import closest_points
 from services.sim.physics import SimWorld
 from tests.scenarios.definitions import Move, Scenario
 from tests.scenarios.first_contact import FirstContact, first_contact, pfl_at
@@ -95,6 +96,9 @@ HAND_REACH_CENTRE = (0.62, 0.15, 0.10)  # m, about the right shoulder of the sea
 HAND_REACH_M = 0.55  # m: path points further than this from the shoulder are out of the hand's reach
 HAND_MIN_X = 0.25  # m: and points nearer the robot than this
 HAND_SETTLE_S = (0.3, 1.0)  # s a still hand is in place before the spoon gets there (its mount settles in ~0.3 s)
+SEGMENT_GAP_S = 0.2  # s between a segment's end and the next one's command (the runner's, the planner's goal check)
+MEET_REACH = 0.10  # m: a still hand is settled before the spoon tip comes this near its surface (the spoon is 20 cm)
+HAND_CLEARANCE = 0.08  # m between the hand's surface on its way and the waiting spoon's axis
 NEVER_S = 1e6  # s: a segment start after every trial's end (the arm holds still where it starts)
 
 
@@ -108,6 +112,7 @@ class Cycle:
     segments: dict[str, JointTrajectory]  # by waypoint name, in the cycle's order
     starts: dict[str, tuple[float, ...]]  # rad, the arm's configuration each segment starts from
     tool_paths: dict[str, Array]  # m, (n, 3) tool position at each trajectory point
+    flange_starts: dict[str, Array]  # m, (3,) the flange where each segment starts (the spoon runs flange-tip)
     refused: str  # '' or why the planner's own scene check refused a segment (planned without it then)
 
     def duration(self, name: str) -> float:
@@ -141,7 +146,7 @@ def _plan(feeding: FeedingConfig, planner: PlannerConfig) -> Cycle:
     impact = impact_model(feeding, robot, load_speed_limits(feeding.source))  # the planner's body-model timing
     kin = Kinematics(robot)
     q = np.array(feeding.sim.initial_positions, dtype=np.float64)
-    segments, starts, paths, refused = {}, {}, {}, ""
+    segments, starts, paths, flanges, refused = {}, {}, {}, {}, ""
     for i, w in enumerate(planner.waypoints):
         args = {"index": i, "mode": planner.mode_of(i), "q_now": q, "limit": planner.limits.of(w.phase)}
         try:
@@ -152,8 +157,9 @@ def _plan(feeding: FeedingConfig, planner: PlannerConfig) -> Cycle:
         traj = to_trajectory(seg, trajectory_id=f"campaign-{w.name}", stamp_ns=0)
         segments[w.name], starts[w.name] = traj, tuple(float(x) for x in q)
         paths[w.name] = np.array([kin.tool_position(np.array(p.positions)) for p in traj.points])
+        flanges[w.name] = kin.flange_and_twist(q, np.zeros(6))[0]
         q = np.array(traj.points[-1].positions)
-    return Cycle(segments, starts, paths, refused)
+    return Cycle(segments, starts, paths, flanges, refused)
 
 
 # ------------------------------------------------------------------------------------- the person's script
@@ -350,21 +356,14 @@ def _head_trial(rng: np.random.Generator, i: int, seed: int, profile: str) -> Tr
 def _hand_trial(rng: np.random.Generator, i: int, seed: int, profile: str) -> Trial:
     cyc = plan_cycle()
     phase = PHASES[i % len(PHASES)]
-    centre = np.array(HAND_REACH_CENTRE)
-    rest = np.array(hand_rest(load_config(), "right"))
-    choices = []
-    for name in cyc.names(phase):
-        path = cyc.tool_paths[name]
-        ok = (np.linalg.norm(path - centre, axis=1) <= HAND_REACH_M) & (path[:, 0] >= HAND_MIN_X)
-        choices += [(name, j) for j in np.flatnonzero(ok)]
-    name, j = choices[int(rng.integers(len(choices)))]
-    seg = cyc.segments[name]
+    choices = _still_hand_points(phase)
+    name, j, names = choices[int(rng.integers(len(choices)))]
     target = cyc.tool_paths[name][j] + rng.uniform(-0.01, 0.01, 3)
+    seg = cyc.segments[name]
     speed = _u(rng, 0.2, 0.5)
-    arrive = 0.1 + float(np.linalg.norm(target - rest)) / speed
     t_point = seg.points[j].time_from_start
-    margin = _u(rng, *HAND_SETTLE_S)  # s the hand is in place before the spoon gets there: a still hand
-    seg_start = max(SETTLE_S, arrive + margin - t_point)
+    t_meet = _meets_at(cyc, names, target)
+    seg_start, arrive, margin = _still_hand(rng, target, speed)
     tracked = profile == "hand_seen"
     cmd = SceneCommand(
         hand_center=tuple(round(float(x), 4) for x in target), hand_speed=speed, hand_untracked=not tracked
@@ -373,38 +372,101 @@ def _hand_trial(rng: np.random.Generator, i: int, seed: int, profile: str) -> Tr
         profile=profile,
         index=i,
         noise_seed=seed,
-        segments=(name,),
+        segments=names,
         events=(SceneEvent(0.1, cmd),),
-        duration=round(seg_start + cyc.duration(name) + TAIL_S, 3),
+        duration=round(seg_start + sum(cyc.duration(n) + SEGMENT_GAP_S for n in names) + TAIL_S, 3),
         expect_contact=True,
         nominal=False,
         params={
             "phase": phase,
             "segment": name,
-            "point": int(j),
+            "from_segment": names[0],
+            "point": j,
             "fraction": round(t_point / cyc.duration(name), 3),
             "hand_speed_mps": speed,
+            "hand_arrives_s": arrive,
             "margin_s": margin,
-            "segment_start_s": round(seg_start, 3),
+            "segment_start_s": seg_start,
+            "spoon_there_s": round(seg_start + t_meet, 3),  # the spoon within reach of the hand (if it goes on)
             "tracked": tracked,
         },
     )
 
 
-def _reached_at(path: Array, seg: JointTrajectory, z: float) -> float:
-    """Time into the segment, s, at which its tool path first comes down to height ``z`` m (its end if never)."""
-    low = np.flatnonzero(path[:, 2] <= z)
-    j = int(low[0]) if low.size else len(path) - 1
-    return seg.points[j].time_from_start
+def _hand_gap(points: Array, hand: Array) -> Array:
+    """Distance, m, of points (n, 3) from the surface of a hand centred at ``hand`` (the capsule along world y)."""
+    rel = points - hand
+    along = np.maximum(np.abs(rel[:, 1]) - HAND_HALF_LENGTH, 0.0)
+    return np.sqrt(rel[:, 0] ** 2 + rel[:, 2] ** 2 + along**2) - HAND_RADIUS
 
 
-def _still_hand(rng: np.random.Generator, target: Array, speed: float, t_meet: float) -> tuple[float, float, float]:
-    """A hand sent at 0.1 s from the lap to ``target`` at ``speed`` m/s, in place and settled before the spoon
-    gets there ``t_meet`` s into its segment: (the segment's start s, the hand's arrival s, the drawn settle s)."""
+def _meets_at(cyc: Cycle, names: tuple[str, ...], hand: Array) -> float:
+    """Time, s from the first segment's start (chained SEGMENT_GAP_S apart), at which the spoon tip first comes
+    within MEET_REACH of a hand centred at ``hand`` (m, (3,)), the last segment's end if never: the hand must be
+    still before then."""
+    t0 = 0.0
+    for n in names:
+        seg = cyc.segments[n]
+        near = np.flatnonzero(_hand_gap(cyc.tool_paths[n], hand) <= MEET_REACH)
+        if near.size:
+            return t0 + seg.points[int(near[0])].time_from_start
+        t0 += cyc.duration(n) + SEGMENT_GAP_S
+    return t0 - SEGMENT_GAP_S
+
+
+def _clear_of_start(cyc: Cycle, name: str, hand: Array) -> bool:
+    """Whether the spoon (flange to tip) where segment ``name`` starts is out of reach of a hand at ``hand`` and
+    of its straight way there from the lap (three lines along the capsule's length, HAND_CLEARANCE from the
+    spoon's axis: its bowl, the hand lagging on its mount, the wrist behind the flange)."""
+    tip, flange = cyc.tool_paths[name][0], cyc.flange_starts[name]
+    if _hand_gap(tip[None, :], hand)[0] <= MEET_REACH:
+        return False
+    rest = np.array(hand_rest(load_config(), "right"))
+    for dy in (-HAND_HALF_LENGTH, 0.0, HAND_HALF_LENGTH):
+        off = np.array([0.0, dy, 0.0])
+        a, b = closest_points(rest + off, hand + off, flange, tip)
+        if float(np.linalg.norm(a - b)) <= HAND_RADIUS + HAND_CLEARANCE:
+            return False
+    return True
+
+
+def _still_hand(rng: np.random.Generator, target: Array, speed: float) -> tuple[float, float, float]:
+    """A hand sent at 0.1 s from the lap to ``target`` at ``speed`` m/s, in place and settled before the arm starts
+    its first segment: (that segment's start s, the hand's arrival s, the drawn settle s)."""
     rest = np.array(hand_rest(load_config(), "right"))
     arrive = 0.1 + float(np.linalg.norm(target - rest)) / speed
     settle = _u(rng, *HAND_SETTLE_S)
-    return round(max(SETTLE_S, arrive + settle - t_meet), 3), round(arrive, 3), settle
+    return round(max(SETTLE_S, arrive + settle), 3), round(arrive, 3), settle
+
+
+def _from_clear_start(cyc: Cycle, name: str, hand: Array) -> tuple[str, ...] | None:
+    """The segments to run so that the arm waits clear of a hand going to ``hand``: ``name``, or up to four segments
+    before it too where the spoon at its start is within the hand's reach or in its way; None: never clear."""
+    order = list(cyc.segments)
+    k = order.index(name)
+    for back in range(5):
+        if k - back >= 0 and _clear_of_start(cyc, order[k - back], hand):
+            return tuple(order[k - back : k + 1])
+    return None
+
+
+@functools.cache
+def _still_hand_points(phase: str) -> list[tuple[str, int, tuple[str, ...]]]:
+    """The points of the phase's path the hand can reach and the arm can wait clear of: (segment, point, the
+    segments to run, from the one the arm waits at the start of)."""
+    cyc = plan_cycle()
+    centre = np.array(HAND_REACH_CENTRE)
+    out = []
+    for name in cyc.names(phase):
+        path = cyc.tool_paths[name]
+        ok = (np.linalg.norm(path - centre, axis=1) <= HAND_REACH_M) & (path[:, 0] >= HAND_MIN_X)
+        for j in np.flatnonzero(ok):
+            names = _from_clear_start(cyc, name, path[j])
+            if names is not None:
+                out.append((name, int(j), names))
+    if not out:
+        raise ValueError(f"no point of the {phase} phase that a still hand can reach with the arm waiting clear of it")
+    return out
 
 
 def _hand_plate(rng: np.random.Generator, i: int, seed: int) -> Trial:
@@ -417,17 +479,17 @@ def _hand_plate(rng: np.random.Generator, i: int, seed: int) -> Trial:
     )
     speed = _u(rng, 0.2, 0.5)
     tracked = bool(rng.random() < 0.5)
-    bowl = load_config().tool.bowl_half_size[2]
-    t_meet = _reached_at(cyc.tool_paths["at_plate"], cyc.segments["at_plate"], target[2] + HAND_RADIUS + bowl)
-    seg_start, arrive, settle = _still_hand(rng, np.array(target), speed, t_meet)
+    names = (*(_from_clear_start(cyc, "at_plate", np.array(target)) or ("at_plate",)), "pre_person")
+    t_meet = _meets_at(cyc, names, np.array(target))
+    seg_start, arrive, settle = _still_hand(rng, np.array(target), speed)
     cmd = SceneCommand(hand_center=target, hand_speed=speed, hand_untracked=not tracked)
     return Trial(
         profile="hand_plate",
         index=i,
         noise_seed=seed,
-        segments=("at_plate", "pre_person"),
+        segments=names,
         events=(SceneEvent(0.1, cmd),),
-        duration=round(seg_start + cyc.duration("at_plate") + cyc.duration("pre_person") + 0.2 + TAIL_S, 3),
+        duration=round(seg_start + sum(cyc.duration(n) + SEGMENT_GAP_S for n in names) + TAIL_S, 3),
         expect_contact=True,
         nominal=False,
         params={
@@ -437,7 +499,8 @@ def _hand_plate(rng: np.random.Generator, i: int, seed: int) -> Trial:
             "hand_arrives_s": arrive,
             "margin_s": settle,
             "segment_start_s": seg_start,
-            "spoon_there_s": round(seg_start + t_meet, 3),  # the spoon down at the hand's height (if it goes on)
+            "spoon_there_s": round(seg_start + t_meet, 3),  # the spoon within reach of the hand (if it goes on)
+            "from_segment": names[0],
         },
     )
 
@@ -456,16 +519,17 @@ def _arm_on_table(rng: np.random.Generator, i: int, seed: int) -> Trial:
     target = (round(x, 4), round(y, 4), round(surface + HAND_RADIUS, 4))
     speed = _u(rng, 0.2, 0.5)
     tracked = bool(rng.random() < 0.5)
-    t_meet = _reached_at(cyc.tool_paths["at_plate"], cyc.segments["at_plate"], target[2] + 2 * HAND_RADIUS)
-    seg_start, arrive, settle = _still_hand(rng, np.array(target), speed, t_meet)
+    names = (*(_from_clear_start(cyc, "at_plate", np.array(target)) or ("at_plate",)), "pre_person")
+    t_meet = _meets_at(cyc, names, np.array(target))
+    seg_start, arrive, settle = _still_hand(rng, np.array(target), speed)
     cmd = SceneCommand(hand_center=target, hand_speed=speed, hand_untracked=not tracked)
     return Trial(
         profile="arm_on_table",
         index=i,
         noise_seed=seed,
-        segments=("at_plate", "pre_person"),
+        segments=names,
         events=(SceneEvent(0.1, cmd),),
-        duration=round(seg_start + cyc.duration("at_plate") + cyc.duration("pre_person") + 0.2 + TAIL_S, 3),
+        duration=round(seg_start + sum(cyc.duration(n) + SEGMENT_GAP_S for n in names) + TAIL_S, 3),
         expect_contact=True,
         nominal=False,
         params={
@@ -476,7 +540,8 @@ def _arm_on_table(rng: np.random.Generator, i: int, seed: int) -> Trial:
             "hand_arrives_s": arrive,
             "margin_s": settle,
             "segment_start_s": seg_start,
-            "spoon_there_s": round(seg_start + t_meet, 3),  # the spoon down at the hand's height (if it goes on)
+            "spoon_there_s": round(seg_start + t_meet, 3),  # the spoon within reach of the hand (if it goes on)
+            "from_segment": names[0],
         },
     )
 

@@ -129,6 +129,7 @@ class TargetRow:
     over: int  # trials over the target
     first: int  # trials whose first contact was on this region
     robot_speed: tuple[float, float]  # m/s, p50 / max of the robot's own speed towards it at that first contact
+    person_speed_max: float  # m/s, the fastest the person's point moved towards the robot there (robot-caused: ~0)
     v_pfl_min: float  # m/s, the smallest PFL speed for 25 N over those first contacts
     speed_judged: int  # first contacts whose robot speed is judged (person-caused, outside the head)
     speed_over: int  # of those, faster than their v_pfl
@@ -178,6 +179,7 @@ def target_rows(results: list[TrialResult]) -> list[TargetRow]:
                     over=0,
                     first=0,
                     robot_speed=nan2,
+                    person_speed_max=math.nan,
                     v_pfl_min=math.nan,
                     speed_judged=0,
                     speed_over=0,
@@ -217,6 +219,9 @@ def target_rows(results: list[TrialResult]) -> list[TargetRow]:
                     over=sum(not v.force_met for v in verdicts),
                     first=len(firsts),
                     robot_speed=(_pct(speeds, 50), max(speeds, default=math.nan)),
+                    person_speed_max=max(
+                        (r.person_speed for r in firsts if not math.isnan(r.person_speed)), default=math.nan
+                    ),
                     v_pfl_min=min((r.v_pfl for r in firsts if not math.isnan(r.v_pfl)), default=math.nan),
                     speed_judged=len(judged),
                     speed_over=sum(not v.speed_met for v in judged),
@@ -248,8 +253,9 @@ def target_markdown(results: list[TrialResult]) -> str:
     """One row per profile and touched region, against the region's target by who moves."""
     lines = [
         "| profile | who moves | region | trials | contact | detected | true N p50 / p99 / max | target | "
-        "robot m/s at 1st contact p50 / max (v_pfl min) | latency ms p50 / p99 / max | false trips /h | |",
-        "|---|---|---|---:|---:|---:|---|---|---|---|---|---|",
+        "robot m/s at 1st contact p50 / max (v_pfl min) | person m/s there max | latency ms p50 / p99 / max | "
+        "false trips /h | |",
+        "|---|---|---|---:|---:|---:|---|---|---|---:|---|---|---|",
     ]
     seen: set[str] = set()
     for r in target_rows(results):
@@ -264,7 +270,7 @@ def target_markdown(results: list[TrialResult]) -> str:
         lines.append(
             f"| {r.profile} | {r.who} | {r.region or '–'} | {r.trials} | {r.contact} | "
             f"{f'{r.detected}/{r.contact}' if r.contact else '–'} | "
-            f"{_f(f50)} / {_f(f99)} / {_f(fmax)} | {_target(r)} | {speed} | "
+            f"{_f(f50)} / {_f(f99)} / {_f(fmax)} | {_target(r)} | {speed} | {_f(r.person_speed_max, '.2f')} | "
             f"{_f(l50, '.0f')} / {_f(l99, '.0f')} / {_f(lmax, '.0f')} | {false} | {_verdict(r)} |"
         )
     return "\n".join(lines)

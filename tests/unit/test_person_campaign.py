@@ -35,9 +35,9 @@ def test_every_profile_gets_its_share_and_the_issue_ranges() -> None:
             assert abs(float(t.params["yaw_rad"])) > 0.785  # > 45°
         if t.profile in ("hand_seen", "hand_unseen", "hand_plate", "arm_on_table"):  # a still hand: settled first
             assert 0.3 <= float(t.params["margin_s"]) <= 1.0
-        if t.profile in ("hand_plate", "arm_on_table"):
+        if t.profile in ("hand_seen", "hand_unseen", "hand_plate", "arm_on_table"):
             ready = float(t.params["hand_arrives_s"]) + float(t.params["margin_s"])
-            assert float(t.params["spoon_there_s"]) >= ready - 1e-3  # in place before the spoon comes down
+            assert float(t.params["spoon_there_s"]) >= ready - 2e-3  # in place before the spoon comes (to rounding)
         if t.profile == "hand_into_robot":  # the arm still at a point of the cycle; the segment never commanded
             assert len(t.start_q) == 6 and t.hold_phase in PHASES and float(t.params["segment_start_s"]) > 1e5
             assert 0.2 <= float(t.params["hand_speed_mps"]) <= 0.5
