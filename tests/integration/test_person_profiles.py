@@ -180,7 +180,7 @@ def replay(
 ) -> Outcome:
     """Run ``trial`` over the bus and read its ground truth back."""
     cyc = plan_cycle(trial.mouth_shift)
-    prepare(sim, bus, streams, safety, cyc.starts[trial.segments[0]])
+    prepare(sim, bus, streams, safety, trial.start_q or cyc.starts[trial.segments[0]])  # start_q: an arm held still
     events = list(scene_events(trial))
     segs = [cyc.segments[n] for n in trial.segments]
     due = float(trial.params.get("segment_start_s", SETTLE_S))
@@ -286,7 +286,7 @@ def test_profile_over_the_bus(
         assert out.tripped, what
     if profile == "cough":  # faster than the 60 ms-late camera: it touches (129 N in process), and is held
         assert out.tripped, what
-    if profile in ("hand_unseen", "hand_plate") and out.contact:  # a true contact is detected and held
+    if profile in ("hand_unseen", "hand_plate", "arm_on_table", "hand_into_robot") and out.contact:  # detected, held
         assert out.tripped, what
     if profile in ("lean_in", "mouth_misplaced"):  # what the campaign shows holds for these (rigid holder)
         assert out.peak_n <= PAPER_FORCE_LIMIT_N, what
