@@ -19,9 +19,9 @@ class HolderWatch:
         self.last: HolderState | None = None
 
     def take(self, hs: HolderState) -> bool:
-        """Keep ``hs`` unless an older stamp; whether it says the spoon came off."""
-        if self.last is None or hs.stamp_ns >= self.last.stamp_ns:
-            self.last = hs
+        """Keep ``hs``, the newest reading (one publisher on one key arrives in order; a restarted sim's clock
+        starts again at 0, and its readings must count); whether it says the spoon came off."""
+        self.last = hs
         return hs.released
 
     @property

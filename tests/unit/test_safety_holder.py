@@ -108,9 +108,10 @@ def test_a_push_on_the_spoon_past_the_trip_force_trips_but_the_papers_monitor_ig
     assert paper.state is S.TRIPPED
 
 
-def test_an_older_holder_reading_does_not_replace_a_newer_one() -> None:
-    """Readings arrive out of order on two paths: the newest stamp counts."""
+def test_a_restarted_sims_readings_count_from_its_new_clock() -> None:
+    """A sim restarted at sim time 0: its readings replace the old sim's, so the holder is neither stale nor seen
+    as fresh on the old clock."""
     w = HolderWatch(expected=True, stale_after_s=0.1)
-    w.take(_holder(0.05))
+    w.take(_holder(50.0))
     w.take(_holder(0.01, released=True))
-    assert not w.released and w.silent(0.1) is None and w.silent(0.2) is not None
+    assert w.released and w.silent(0.05) is None and w.silent(0.2) is not None
