@@ -43,9 +43,12 @@ KEYS = Keys()
 SERVICES = ("sim", "ik", "planner", "safety", "recorder")
 # Faults and recovery are about what each process does, not about the monitor's timing limits (their own
 # tests: test_safety.py, test_safety_scenarios.py). On 2 shared cores recovery cycles aborted on a 103 ms
-# joint-state gap and on a face track 236 ms old. The monitor here allows 0.3 s and 10 lost frames (~0.4 s).
+# joint-state gap and on a face track 236 ms old, and a recovery cycle after the sim's SIGSTOP held on perception
+# silent for 244 ms (the sim catching up after SIGCONT). The monitor here allows 0.3 s, 10 lost frames (~0.4 s)
+# and 12 silent frames (~0.44 s).
 SAFETY_STALE_AFTER_S = 0.3
 LOST_AFTER_FRAMES = 10
+SILENT_AFTER_FRAMES = 12
 TRANSPORT_VELOCITY = 0.9  # rad/s, [planner.limits.transport] joint_velocity here (0.45 in config/feeding.toml)
 FAULT_WINDOW_S = 2.0  # s of wall time the fault lasts before the service is brought back
 CYCLE_TIMEOUT_S = 150.0  # s of wall time for a whole cycle at real time (about 23 s when nothing is wrong)
@@ -133,7 +136,8 @@ def stack(logdir: Path) -> Iterator[Stack]:
     text = (REPO / "config" / "feeding.toml").read_text()
     lenient, n = re.subn(r"(?m)^stale_after_s = [0-9.]+", f"stale_after_s = {SAFETY_STALE_AFTER_S}", text)
     lenient, m = re.subn(r"(?m)^lost_after_frames = [0-9]+", f"lost_after_frames = {LOST_AFTER_FRAMES}", lenient)
-    assert n == 1 and m == 1, "config/feeding.toml lacks [safety] stale_after_s or lost_after_frames"
+    lenient, k = re.subn(r"(?m)^silent_after_frames = [0-9]+", f"silent_after_frames = {SILENT_AFTER_FRAMES}", lenient)
+    assert n == 1 and m == 1 and k == 1, "config/feeding.toml lacks [safety] stale_after_s, lost/silent_after_frames"
     # The transport twice as fast (paper Table 2's 0.45 rad/s bound is the replication's, not what faults test):
     # each of the module's ~15 cycles at real time takes ~7 s less.
     lenient = faster_transport(lenient, TRANSPORT_VELOCITY)
