@@ -93,9 +93,14 @@ class Holder:
             if lateral < self.c.lateral_release_n:
                 return False
             self.why = f"across the spoon at {lateral:.1f} N"
-        self._set_released(model, True)
+        self.let_go(model, self.why)
         logger.warning("the spoon holder let go %s at sim time %.3f s", self.why, data.time)
         return True
+
+    def let_go(self, model: mujoco.MjModel, why: str) -> None:
+        """The coupling open: the spoon out of every contact until it is re-seated."""
+        self.why = why
+        self._set_released(model, True)
 
     def reseat(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """The caregiver puts the spoon back on its coupling: on its stop, at rest, in contact again."""
@@ -103,8 +108,6 @@ class Holder:
             return
         data.qpos[self.qadr] = 0.0
         data.qvel[self.dofadr] = 0.0
-        if self.released:
-            logger.info("the spoon re-seated on its holder at sim time %.3f s", data.time)
         self._set_released(model, False)
         self.why = ""
 

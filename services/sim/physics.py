@@ -142,11 +142,25 @@ class SimWorld:
         if dist > 0.0:
             anchor += delta * (min(dist, self.hand_speed * dt) / dist)
 
-    def reseat_spoon(self) -> None:
-        """The caregiver puts a released spoon back on its holder (a no-op while it is on)."""
-        self.holder.reseat(self.model, self.data)
+    def reseat_spoon(self) -> str:
+        """The caregiver puts a released spoon back on its holder (a no-op while it is on); '' or why it stays off.
+
+        Not into someone: where the seated spoon would be inside a body region (the hand that knocked it off
+        still there), it stays off, as a caregiver would wait for the hand to leave."""
+        if not self.holder.released:
+            return ""
+        m, d = self.model, self.data
+        self.holder.reseat(m, d)
+        mujoco.mj_forward(m, d)
+        for g in self.holder.geoms:
+            for p in self.idx.person_geoms:
+                if mujoco.mj_geomDistance(m, d, int(g), int(p), 0.001, None) < 0.0:
+                    why = f"the spoon stays off: its place on the holder is inside the {m.body(m.geom_bodyid[p]).name}"
+                    self.holder.let_go(m, why)
+                    return why
         self.tissue.leave_out(())
-        mujoco.mj_forward(self.model, self.data)
+        logger.info("the spoon re-seated on its holder at sim time %.3f s", d.time)
+        return ""
 
     def reset(self, q: Array) -> None:
         mujoco.mj_resetData(self.model, self.data)

@@ -47,15 +47,16 @@ class SceneDriver:
             why = None if cmd is None else self.problem(cmd)
             if why is not None:
                 rejects.report(key, f"scene command refused, nothing changed: {why}", len(payload))
-            elif cmd is not None:
-                self.command(cmd)
+            elif cmd is not None and (refused := self.command(cmd)):
+                rejects.report(key, refused, len(payload))
 
     def problem(self, cmd: SceneCommand) -> str | None:
         """Why ``cmd`` cannot be carried out (None: it can)."""
         return scene_command_problem(cmd, neck_range=self.neck.range, yaw_range=self.neck.yaw_range)
 
-    def command(self, cmd: SceneCommand) -> None:
-        """Carry out ``cmd`` (checked by :meth:`problem` first)."""
+    def command(self, cmd: SceneCommand) -> str:
+        """Carry out ``cmd`` (checked by :meth:`problem` first); '' or what of it the physics refused."""
+        refused = ""
         if cmd.head_offset is not None or cmd.head_yaw is not None:
             self._stop_motion()
         if cmd.head_offset is not None:
@@ -67,12 +68,13 @@ class SceneDriver:
         if cmd.head_motion:
             self.play(draw(cmd.head_motion, cmd.head_motion_seed))
         if cmd.reseat_spoon:
-            self.world.reseat_spoon()
+            refused = self.world.reseat_spoon()
         if cmd.park_hand:
             self.world.set_hand(None)
         elif cmd.hand_center is not None:
             self.world.set_hand(np.array(cmd.hand_center), tracked=not cmd.hand_untracked, speed=cmd.hand_speed)
         logger.info("scene command: %s", cmd)
+        return refused
 
     def step(self, dt: float) -> None:
         """One step of the head: the scripted motion playing, or towards the commanded pose at its speed."""

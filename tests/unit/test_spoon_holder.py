@@ -141,7 +141,10 @@ def test_a_released_spoon_reseated_touches_again_and_reads_seated() -> None:
     assert _cough(w, distance=0.10, speed=0.3).released_at is not None
     state = outputs.holder(w, 7)
     assert state.released and isinstance(decode_any(state.encode()), HolderState)
-    w.reseat_spoon()
+    w.set_head_offset(np.zeros(3))  # the head back from the cough, clear of the spoon's place
+    for _ in range(round(1.5 / w.model.opt.timestep)):
+        w.step(AT_MOUTH, np.zeros(6), np.zeros(6))
+    assert w.reseat_spoon() == ""
     assert not w.holder.released and w.holder.deflection(w.data) == 0.0
     assert len(w.tissue.robot) == len(w.idx.robot_geoms)
     assert not outputs.holder(w, 8).released
@@ -161,3 +164,19 @@ def test_the_hall_sensor_reads_the_deflection_with_its_noise_and_the_spring_law(
     assert 0.5 * c.sensor_noise < xs.std() < 2 * c.sensor_noise
     r = readings[0]
     assert r.force == pytest.approx(c.preload_n + c.stiffness * r.deflection)
+
+
+def test_a_spoon_is_not_put_back_inside_the_person() -> None:
+    """Re-seated where its place is inside the head, the spoon stays off and says why; clear of it, it goes back."""
+    w = SimWorld(load_config())
+    assert _cough(w, distance=0.10, speed=0.3).released_at is not None
+    w.set_head_offset(np.array([-0.06, 0.0, 0.0]))
+    for _ in range(round(0.8 / w.model.opt.timestep)):  # the head comes forward over where the spoon sits
+        w.step(AT_MOUTH, np.zeros(6), np.zeros(6))
+    why = w.reseat_spoon()
+    assert why.startswith("the spoon stays off: its place on the holder is inside the head"), why
+    assert w.holder.released and w.contacts().person_n == 0.0
+    w.set_head_offset(np.zeros(3))
+    for _ in range(round(1.5 / w.model.opt.timestep)):
+        w.step(AT_MOUTH, np.zeros(6), np.zeros(6))
+    assert w.reseat_spoon() == "" and not w.holder.released
