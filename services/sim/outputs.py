@@ -43,8 +43,9 @@ def holder(w: SimWorld, seq: int) -> HolderState:
 
 
 def contacts(w: SimWorld, seq: int) -> Contacts:
-    """sim/truth/contacts of the step whose joint state is ``seq`` (ground truth: for judging only)."""
-    c = w.contacts()
+    """sim/truth/contacts with the joint state ``seq``: the step of the largest contact since the previous
+    publication, else this one (ground truth: for judging only)."""
+    c = w.take_contact_peak()  # the largest since the last publication: a 1 ms touch between two is not lost
     return Contacts(
         stamp_ns=w.stamp_ns,
         seq=seq,

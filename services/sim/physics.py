@@ -76,6 +76,7 @@ class SimWorld:
         # The holder's hall sensor has noise whether or not the imperfections are on: it is a sensor's, seeded.
         self.holder = Holder(m, cfg.tool.compliance, np.random.default_rng([self.imperfect.seed, 1]))
         self.holder_let_go = False  # the holder's coupling let the spoon go in the last step
+        self._peak: ContactSummary | None = None  # the step with the largest contact since take_contact_peak
         self.hand_rest = np.array(hand_rest(cfg, "right"))  # where the raised hand's anchor rests
         self.hand_target: Array | None = None  # where the raised hand's anchor is going; None: the lap
         self.hand_speed = HAND_SPEED
@@ -164,6 +165,7 @@ class SimWorld:
 
     def reset(self, q: Array) -> None:
         mujoco.mj_resetData(self.model, self.data)
+        self._peak = None
         self.holder.reseat(self.model, self.data)
         self.tissue.leave_out(())
         self.data.qpos[self.idx.arm_qpos] = q
@@ -215,6 +217,10 @@ class SimWorld:
         implicit = self.kd * (d.qvel[i.arm_dof] - v_before) if m.opt.integrator == IMPLICITFAST else 0.0
         self._effort = d.actuator_force[i.arm_actuators] - implicit
         self._move_hand_anchor(m.opt.timestep)
+        if self.tissue.touches or d.ncon:  # a contact lasting less than a publication period is still reported
+            c = self.contacts()
+            if self._peak is None or c.max_n > self._peak.max_n:
+                self._peak = c
         self.holder_let_go = self.holder.check(m, d, self.tissue.touches)
         if self.holder_let_go:
             self.tissue.leave_out(self.holder.geoms)
@@ -248,6 +254,11 @@ class SimWorld:
     def site_pose(self, site: int) -> tuple[Array, Array]:
         """World position (3,) and rotation matrix (3, 3) of a site."""
         return self.data.site_xpos[site].copy(), self.data.site_xmat[site].reshape(3, 3).copy()
+
+    def take_contact_peak(self) -> ContactSummary:
+        """The contacts of the step with the largest force since the last call (this step's if none touched)."""
+        peak, self._peak = self._peak, None
+        return peak if peak is not None and peak.max_n > 0.0 else self.contacts()
 
     def contacts(self) -> ContactSummary:
         """Robot–scene contact forces of the last step: the person's from the tissue springs, per region and

@@ -135,6 +135,15 @@ def test_a_sideways_sweep_into_the_bowl_lets_the_spoon_go_across_it() -> None:
     assert soft.peak < 25.0 < rigid.peak, (soft, rigid)
 
 
+def test_the_truth_reports_a_touch_shorter_than_its_publication_period() -> None:
+    """The spoon let go within a few steps of touching: the truth's next sample still has the touch's force."""
+    w = SimWorld(load_config())
+    soft = _sweep(w, depth=0.08, speed=0.3)
+    assert soft.released_at is not None and w.contacts().person_n == 0.0
+    assert w.take_contact_peak().person_n == pytest.approx(soft.peak)
+    assert w.take_contact_peak().person_n == 0.0  # taken: the next period starts afresh
+
+
 def test_a_released_spoon_reseated_touches_again_and_reads_seated() -> None:
     """After a release the sensors say so; re-seated, the spoon is on its stop, in contact, and reads seated."""
     w = SimWorld(load_config())
