@@ -137,7 +137,11 @@ def stack(logdir: Path) -> Iterator[Stack]:
     lenient, n = re.subn(r"(?m)^stale_after_s = [0-9.]+", f"stale_after_s = {SAFETY_STALE_AFTER_S}", text)
     lenient, m = re.subn(r"(?m)^lost_after_frames = [0-9]+", f"lost_after_frames = {LOST_AFTER_FRAMES}", lenient)
     lenient, k = re.subn(r"(?m)^silent_after_frames = [0-9]+", f"silent_after_frames = {SILENT_AFTER_FRAMES}", lenient)
-    assert n == 1 and m == 1 and k == 1, "config/feeding.toml lacks [safety] stale_after_s, lost/silent_after_frames"
+    # The holder's reading travels with the joint states (every second one): it may be as late as they are.
+    lenient, h = re.subn(r"(?m)^holder_stale_s = [0-9.]+", f"holder_stale_s = {SAFETY_STALE_AFTER_S}", lenient)
+    assert n == m == k == h == 1, (
+        "config/feeding.toml lacks [safety] stale_after_s, lost/silent_after_frames or holder_stale_s"
+    )
     # The transport twice as fast (paper Table 2's 0.45 rad/s bound is the replication's, not what faults test):
     # each of the module's ~15 cycles at real time takes ~7 s less.
     lenient = faster_transport(lenient, TRANSPORT_VELOCITY)
