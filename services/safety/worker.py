@@ -86,6 +86,7 @@ class MonitorWorker:
         # backwards.
         self.status_order = StampOrder(strict=False, resync_after_s=RESYNC_S)
         self.person_order = StampOrder(strict=True, resync_after_s=RESYNC_S)
+        self.holder_order = StampOrder(strict=True, resync_after_s=RESYNC_S)  # a restarted sim: anew after 1 s
         self.frames: list[tuple[int, int, PersonPercept]] = []  # lockstep: (released ns, seq, frame), a heap
         self.wall: Callable[[], float] = time.monotonic  # the plausibility filters' clock (stream resyncs), wall
         # Lockstep (common/lockstep.py): every joint state judged, in order, the frames taken at their release
@@ -216,8 +217,15 @@ class MonitorWorker:
             self.monitor.on_trajectory(traj)
         elif kind == "holder":
             hs = self.rejects.decoded(HolderState, payload, key, "malformed holder state ignored")
-            if hs is not None:  # else unheard: it goes stale, and that is a fault
-                self.out.send(self.monitor.on_holder(hs, self.clock()))
+            if hs is None:  # unheard: it goes stale, and that is a fault
+                return
+            # An old reading (a replay, a stranger) would make a fresh holder read stale, or a seated one released.
+            why = self.holder_order.problem(hs.stamp_ns, self.wall(), what="holder state")
+            if why is not None:
+                self.rejects.report(key, f"implausible holder state ignored: {why}", len(payload))
+                return
+            self.holder_order.accept(hs.stamp_ns, self.wall())
+            self.out.send(self.monitor.on_holder(hs, self.clock()))
         elif kind == "sim":
             st = self.rejects.decoded(SimStatus, payload, key, "malformed sim status ignored")
             if st is None:
