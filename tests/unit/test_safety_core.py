@@ -478,14 +478,14 @@ def _run_silent(
 
 def test_perception_silent_while_the_arm_moves_within_reach_holds() -> None:
     """Away from the face, within reach of the person, the arm moving: no frame for longer than the silence
-    bound (latency + 5.5 frames, 243 ms) holds the arm, and not before; the reason says why."""
+    bound (latency + 8.5 frames, 343 ms) holds the arm, and not before; the reason says why."""
     m = _guarded_monitor()
     silent_from = 1.0
     holds = _run_silent(m, PLATE, MOUTH, silent_from=silent_from, until=2.0)
     assert len(holds) == 1, holds
     t, reason = holds[0]
     bound = SCFG.proximity.silence_timeout_s
-    assert bound == pytest.approx(0.060 + 5.5 / 30.0)
+    assert bound == pytest.approx(0.060 + 8.5 / 30.0)
     assert silent_from + bound < t <= silent_from + bound + 0.008, t
     assert reason.startswith("person: perception silent while the arm moves within reach of the person")
     assert m.state is S.TRIPPED

@@ -68,9 +68,13 @@ def test_a_silent_holder_faults_and_holds_a_running_monitor() -> None:
     """No holder reading for longer than holder_stale_s of sim time: fault, a hold, and why in words."""
     m = _monitor()
     _running(m)
-    t = SCFG.holder_stale_s + 0.004
-    out = m.on_joint_state(_js(t), t)
-    assert m.state is S.FAULT and len(out.trajectories) == 1
+    t, out = 0.0, None
+    while t <= SCFG.holder_stale_s:  # joint states and heartbeats go on, the holder says nothing
+        t += 0.004
+        m.tick(t)
+        out = m.on_joint_state(_js(t), t)
+        assert m.state is S.OK or t > SCFG.holder_stale_s, (t, m.reason)
+    assert out is not None and m.state is S.FAULT and len(out.trajectories) == 1
     assert m.reason.startswith("spoon holder signal lost") and "check the holder's cable" in m.reason
     refused = m.reset(t)
     assert refused.reply is not None and not refused.reply.ok and "holder signal lost" in refused.reply.reason
