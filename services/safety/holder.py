@@ -7,7 +7,7 @@ but does not hear from is an input fault, like stale joint states: the arm's for
 
 from __future__ import annotations
 
-from common.messages import HOLDER_RELEASED, HolderState
+from common.messages import HolderState
 
 
 class HolderWatch:
@@ -48,6 +48,3 @@ class HolderWatch:
     def problem(self, t: float) -> str | None:
         """What keeps a reset refused at sim time ``t`` s: the spoon off its holder, or the holder unheard."""
         return "the spoon is off its holder: re-seat it, then reset" if self.released else self.silent(t)
-
-
-__all__ = ["HOLDER_RELEASED", "HolderWatch"]
