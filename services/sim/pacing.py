@@ -14,6 +14,10 @@ from typing import Any
 logger = logging.getLogger(__name__)
 
 VIEWER_PERIOD_S = 1 / 60  # the passive viewer is synced at most this often
+# s of wall time the sim may fall behind its pace and catch up by running flat out; further behind (a stalled or
+# SIGSTOPped process), it paces on from where it is: a controller that lost time does not rush to make it up, and
+# a sim that did ran seconds of sim time at several times its speed, its readers (camera, monitor) flooded and late.
+MAX_CATCH_UP_S = 0.05
 
 
 class Pacer:
@@ -38,6 +42,10 @@ class Pacer:
         if self.speed <= 0:
             return 0.0
         ahead = (sim_time - self.sim0) / self.speed - (now - self.wall0)
+        if ahead < -MAX_CATCH_UP_S:
+            logger.warning("the sim fell %.3f s of wall time behind its pace: pacing on from here", -ahead)
+            self.wall0, self.sim0 = now, sim_time
+            return 0.0
         return ahead if ahead > 0.001 else 0.0
 
 

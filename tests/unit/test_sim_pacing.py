@@ -21,8 +21,19 @@ def test_real_time_waits_for_the_wall_clock_to_catch_up() -> None:
     assert pacer.after_step(0.010) == pytest.approx(0.010)  # 10 ms of sim time at once: wait 10 ms
     clock.now += 0.010
     assert pacer.after_step(0.0105) == 0.0  # 0.5 ms ahead: under the 1 ms that is worth a wait
-    clock.now += 0.5
-    assert pacer.after_step(0.2) == 0.0  # behind: no wait, no catching up by skipping
+    clock.now += 0.02
+    assert pacer.after_step(0.02) == 0.0  # 10 ms behind: no wait (it catches up running flat out)
+    assert pacer.after_step(0.03) == 0.0  # caught up to the wall clock: still no wait
+    assert pacer.after_step(0.032) == pytest.approx(0.002)
+
+
+def test_a_stall_is_not_caught_up_the_sim_paces_on_from_where_it_is() -> None:
+    """A SIGSTOPped sim that made up its 3 s ran them flat out, its readers flooded: it paces on instead."""
+    clock = Clock()
+    pacer = Pacer(1.0, 0.0, clock)
+    clock.now += 3.0
+    assert pacer.after_step(0.002) == 0.0  # 3 s behind: no wait, and the debt is dropped
+    assert pacer.after_step(0.004) == pytest.approx(0.002)  # the next step waits for its own 2 ms again
 
 
 def test_a_faster_speed_waits_less_and_max_never_waits() -> None:
