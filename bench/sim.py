@@ -58,19 +58,20 @@ def bench_loop(cfg, seconds: float) -> float:  # type: ignore[no-untyped-def]
     lim = Limits(w.lower, w.upper, np.array(cfg.sim.velocity_limits), cfg.sim.start_tolerance, 16)
     ex = Executor(lim, w.q())
     ex.command(swing(w.q(), seconds), 0.0, w.q(), w.qd())
-    n = int(seconds / cfg.sim.timestep)
-    every = round(1 / cfg.sim.timestep / cfg.sim.publish_rate_hz)
     from common.messages import JointState
+    from services.sim.outputs import Every
 
+    every = Every.of(cfg)
+    n = every.control * int(seconds / (cfg.sim.timestep * every.control))
     t0 = time.perf_counter()
-    for _ in range(n):
+    while w.steps < n:  # a control period a pass, as the node steps
         q, qd, qdd = ex.reference(w.time + cfg.sim.timestep)
-        w.step(q, qd, qdd)
-        if w.steps % every == 0:
+        w.advance(q, qd, qdd, every.control)
+        if w.steps % every.publish == 0:
             JointState(
                 stamp_ns=w.stamp_ns, seq=0, name=JOINT_NAMES, position=w.q(), velocity=w.qd(), effort=w.effort()
             ).encode()
-            w.contacts()
+            w.take_contact_peak()
     return n / (time.perf_counter() - t0)
 
 

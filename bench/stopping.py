@@ -29,6 +29,7 @@ from common.model import build_robot_model  # noqa: E402
 from common.trajectory import Limits  # noqa: E402
 from services.safety.estimators import Kinematics  # noqa: E402
 from services.sim.core import Executor  # noqa: E402
+from services.sim.outputs import Every  # noqa: E402
 from services.sim.physics import SimWorld  # noqa: E402
 
 AT_MOUTH = np.array([-3.7073, -1.8555, 2.4236, -0.568, -5.2781, 1.5708])  # [demo] at_mouth: tip at (0.55, 0, 0.26)
@@ -82,8 +83,9 @@ def stop_from(speed: float, *, imperfect: bool, travel: float = 0.07) -> tuple[f
     held_at: np.ndarray | None = None
     v_hold = travel_after = t_stop = 0.0
     t_hold = 0.0
-    for _ in range(round((duration / 2 + 1.0) / dt)):
-        world.step(*ex.reference(world.time + dt))
+    n = Every.of(cfg).control
+    for _ in range(round((duration / 2 + 1.0) / (dt * n))):  # a control period a pass, as the sim node steps
+        world.advance(*ex.reference(world.time + dt), n)
         x = kin.tool_position(world.q())
         v = float(np.linalg.norm(kin.flange_and_twist(world.q(), world.qd())[1][:3]))
         if held_at is None and world.time >= duration / 2:

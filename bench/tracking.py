@@ -25,6 +25,7 @@ from common.config import load_config  # noqa: E402
 from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint  # noqa: E402
 from common.trajectory import Limits  # noqa: E402
 from services.sim.core import Executor  # noqa: E402
+from services.sim.outputs import Every  # noqa: E402
 from services.sim.physics import SimWorld  # noqa: E402
 from tests.scenarios.definitions import ABOVE_PLATE, AT_MOUTH, HOME, NEAR_PERSON, SAFE_HEIGHT  # noqa: E402
 
@@ -47,7 +48,7 @@ def run(feedforward: bool) -> np.ndarray:
     ex = Executor(lim, w.q())
     ref = mujoco.MjData(w.model)
     errors = []
-    dt = cfg.sim.timestep
+    dt, n = cfg.sim.timestep, Every.of(cfg).control
     for name, phase, positions, duration in ROUTE:
         traj = JointTrajectory(
             id=name,
@@ -58,9 +59,9 @@ def run(feedforward: bool) -> np.ndarray:
         )
         out = ex.command(traj, w.time, w.q(), w.qd())
         assert out.accepted, out.reason
-        for _ in range(int((duration + 0.5) / dt)):
+        for _ in range(int((duration + 0.5) / (dt * n))):  # a control period a pass, as the sim node steps
             q, qd, qdd = ex.reference(w.time + dt)
-            w.step(q, qd, qdd)
+            w.advance(q, qd, qdd, n)
             ref.qpos[w.idx.arm_qpos] = ex.reference(w.time)[0]
             mujoco.mj_kinematics(w.model, ref)
             errors.append(np.linalg.norm(ref.site_xpos[w.idx.tool_site] - w.data.site_xpos[w.idx.tool_site]))

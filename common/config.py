@@ -211,6 +211,8 @@ class Sim:
     head_motion: str = ""  # a scripted head motion played from the start (services/sim/head_motion.py; '' none)
     head_motion_seed: int = 0  # its parameters' seed
     lockstep: Lockstep = Lockstep()
+    control_rate_hz: float = 500.0  # Hz, the controller: targets, commands once a period (divides 1/timestep)
+    free_period_step: bool = True  # away from any contact a control period is one physics step (sim.timestep near one)
     stop_deceleration: float = 8.0  # rad/s², peak of a controlled stop (a person's stop, a planner's hold); 0: at once
 
 
@@ -295,6 +297,11 @@ def _check(cfg: FeedingConfig) -> None:
         raise ConfigError(
             f"sim.publish_rate_hz {s.publish_rate_hz:g} does not divide the physics rate {1.0 / s.timestep:g} Hz "
             "(1/timestep): the sim publishes every N steps; choose such a rate, or a smaller timestep"
+        )
+    if not _divides(s.control_rate_hz, 1.0 / s.timestep) or not _divides(s.publish_rate_hz, s.control_rate_hz):
+        raise ConfigError(
+            f"sim.control_rate_hz {s.control_rate_hz:g} must divide the physics rate {1.0 / s.timestep:g} Hz and be a "
+            f"multiple of publish_rate_hz {s.publish_rate_hz:g} (the sim publishes at the end of a control period)"
         )
     if s.truth_rate_hz < 0 or (s.truth_rate_hz and not _divides(s.truth_rate_hz, s.publish_rate_hz)):
         raise ConfigError(

@@ -65,6 +65,7 @@ def rig(cfg: FeedingConfig, region: str, probe_mass: float) -> tuple[mujoco.MjMo
 def step(model: mujoco.MjModel, data: mujoco.MjData, tissue: TissueContacts, probe_force: float = 0.0) -> float:
     """One physics step as the sim takes it; returns the tissue force on the person, N."""
     mujoco.mj_step1(model, data)
+    tissue.look(data, 0.0)
     tissue.apply(model, data)
     data.qfrc_applied[model.joint("probe").dofadr[0]] += probe_force
     mujoco.mj_step2(model, data)

@@ -25,6 +25,7 @@ from services.planner.path import PlanningError, line_deviation, tilt, waypoint_
 from services.planner.segments import plan_segment, to_trajectory, waypoint_pose
 from services.planner.task import PlannerConfig
 from services.sim.core import Executor
+from services.sim.outputs import Every
 from services.sim.physics import SimWorld
 from tools.local_ik import LocalIk
 
@@ -68,7 +69,8 @@ def simulate_cycle(
     cfg = dataclasses.replace(planner, strategy=strategy)
     ik = LocalIk(IkSolver(robot, ik_config.solver, clock=time.monotonic), ik_config, timeout=cfg.ik_timeout)
     world = SimWorld(feeding)
-    dt = feeding.sim.timestep
+    dt, every = feeding.sim.timestep, Every.of(feeding)
+    n = every.control
     limits = Limits(world.lower, world.upper, np.array(feeding.sim.velocity_limits), feeding.sim.start_tolerance, 16)
     executor = Executor(limits, world.q())
     checker = SceneChecker(feeding)
@@ -99,9 +101,9 @@ def simulate_cycle(
             return CycleResult(strategy, tuple(out), f"{w.name}: the sim rejected it: {outcome.reason}")
         tilts, points, contact, peak = [], [], 0.0, 0.0
         use = face = 0.0
-        for k in range(int((seg.path.timing.duration + settle) / dt)):
-            world.step(*executor.reference(world.time + dt))
-            if k % 4 == 0:  # the monitor's 250 Hz
+        for _ in range(int((seg.path.timing.duration + settle) / (dt * n))):  # a control period a pass, as the sim
+            world.advance(*executor.reference(world.time + dt), n)
+            if world.steps % every.publish == 0:  # the monitor's 250 Hz
                 ev = impact.evaluate(world.q())
                 approach = ev.approach(world.qd())
                 use = max(use, float(np.max(approach / ev.allowed)))

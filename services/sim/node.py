@@ -211,6 +211,7 @@ class SimNode:
         )
         self._publish_state()
         self._publish_status()
+        n = self.every.control  # physics steps a control period: commands, servo targets and the head once a period
         while not stop.is_set():
             if lockstep:
                 # Commands are taken only at grid times, once every consumer has judged the state of that time
@@ -220,14 +221,13 @@ class SimNode:
                     self.safety.handle(w.time)
                     self.scene.take(self.scene_inbox, self.rejects)
                     self._take_trajectories()
-                self.scene.step(dt)
+                self.scene.step(dt * n)
             else:
                 self.safety.handle(w.time)
                 self.scene.take(self.scene_inbox, self.rejects)
-                self.scene.step(dt)
+                self.scene.step(dt * n)
                 self._take_trajectories()
-            q, qd, qdd = ex.reference(w.time + dt)  # the state after this step is at t + dt
-            w.step(q, qd, qdd)
+            w.advance(*ex.reference(w.time + dt), n)  # the reference after the period's first step, at t + dt
             if w.holder_let_go:  # its switch on the controller's safety input: a controlled stop (the spoon is off)
                 why, decel = f"{HOLDER_RELEASED} (it let go {w.holder.why})", self.cfg.sim.stop_deceleration
                 self._hold(why, by="holder", decel=decel)

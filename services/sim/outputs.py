@@ -14,7 +14,8 @@ from services.sim.physics import SimWorld
 class Every:
     """How many physics steps lie between two publications of each output."""
 
-    publish: int  # robot/joint_states
+    control: int  # a control period (the loop's one pass: commands taken, the servo's target set)
+    publish: int  # robot/joint_states (a multiple of control)
     truth: int  # sim/truth/* (a multiple of publish)
     status: int  # sim/status
     holder: int  # robot/holder (a multiple of publish)
@@ -22,10 +23,12 @@ class Every:
     @classmethod
     def of(cls, cfg: FeedingConfig) -> Every:
         s = cfg.sim
+        control = max(1, round(1.0 / (s.timestep * s.control_rate_hz)))
         publish = max(1, round(1.0 / (s.timestep * s.publish_rate_hz)))
         truth = publish * max(1, round(s.publish_rate_hz / (s.truth_rate_hz or s.publish_rate_hz)))
         holder = publish * max(1, round(s.publish_rate_hz / cfg.tool.compliance.rate_hz))
-        return cls(publish, truth, max(1, round(1.0 / (s.timestep * s.status_rate_hz))), holder)
+        status = control * max(1, round(1.0 / (s.timestep * s.status_rate_hz * control)))
+        return cls(control, publish, truth, status, holder)
 
 
 def joint_state(w: SimWorld, seq: int) -> JointState:

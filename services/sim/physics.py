@@ -14,6 +14,7 @@ set, then ``mj_step2`` integrates.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from dataclasses import dataclass
@@ -32,6 +33,10 @@ logger = logging.getLogger(__name__)
 
 Array = npt.NDArray[np.float64]
 IMPLICITFAST = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+# m/s: a bound on how fast a robot geom and a person geom close on each other (the arm at its joint limits
+# reaches ~8 m/s at the spoon, a cough or a hand 0.5 m/s): pairs further apart than this times a control
+# period cannot touch within it, so the tissue springs look for contacts once a period (SimWorld.advance).
+NEAR_SPEED_MPS = 10.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +55,13 @@ class ContactSummary:
     max_scene_body: str
     count: int
     self_n: float = 0.0  # the largest contact of the arm with itself (links, spoon)
+
+
+def _contiguous(ids: npt.NDArray[np.int64]) -> slice:
+    """The slice ``ids`` are (a view where a fancy index would copy)."""
+    if not np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))):
+        raise ValueError(f"expected contiguous ids, got {ids.tolist()}")
+    return slice(int(ids[0]), int(ids[0]) + len(ids))
 
 
 class SimWorld:
@@ -75,17 +87,28 @@ class SimWorld:
         self.tissue = TissueContacts(m, i, damping=cfg.scene.tissue.damping)
         # The holder's hall sensor has noise whether or not the imperfections are on: it is a sensor's, seeded.
         self.holder = Holder(m, cfg.tool.compliance, np.random.default_rng([self.imperfect.seed, 1]))
-        self.holder_let_go = False  # the holder's coupling let the spoon go in the last step
+        self.holder_let_go = False  # the holder's coupling let the spoon go in the last control period
         self._peak: ContactSummary | None = None  # the step with the largest contact since take_contact_peak
+        self._region_peak: dict[str, float] = {}  # N, each region's largest since take_contact_peak
         self.hand_rest = np.array(hand_rest(cfg, "right"))  # where the raised hand's anchor rests
         self.hand_target: Array | None = None  # where the raised hand's anchor is going; None: the lap
         self.hand_speed = HAND_SPEED
+        self._hand_still = False  # the hand's anchor is where it is going
         self.steps = 0
         self.timestep_ns = round(m.opt.timestep * 1e9)
         self._qacc = np.zeros(m.nv)
         self._mqacc = np.zeros(m.nv)
-        self._force = np.zeros(6)
         self._effort = np.zeros(6)
+        # Views on MuJoCo's arrays, made once (each attribute read makes a new one): the arm's dofs and actuators
+        # are contiguous in the scene (common.scene), so these write and read in place.
+        self._arm = _contiguous(i.arm_dof)
+        self._v = self.data.qvel[self._arm]
+        self._bias = self.data.qfrc_bias
+        self._ctrl = self.data.ctrl[_contiguous(i.arm_actuators)]
+        self._force = self.data.actuator_force[_contiguous(i.arm_actuators)]
+        self._qacc_arm = self._qacc[self._arm]
+        self._kd_kp = self.kd / self.kp
+        self.free_period_step = cfg.sim.free_period_step
         self.reset(np.array(cfg.sim.initial_positions, dtype=np.float64))
 
     def _apply_imperfections(self) -> None:
@@ -121,6 +144,7 @@ class SimWorld:
         (the tracker misses it: a blind contact).
         """
         self.hand_target = None if pos is None else np.asarray(pos, dtype=np.float64).copy()
+        self._hand_still = False
         if speed is not None:
             self.hand_speed = speed
         self.hand_tracked = pos is not None and tracked
@@ -136,12 +160,17 @@ class SimWorld:
         return self.hand_position()
 
     def _move_hand_anchor(self, dt: float) -> None:
+        if self._hand_still:
+            return
         anchor = self.data.mocap_pos[self.idx.hand_mocap]
         target = self.hand_rest if self.hand_target is None else self.hand_target
         delta = target - anchor
         dist = float(np.linalg.norm(delta))
-        if dist > 0.0:
-            anchor += delta * (min(dist, self.hand_speed * dt) / dist)
+        if dist <= self.hand_speed * dt:
+            anchor[:] = target
+            self._hand_still = True  # until the next set_hand
+        else:
+            anchor += delta * (self.hand_speed * dt / dist)
 
     def reseat_spoon(self) -> str:
         """The caregiver puts a released spoon back on its holder (a no-op while it is on); '' or why it stays off.
@@ -165,7 +194,8 @@ class SimWorld:
 
     def reset(self, q: Array) -> None:
         mujoco.mj_resetData(self.model, self.data)
-        self._peak = None
+        self._peak, self._region_peak = None, {}
+        self._hand_still = False
         self.holder.reseat(self.model, self.data)
         self.tissue.leave_out(())
         self.data.qpos[self.idx.arm_qpos] = q
@@ -200,31 +230,71 @@ class SimWorld:
 
     def step(self, q_ref: Array, qd_ref: Array, qdd_ref: Array) -> None:
         """One physics step tracking the reference."""
-        m, d, i = self.model, self.data, self.idx
+        self.advance(q_ref, qd_ref, qdd_ref, 1)
+
+    def advance(self, q_ref: Array, qd_ref: Array, qdd_ref: Array, steps: int) -> None:
+        """One control period of ``steps`` physics steps (``sim.control_rate_hz``) on the reference at the end of
+        the first (rad, rad/s, rad/s²), carried on over the others to second order.
+
+        The servo's target and its inverse-dynamics feed-forward are set once a period, as a UR's 500 Hz
+        controller sets them; its PD acts at every physics step (MuJoCo's actuator). The tissue springs' broad
+        phase runs once a period: robot–person pairs within ``NEAR_SPEED_MPS`` × the period of touching are
+        looked at every step. Away from any contact (no such pair, no MuJoCo contact) the period is one
+        physics step (``sim.free_period_step``: 2 ms, the step the rigid spoon had everywhere); near one,
+        ``steps`` steps of ``sim.timestep``, the step the holder's 30 g on stiff tissue needs.
+        """
+        m, d, v = self.model, self.data, self._v
+        dt = m.opt.timestep
+        self.holder_let_go = False
         mujoco.mj_step1(m, d)
         if self.feedforward:
-            self._qacc[:] = 0.0
-            self._qacc[i.arm_dof] = qdd_ref
+            self._qacc_arm[:] = qdd_ref
             mujoco.mj_mulM(m, d, self._mqacc, self._qacc)
-            tau_ff = self._mqacc[i.arm_dof] + d.qfrc_bias[i.arm_dof]
-            ctrl = q_ref + (self.kd * qd_ref + tau_ff) / self.kp
+            ctrl = q_ref + (self.kd * qd_ref + self._mqacc[self._arm] + self._bias[self._arm]) / self.kp
+            rate = qd_ref + self._kd_kp * qdd_ref  # d(ctrl)/dt of the reference's own drift
         else:
-            ctrl = q_ref
-        d.ctrl[i.arm_actuators] = ctrl
-        self.tissue.apply(m, d)
-        v_before = d.qvel[i.arm_dof].copy()
-        mujoco.mj_step2(m, d)
-        implicit = self.kd * (d.qvel[i.arm_dof] - v_before) if m.opt.integrator == IMPLICITFAST else 0.0
-        self._effort = d.actuator_force[i.arm_actuators] - implicit
-        self._move_hand_anchor(m.opt.timestep)
-        if self.tissue.touches or d.ncon:  # a contact lasting less than a publication period is still reported
-            c = self.contacts()
-            if self._peak is None or c.max_n > self._peak.max_n:
-                self._peak = c
-        self.holder_let_go = self.holder.check(m, d, self.tissue.touches)
-        if self.holder_let_go:
+            ctrl, rate = q_ref, qd_ref
+        self._move_hand_anchor(dt * steps)
+        near = self.tissue.look(d, NEAR_SPEED_MPS * dt * steps)
+        if self.free_period_step and not near and d.ncon == 0:
+            span = steps * dt - dt  # one step to the period's end
+            self._ctrl[:] = ctrl + span * rate + 0.5 * span * span * qdd_ref
+            v_before = v.copy()
+            m.opt.timestep = steps * dt
+            mujoco.mj_step2(m, d)
+            m.opt.timestep = dt
+            self.steps += steps
+        else:
+            for n in range(steps):
+                if n:
+                    mujoco.mj_step1(m, d)
+                k = n * dt
+                self._ctrl[:] = ctrl + k * rate + 0.5 * k * k * qdd_ref
+                if near:
+                    self.tissue.apply(m, d)
+                v_before = v.copy()
+                mujoco.mj_step2(m, d)
+                self.steps += 1
+                if self.tissue.touches or d.ncon:  # a contact shorter than a publication period is still reported
+                    self._judge_contacts()
+        implicit = self.kd * (v - v_before) if m.opt.integrator == IMPLICITFAST else 0.0
+        self._effort = self._force - implicit
+        self._let_go(self.holder.check(m, d, []))  # past its release with no contact left (it cannot be: fail safe)
+
+    def _judge_contacts(self) -> None:
+        """After a physics step with a contact: the peak since the last publication, and the holder's coupling."""
+        c = self.contacts()
+        if self._peak is None or c.max_n > self._peak.max_n:
+            self._peak = c
+        for region, f in c.regions.items():
+            if f > self._region_peak.get(region, 0.0):
+                self._region_peak[region] = f
+        self._let_go(self.holder.check(self.model, self.data, self.tissue.touches))
+
+    def _let_go(self, let_go: bool) -> None:
+        if let_go:
+            self.holder_let_go = True
             self.tissue.leave_out(self.holder.geoms)
-        self.steps += 1
 
     def open_viewer(self):  # type: ignore[no-untyped-def]
         """MuJoCo's passive viewer on this world (--viewer), or None where there is no display."""
@@ -256,9 +326,13 @@ class SimWorld:
         return self.data.site_xpos[site].copy(), self.data.site_xmat[site].reshape(3, 3).copy()
 
     def take_contact_peak(self) -> ContactSummary:
-        """The contacts of the step with the largest force since the last call (this step's if none touched)."""
-        peak, self._peak = self._peak, None
-        return peak if peak is not None and peak.max_n > 0.0 else self.contacts()
+        """The contacts of the step with the largest force since the last call (this step's if none touched),
+        with each region's largest force over those steps."""
+        peak, regions = self._peak, self._region_peak
+        self._peak, self._region_peak = None, {}
+        if peak is None or peak.max_n <= 0.0:
+            return self.contacts()
+        return dataclasses.replace(peak, regions={r: max(f, regions.get(r, 0.0)) for r, f in peak.regions.items()})
 
     def contacts(self) -> ContactSummary:
         """Robot–scene contact forces of the last step: the person's from the tissue springs, per region and

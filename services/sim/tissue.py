@@ -19,9 +19,10 @@ v peaks at v·sqrt(μ·k). One penetration per robot–person geom pair (the dee
 head sphere is the face where its front (facing direction) is touched below the brow,
 and the skull and forehead elsewhere. Frictionless.
 
-Explicit in time: stable while the contact's period 2π·sqrt(μ/k) is well above the 2 ms
-step (μ ≥ ~0.1 kg at 75 N/mm); the lightest pair here, the hand against the spoon's
-sideways reflected mass (~0.3 kg), has ω·dt ≈ 1.
+Explicit in time: stable while the contact's period 2π·sqrt(μ/k) is well above the physics
+step; the 30 g spoon on its holder against 150 N/mm is why the step is 0.5 ms (config refuses
+the holder at 2 ms). The broad phase runs once a control period with a margin that covers what
+the pairs can close in it (``look``); the springs act at every physics step.
 """
 
 from __future__ import annotations
@@ -66,23 +67,41 @@ class TissueContacts:
         self._jac_r = np.zeros((3, model.nv))
         self._jac_p = np.zeros((3, model.nv))
         self._zero3 = np.zeros(3)
+        self._pairs: list[tuple[int, int]] = []  # (robot geom, index into person) near enough to look at
+        self.leave_out(())
 
     def leave_out(self, geoms: npt.ArrayLike) -> None:
         """Robot geoms that touch no one from now on (a spoon off its holder); ``()``: every one touches again."""
         self.robot = self._all_robot[~np.isin(self._all_robot, np.asarray(geoms, dtype=np.int64))]
+        self._bounds = self.rbound[self.robot][:, None] + self.rbound[self.person][None, :]  # m, touching distance
+        self._margin = -1.0  # the squared reach is made again for the next look's margin
+
+    def look(self, data: mujoco.MjData, margin: float) -> bool:
+        """The broad phase, once a control period: the robot–person geom pairs whose bounding spheres are within
+        ``margin`` m of touching (what :meth:`apply` then looks at, every step); False, and no tissue force
+        left applied, when there are none."""
+        if margin != self._margin:
+            self._reach2, self._margin = (self._bounds + margin) ** 2, margin
+        xpos = data.geom_xpos
+        diff = xpos[self.robot][:, None, :] - xpos[self.person][None, :, :]
+        near = np.einsum("ijk,ijk->ij", diff, diff) < self._reach2
+        if near.any():
+            rows, cols = np.nonzero(near)
+            self._pairs = [(int(self.robot[i]), int(j)) for i, j in zip(rows, cols, strict=True)]
+            return True
+        self._pairs = []
+        if self.touches:
+            data.qfrc_applied[:] = 0.0
+            self.touches = []
+        return False
 
     def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Set ``data.qfrc_applied`` to this step's tissue forces (after ``mj_step1``, before ``mj_step2``)."""
+        """Set ``data.qfrc_applied`` to this step's tissue forces on the pairs :meth:`look` found (after
+        ``mj_step1``, before ``mj_step2``)."""
         data.qfrc_applied[:] = 0.0
         self.touches = []
-        rc = data.geom_xpos[self.robot]
-        pc = data.geom_xpos[self.person]
-        gap = np.linalg.norm(rc[:, None, :] - pc[None, :, :], axis=2)
-        near = gap < self.rbound[self.robot][:, None] + self.rbound[self.person][None, :]
-        if not near.any():
-            return
-        for i, j in zip(*np.nonzero(near), strict=True):
-            self._touch(model, data, int(self.robot[i]), int(j))
+        for rgeom, j in self._pairs:
+            self._touch(model, data, rgeom, j)
 
     def _touch(self, model: mujoco.MjModel, data: mujoco.MjData, rgeom: int, j: int) -> None:
         pgeom = int(self.person[j])

@@ -118,6 +118,7 @@ class Outcome:
     regions: dict[str, float]
     latency_ms: float  # first true contact to the sim's status taking the hold, sim time
     fault: str  # a fault heartbeat during the trial (a starved host: stale joint states), '' if none
+    segments: tuple[str, ...] = ()  # what the sim did with each segment sent: its last status (a failure says why)
 
 
 def prepare(
@@ -186,6 +187,7 @@ def replay(
     due = float(trial.params.get("segment_start_s", SETTLE_S))
     wall0, sim0 = time.monotonic(), _sim_time(streams)
     sent: str | None = None
+    sent_ids: list[str] = []
     try:
         while (now := _sim_time(streams) - sim0) < trial.duration:
             assert time.monotonic() - wall0 < 3 * trial.duration + 15, f"{trial.profile}: the sim fell behind"
@@ -196,6 +198,7 @@ def replay(
                 seg = segs.pop(0)
                 sent = f"{seg.id}-{time.monotonic_ns()}"
                 bus.put(KEYS.trajectory, dataclasses.replace(seg, id=sent).encode())
+                sent_ids.append(sent)
             elif sent is not None and any(
                 isinstance(m, SimStatus) and m.trajectory_id == sent and m.state == "idle"
                 for _, m in streams["status"].since(wall0)
@@ -222,6 +225,13 @@ def replay(
         for _, m in streams["status"].since(wall0)
         if isinstance(m, SimStatus) and holds and m.trajectory_id == holds[0].id and m.state != "rejected"
     ]
+    last = {m.trajectory_id: m for _, m in streams["status"].since(wall0) if isinstance(m, SimStatus)}
+    segments = tuple(
+        f"{i} at {(last[i].started_ns * 1e-9 - sim0):.3f} s: {last[i].state} {last[i].reason}".strip()
+        if i in last
+        else f"{i}: never taken"
+        for i in sent_ids
+    )
     first = next((c for c in truth if c.person_n > CONTACT_ONSET_N), None)
     latency = (taken[0].stamp_ns - first.stamp_ns) * 1e-6 if taken and first else math.nan
     return Outcome(
@@ -240,6 +250,7 @@ def replay(
             ),
             "",
         ),
+        segments=segments,
     )
 
 

@@ -66,6 +66,7 @@ from services.planner.segments import plan_segment, to_trajectory
 from services.planner.task import PlannerConfig, load_planner_config
 from services.safety.estimators import Kinematics
 from services.safety.proximity import closest_points
+from services.sim.outputs import Every
 from services.sim.physics import SimWorld
 from tests.scenarios.definitions import Move, Scenario
 from tests.scenarios.first_contact import FirstContact, first_contact, pfl_at
@@ -183,7 +184,7 @@ class PersonScript:
         self.offset, self.target, self.speed = np.zeros(3), np.zeros(3), 0.06
         self.yaw = self.yaw_target = 0.0
         self.yaw_speed = 1.0
-        self.dt = cfg.sim.timestep
+        self.dt = cfg.sim.timestep * Every.of(cfg).control  # stepped once a control period, as the sim node does
         self.prev: Array | None = None
         self.rest: Array | None = None
         self.peak_head_speed = 0.0  # m/s, largest actual head speed towards the spoon
@@ -244,11 +245,13 @@ def _head_free(distance: float, commanded: float) -> tuple[float, float]:
     x0 = prev = world.head_center()[0]
     peak, far, t_far = 0.0, 0.0, 0.0
     # the peak comes in the first half period (0.2 s) after the ramp starts; a cough turns within 0.8 s
-    for _ in range(round((min(distance / commanded, 0.8) + 0.3) / cfg.sim.timestep)):
+    n = Every.of(cfg).control
+    period = cfg.sim.timestep * n
+    for _ in range(round((min(distance / commanded, 0.8) + 0.3) / period)):
         script.step(world, world.time)
-        world.step(q, zero, zero)
+        world.advance(q, zero, zero, n)
         x = world.head_center()[0]
-        peak, prev = max(peak, (prev - x) / cfg.sim.timestep), x
+        peak, prev = max(peak, (prev - x) / period), x
         if x0 - x > far:
             far, t_far = x0 - x, world.time
     return peak, t_far

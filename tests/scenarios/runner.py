@@ -1,10 +1,10 @@
 """Run a scenario in process: the sim's world and executor, the perception stand-in, the safety Monitor.
 
-The loop is the sim node's (sim.timestep physics, 0.5 ms, joint_states at 250 Hz) with the bus taken
-out: the Monitor gets each joint state as it is measured (with the sim's noise when
-imperfect) and the person only as the perception stand-in's frames (services/perception:
-30 Hz, 60 ms late, noisy, with dropouts, by default), never the truth; its holds reach
-the executor at the next physics step, and the sim's safety gate is emulated (no
+The loop is the sim node's (a 500 Hz control period: one 2 ms physics step away from contact, 0.5 ms
+ones near it; joint_states at 250 Hz) with the bus taken out: the Monitor gets each joint state as it
+is measured (with the sim's noise when imperfect) and the person only as the perception stand-in's
+frames (services/perception: 30 Hz, 60 ms late, noisy, with dropouts, by default), never the truth; its holds reach
+the executor at the next control period, and the sim's safety gate is emulated (no
 non-hold motion while the monitor is not ok). Wall time is sim time here, so the
 figures are those of a loop without transport latency (measured over Zenoh: ~0.4 ms
 median, field notes).
@@ -195,7 +195,7 @@ def run(
 
     dt = cfg.sim.timestep
     every = outputs.Every.of(cfg)
-    publish_every = every.publish
+    publish_every, n = every.publish, every.control
     tick_every = max(1, round(1.0 / (dt * scfg.heartbeat_hz)))
     lean = np.array(scenario.head_lean)
     lean_len = float(np.linalg.norm(lean))
@@ -213,9 +213,9 @@ def run(
     region_peak: dict[str, float] = {}
     seq = 0
     monitor.tick(1.0 + WARMUP_S)
-    steps = round((WARMUP_S + scenario.duration) / dt)
+    steps = n * round((WARMUP_S + scenario.duration) / (dt * n))
     lean_start = WARMUP_S + scenario.head_lean_start
-    for k in range(steps):
+    while world.steps < steps:
         t = world.time
         # Commands due now: the monitor's holds first (they arrived last step), then the script's.
         while schedule and schedule[0][0] <= t + 1e-9:
@@ -240,7 +240,8 @@ def run(
         if scenario.script is not None:
             scenario.script.step(world, t)
         q_ref, qd_ref, qdd_ref = executor.reference(t + dt)
-        world.step(q_ref, qd_ref, qdd_ref)
+        world.advance(q_ref, qd_ref, qdd_ref, n)
+        k = world.steps - 1  # the period's last step
         state = (executor.state.value, executor.trajectory_id)
         if state != last_exec:
             monitor.on_sim_status(world.time, *state)
@@ -250,7 +251,7 @@ def run(
         outs = []
         if world.holder.present and (k + 1) % every.holder == 0:  # robot/holder, from the first step
             outs.append(monitor.on_holder(outputs.holder(world, k), world.time + 1.0))
-        c = world.contacts()
+        c = world.take_contact_peak()  # the period's largest (the sim's truth: its largest since the last)
         true_n = c.table_n if scenario.contact_group == "table" else c.person_n
         if true_n > peak_true:
             peak_true, peak_t = true_n, world.time

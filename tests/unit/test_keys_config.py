@@ -155,6 +155,9 @@ def test_publish_rates_must_fall_on_whole_physics_steps(tmp_path: Path) -> None:
     src = DEFAULT_CONFIG.read_text().replace("timestep = 0.0005 ", "timestep = 0.002 ")
     src = src.replace("enabled = true                  # false: the rigid spoon", "enabled = false # the rigid spoon")
     khz = src.replace("publish_rate_hz = 250.0", "publish_rate_hz = 1000.0")
+    with pytest.raises(ConfigError, match=r"control_rate_hz 500 must divide .* multiple of publish_rate_hz 1000"):
+        load_config(_write(tmp_path, khz.replace("timestep = 0.002", "timestep = 0.001")))
+    khz = khz.replace("control_rate_hz = 500.0", "control_rate_hz = 1000.0")  # the sim publishes at a period's end
     with pytest.raises(ConfigError, match="publish_rate_hz must be in"):
         load_config(_write(tmp_path, khz))
     with pytest.raises(ConfigError, match=r"publish_rate_hz 300 does not divide the physics rate 500 Hz"):
