@@ -62,6 +62,7 @@ class Stack:
     procs: dict[str, ServiceProcess] = field(default_factory=dict)
     starts: dict[str, int] = field(default_factory=dict)
     cols: dict[str, Collector] = field(default_factory=dict)
+    last_reset: SafetyResetReply | None = None  # the last reply to a reset (why a start did not come)
 
     def args(self, service: str) -> tuple[str, list[str]]:
         link = ["--connect", self.hub, "--listen", "tcp/127.0.0.1:0", "--config", str(self.logdir / "feeding.toml")]
@@ -98,7 +99,8 @@ class Stack:
     def reset(self) -> SafetyResetReply | None:
         for reply in self.bus.get(KEYS.safety_reset, timeout=2.0):
             if reply.ok is not None:
-                return SafetyResetReply.decode(reply.ok.payload.to_bytes())
+                self.last_reset = SafetyResetReply.decode(reply.ok.payload.to_bytes())
+                return self.last_reset
         return None
 
     def ik_answers(self) -> bool:
@@ -114,7 +116,11 @@ class Stack:
             self.check_alive(but)
             return predicate()
 
-        return wait_for(check, timeout, what, interval=0.02)
+        try:
+            return wait_for(check, timeout, what, interval=0.02)
+        except AssertionError as exc:  # say where the stack stood: a start that never came has a reason
+            where = {k: self.latest(k) for k in ("safety", "planner")}
+            raise AssertionError(f"{exc}; the last reset's reply: {self.last_reset}; latest {where}") from None
 
 
 STREAMS = {

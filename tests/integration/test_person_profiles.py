@@ -270,10 +270,7 @@ def test_profile_over_the_bus(
     """One seeded trial of the profile, real processes: the behaviour the in-process campaign measured."""
     trial = _pick(profile)
     out = replay(sim, bus, streams, safety, trial)
-    if out.fault:  # the host starved the sim, which is not the property under test: once more
-        record_property("retried_after_fault", out.fault)
-        out = replay(sim, bus, streams, safety, trial)
-    assert not out.fault, f"{profile}: a fault during the trial twice (a starved host?): {out.fault}"
+    assert not out.fault, f"{profile}: a fault during the trial (stale inputs: a starved host?): {out.fault}"
     record_property("params", trial.params)
     record_property("peak_true_n", round(out.peak_n, 1))
     record_property("regions", out.regions)
