@@ -109,6 +109,8 @@ class SimWorld:
         self._qacc_arm = self._qacc[self._arm]
         self._kd_kp = self.kd / self.kp
         self.free_period_step = cfg.sim.free_period_step
+        regions = {r: 0.0 for r in self.tissue.region_forces()}
+        self._untouched = ContactSummary(0.0, regions, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, "", "", 0)
         self.reset(np.array(cfg.sim.initial_positions, dtype=np.float64))
 
     def _apply_imperfections(self) -> None:
@@ -338,6 +340,8 @@ class SimWorld:
         """Robot–scene contact forces of the last step: the person's from the tissue springs, per region and
         by group, the furniture's from MuJoCo's contacts (world-frame vector sums)."""
         m, d, i = self.model, self.data, self.idx
+        if not self.tissue.touches and d.ncon == 0:  # nothing touches: the same empty summary every time
+            return self._untouched
         sums = {g: np.zeros(3) for g in ("head", "torso", "arms", "table", "other")}
         best, best_pair, count, self_n = 0.0, ("", ""), 0, 0.0
         for t in self.tissue.touches:
