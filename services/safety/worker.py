@@ -21,7 +21,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 from common.errors import DecodeError, ValidationError
 from common.lockstep import on_grid
@@ -29,6 +29,8 @@ from common.messages import HolderState, JointState, JointTrajectory, PersonPerc
 from common.plausible import JointStateFilter, StampOrder, outside_workspace
 from common.rejects import Rejects
 from services.safety.core import Monitor, Outgoing
+
+S = TypeVar("S", HolderState, SimStatus)  # the stamped inputs taken only in order
 
 logger = logging.getLogger(__name__)
 
@@ -208,6 +210,19 @@ class MonitorWorker:
             assert isinstance(payload, bytes)
             self._handle_message(kind, key, payload)
 
+    def _in_order(self, cls: type[S], payload: bytes, key: str, order: StampOrder, what: str) -> S | None:
+        """``payload`` decoded as ``cls`` if it is and its stamp is not older than the last taken; else None,
+        reported to its sender."""
+        msg = self.rejects.decoded(cls, payload, key, f"malformed {what} ignored")
+        if msg is None:
+            return None
+        why = order.problem(msg.stamp_ns, self.wall(), what=what)
+        if why is not None:
+            self.rejects.report(key, f"implausible {what} ignored: {why}", len(payload))
+            return None
+        order.accept(msg.stamp_ns, self.wall())
+        return msg
+
     def _handle_message(self, kind: str, key: str, payload: bytes) -> None:
         if kind == "traj":
             # The sim refuses a malformed one too (and holds); the mirror says so for its own part: nothing mirrored.
@@ -216,25 +231,15 @@ class MonitorWorker:
                 return
             self.monitor.on_trajectory(traj)
         elif kind == "holder":
-            hs = self.rejects.decoded(HolderState, payload, key, "malformed holder state ignored")
+            # An old reading (a replay, a stranger) would make a fresh holder read stale, or a seated one released.
+            hs = self._in_order(HolderState, payload, key, self.holder_order, "holder state")
             if hs is None:  # unheard: it goes stale, and that is a fault
                 return
-            # An old reading (a replay, a stranger) would make a fresh holder read stale, or a seated one released.
-            why = self.holder_order.problem(hs.stamp_ns, self.wall(), what="holder state")
-            if why is not None:
-                self.rejects.report(key, f"implausible holder state ignored: {why}", len(payload))
-                return
-            self.holder_order.accept(hs.stamp_ns, self.wall())
             self.out.send(self.monitor.on_holder(hs, self.clock()))
         elif kind == "sim":
-            st = self.rejects.decoded(SimStatus, payload, key, "malformed sim status ignored")
+            st = self._in_order(SimStatus, payload, key, self.status_order, "sim status")
             if st is None:
                 return
-            why = self.status_order.problem(st.stamp_ns, self.wall(), what="sim status")
-            if why is not None:
-                self.rejects.report(key, f"implausible sim status ignored: {why}", len(payload))
-                return
-            self.status_order.accept(st.stamp_ns, self.wall())
             # When it began, not when this status was sent: the status of the change itself may be dropped
             # on a congested link (DROP), and a plan started one status late (up to 50 ms of sim time) would
             # read as millimetres of tracking error at speed.

@@ -49,7 +49,16 @@ from common.messages import (
     TrajectoryPoint,
 )
 from tests.integration.conftest import wait_alive
-from tests.integration.test_safety import Timed, latest_q, reset, sim_status, start_safety, wait_gate_open
+from tests.integration.test_safety import (
+    Timed,
+    latest_q,
+    real_time_sim,
+    reset,
+    sim_status,
+    start_safety,
+    timed_streams,
+    wait_gate_open,
+)
 from tests.integration.test_safety_scenarios import first_trip, safety_holds, settle
 from tests.scenarios.campaign import PROFILES, SETTLE_S, Trial, generate, plan_cycle, scene_events
 from tests.scenarios.runner import CONTACT_ONSET_N
@@ -62,29 +71,12 @@ KEYS = Keys()
 @pytest.fixture(scope="module")
 def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """The sim at real time with its imperfections on, as in test_safety_scenarios."""
-    proc = ServiceProcess("services.sim", ["--listen", hub, "--speed", "1", "--imperfect"], logdir, name="sim")
-    try:
-        yield proc
-    finally:
-        proc.stop()
+    yield from real_time_sim(hub, logdir, "--imperfect")
 
 
 @pytest.fixture(scope="module")
 def streams(sim: ServiceProcess, bus: zenoh.Session) -> Iterator[dict[str, Timed]]:
-    cols = {
-        k: Timed(bus, key)
-        for k, key in (
-            ("js", KEYS.joint_states),
-            ("status", KEYS.sim_status),
-            ("safety", KEYS.safety_status),
-            ("contacts", KEYS.truth_contacts),
-            ("traj", KEYS.all_trajectories),
-        )
-    }
-    wait_alive(sim, lambda: cols["js"].count() > 5, 30, "sim joint_states")
-    yield cols
-    for c in cols.values():
-        c.close()
+    yield from timed_streams(sim, bus, "js", "status", "safety", "contacts", "traj")
 
 
 @pytest.fixture(scope="module")

@@ -38,6 +38,7 @@ from common.messages import (
 )
 from common.recording.core import McapRecorder
 from tests.integration.conftest import wait_alive
+from tests.integration.test_safety import real_time_sim
 from tests.support import ServiceProcess, free_port, open_zenoh, wait_for
 
 pytestmark = pytest.mark.integration
@@ -88,12 +89,7 @@ class Ear:
 @pytest.fixture(scope="module")
 def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """A bare sim at real time: no monitor, its gate disarmed, so it executes whatever trajectory reaches it."""
-    args = ["--listen", hub, "--speed", "1", "--no-require-safety"]
-    proc = ServiceProcess("services.sim", args, logdir, name="sim")
-    try:
-        yield proc
-    finally:
-        proc.stop()
+    yield from real_time_sim(hub, logdir, "--no-require-safety")
 
 
 @pytest.fixture(scope="module")

@@ -58,25 +58,43 @@ class Timed(Collector):
             return [(t, m) for t, m in zip(self.times, self.messages, strict=False) if t >= t0]
 
 
-@pytest.fixture(scope="module")
-def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
-    """The sim at real time (the watchdog is on wall time); it refuses motion until a monitor says ok."""
-    proc = ServiceProcess("services.sim", ["--listen", hub, "--speed", "1"], logdir, name="sim")
+def real_time_sim(hub: str, logdir: Path, *extra: str) -> Iterator[ServiceProcess]:
+    """A module fixture's body: the sim at real time with ``extra`` flags, stopped at the end."""
+    proc = ServiceProcess("services.sim", ["--listen", hub, "--speed", "1", *extra], logdir, name="sim")
     try:
         yield proc
     finally:
         proc.stop()
 
 
-@pytest.fixture(scope="module")
-def streams(sim: ServiceProcess, bus: zenoh.Session) -> dict[str, Timed]:
-    cols = {
-        "js": Timed(bus, KEYS.joint_states),
-        "status": Timed(bus, KEYS.sim_status),
-        "safety": Timed(bus, KEYS.safety_status),
-    }
+def timed_streams(sim: ServiceProcess, bus: zenoh.Session, *names: str) -> Iterator[dict[str, Timed]]:
+    """A module fixture's body: a :class:`Timed` on each of ``names`` (STREAM_KEYS), once the sim publishes."""
+    cols = {name: Timed(bus, STREAM_KEYS[name]) for name in names}
     wait_alive(sim, lambda: cols["js"].count() > 5, 30, "sim joint_states")
-    return cols
+    yield cols
+    for c in cols.values():
+        c.close()
+
+
+STREAM_KEYS = {
+    "js": KEYS.joint_states,
+    "status": KEYS.sim_status,
+    "safety": KEYS.safety_status,
+    "contacts": KEYS.truth_contacts,
+    "head": KEYS.truth_head,
+    "traj": KEYS.all_trajectories,
+}
+
+
+@pytest.fixture(scope="module")
+def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
+    """The sim at real time (the watchdog is on wall time); it refuses motion until a monitor says ok."""
+    yield from real_time_sim(hub, logdir)
+
+
+@pytest.fixture(scope="module")
+def streams(sim: ServiceProcess, bus: zenoh.Session) -> Iterator[dict[str, Timed]]:
+    yield from timed_streams(sim, bus, "js", "status", "safety")
 
 
 def start_safety(hub: str, logdir: Path, *extra: str, name: str = "safety") -> ServiceProcess:

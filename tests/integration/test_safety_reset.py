@@ -27,7 +27,16 @@ from common.messages import (
     TrajectoryPoint,
 )
 from tests.integration.conftest import wait_alive
-from tests.integration.test_safety import Timed, latest_q, reset, sim_status, start_safety, wait_gate_open
+from tests.integration.test_safety import (
+    Timed,
+    latest_q,
+    real_time_sim,
+    reset,
+    sim_status,
+    start_safety,
+    timed_streams,
+    wait_gate_open,
+)
 from tests.scenarios.definitions import AT_MOUTH, NEAR_PERSON
 from tests.support import ServiceProcess, wait_for
 
@@ -39,31 +48,12 @@ KEYS = Keys()
 def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """The sim at real time with its imperfections on (friction, payload, sensor noise), with the paper's rigid spoon:
     a head pressing 15 N on the held spoon is what the force-limited holder would let go of at 10 N."""
-    args = ["--listen", hub, "--speed", "1", "--imperfect", "--rigid-spoon"]
-    proc = ServiceProcess("services.sim", args, logdir, name="sim")
-    try:
-        yield proc
-    finally:
-        proc.stop()
+    yield from real_time_sim(hub, logdir, "--imperfect", "--rigid-spoon")
 
 
 @pytest.fixture(scope="module")
 def streams(sim: ServiceProcess, bus: zenoh.Session) -> Iterator[dict[str, Timed]]:
-    cols = {
-        k: Timed(bus, key)
-        for k, key in (
-            ("js", KEYS.joint_states),
-            ("status", KEYS.sim_status),
-            ("safety", KEYS.safety_status),
-            ("contacts", KEYS.truth_contacts),
-            ("head", KEYS.truth_head),
-            ("traj", KEYS.all_trajectories),
-        )
-    }
-    wait_alive(sim, lambda: cols["js"].count() > 5, 30, "sim joint_states")
-    yield cols
-    for c in cols.values():
-        c.close()
+    yield from timed_streams(sim, bus, "js", "status", "safety", "contacts", "head", "traj")
 
 
 @pytest.fixture(scope="module")

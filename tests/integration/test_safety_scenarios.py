@@ -38,7 +38,17 @@ from common.messages import (
 from common.model import build_robot_model
 from services.safety.estimators import Kinematics
 from tests.integration.conftest import wait_alive
-from tests.integration.test_safety import Timed, latest_q, move, reset, sim_status, start_safety, wait_gate_open
+from tests.integration.test_safety import (
+    Timed,
+    latest_q,
+    move,
+    real_time_sim,
+    reset,
+    sim_status,
+    start_safety,
+    timed_streams,
+    wait_gate_open,
+)
 from tests.scenarios.definitions import ABOVE_PLATE, AT_MOUTH, HOME, NEAR_PERSON, SCENARIOS
 from tests.scenarios.runner import CONTACT_ONSET_N, _straight_down
 from tests.support import ServiceProcess, wait_for
@@ -53,26 +63,12 @@ KIN = Kinematics(build_robot_model(load_config()))
 @pytest.fixture(scope="module")
 def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """The sim at real time with its imperfections on (sensor noise, friction, a heavier spoon)."""
-    proc = ServiceProcess("services.sim", ["--listen", hub, "--speed", "1", "--imperfect"], logdir, name="sim")
-    try:
-        yield proc
-    finally:
-        proc.stop()
+    yield from real_time_sim(hub, logdir, "--imperfect")
 
 
 @pytest.fixture(scope="module")
 def streams(sim: ServiceProcess, bus: zenoh.Session) -> Iterator[dict[str, Timed]]:
-    cols = {
-        "js": Timed(bus, KEYS.joint_states),
-        "status": Timed(bus, KEYS.sim_status),
-        "safety": Timed(bus, KEYS.safety_status),
-        "contacts": Timed(bus, KEYS.truth_contacts),
-        "traj": Timed(bus, KEYS.all_trajectories),
-    }
-    wait_alive(sim, lambda: cols["js"].count() > 5, 30, "sim joint_states")
-    yield cols
-    for c in cols.values():
-        c.close()
+    yield from timed_streams(sim, bus, "js", "status", "safety", "contacts", "traj")
 
 
 @pytest.fixture(scope="module")

@@ -473,53 +473,36 @@ def _still_hand_points(phase: str) -> list[tuple[str, int, tuple[str, ...]]]:
 
 
 def _hand_plate(rng: np.random.Generator, i: int, seed: int) -> Trial:
-    cyc = plan_cycle()
-    bottom = cyc.tool_paths["at_plate"][-1]
+    """The hand reaching into the plate, still there as the spoon comes down to scoop."""
+    bottom = plan_cycle().tool_paths["at_plate"][-1]
     target = (
         round(float(bottom[0] + rng.uniform(-0.05, 0.05)), 4),
         round(float(bottom[1] + rng.uniform(-0.05, 0.05)), 4),
         _u(rng, 0.03, 0.07),
     )
-    speed = _u(rng, 0.2, 0.5)
-    tracked = bool(rng.random() < 0.5)
-    names = (*(_from_clear_start(cyc, "at_plate", np.array(target)) or ("at_plate",)), "pre_person")
-    t_meet = _meets_at(cyc, names, np.array(target))
-    seg_start, arrive, settle = _still_hand(rng, np.array(target), speed)
-    cmd = SceneCommand(hand_center=target, hand_speed=speed, hand_untracked=not tracked)
-    return Trial(
-        profile="hand_plate",
-        index=i,
-        noise_seed=seed,
-        segments=names,
-        events=(SceneEvent(0.1, cmd),),
-        duration=round(seg_start + sum(cyc.duration(n) + SEGMENT_GAP_S for n in names) + TAIL_S, 3),
-        expect_contact=True,
-        nominal=False,
-        params={
-            "hand_speed_mps": speed,
-            "tracked": tracked,
-            "target": str(target),
-            "hand_arrives_s": arrive,
-            "margin_s": settle,
-            "segment_start_s": seg_start,
-            "spoon_there_s": round(seg_start + t_meet, 3),  # the spoon within reach of the hand (if it goes on)
-            "from_segment": names[0],
-        },
-    )
+    return _still_at_plate(rng, i, seed, "hand_plate", target, {})
 
 
 def _arm_on_table(rng: np.random.Generator, i: int, seed: int) -> Trial:
     """The resting forearm (the sim's raisable hand, laid on the table or the plate) under the spoon's way down."""
-    cyc = plan_cycle()
     cfg = load_config()
     tb, pl = cfg.scene.table, cfg.scene.plate
-    bottom = cyc.tool_paths["at_plate"][-1]
+    bottom = plan_cycle().tool_paths["at_plate"][-1]
     # Under the bowl or the handle (the spoon lies level along +x, its tip at ``bottom``), anywhere along the arm.
     x = float(bottom[0] + rng.uniform(-0.10, 0.03))
     y = float(bottom[1] + rng.uniform(-0.08, 0.08))
     on_plate = math.hypot(x - pl.center[0], y - pl.center[1]) <= pl.radius
     surface = tb.top_z + (pl.height if on_plate else 0.0)
     target = (round(x, 4), round(y, 4), round(surface + HAND_RADIUS, 4))
+    return _still_at_plate(rng, i, seed, "arm_on_table", target, {"on": "plate" if on_plate else "table"})
+
+
+def _still_at_plate(
+    rng: np.random.Generator, i: int, seed: int, profile: str, target: tuple[float, float, float], params: dict
+) -> Trial:
+    """A hand (or forearm) moved to ``target`` at a drawn speed, tracked or not, and still there before the spoon's
+    way down to the plate reaches it: the segments from a start clear of it, then the way to the person."""
+    cyc = plan_cycle()
     speed = _u(rng, 0.2, 0.5)
     tracked = bool(rng.random() < 0.5)
     names = (*(_from_clear_start(cyc, "at_plate", np.array(target)) or ("at_plate",)), "pre_person")
@@ -527,7 +510,7 @@ def _arm_on_table(rng: np.random.Generator, i: int, seed: int) -> Trial:
     seg_start, arrive, settle = _still_hand(rng, np.array(target), speed)
     cmd = SceneCommand(hand_center=target, hand_speed=speed, hand_untracked=not tracked)
     return Trial(
-        profile="arm_on_table",
+        profile=profile,
         index=i,
         noise_seed=seed,
         segments=names,
@@ -536,10 +519,10 @@ def _arm_on_table(rng: np.random.Generator, i: int, seed: int) -> Trial:
         expect_contact=True,
         nominal=False,
         params={
-            "on": "plate" if on_plate else "table",
-            "target": str(target),
+            **params,
             "hand_speed_mps": speed,
             "tracked": tracked,
+            "target": str(target),
             "hand_arrives_s": arrive,
             "margin_s": settle,
             "segment_start_s": seg_start,

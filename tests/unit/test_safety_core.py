@@ -32,6 +32,17 @@ SCFG = load_safety_config(CFG.source)
 Q0 = np.array(CFG.sim.initial_positions)
 
 
+def _six_second_approach(ident: str, goal: np.ndarray) -> JointTrajectory:
+    """One approach-phase point: ``goal`` at rest, 6 s from the start."""
+    return JointTrajectory(
+        id=ident,
+        source="test",
+        phase="approach",
+        joint_names=JOINT_NAMES,
+        points=(TrajectoryPoint(positions=tuple(goal), velocities=(0.0,) * 6, time_from_start=6.0),),
+    )
+
+
 def test_trip_from_ok_holds_and_latches() -> None:
     """A trip in ok sends one hold and latches; a second trip sends nothing more."""
     state, cmds = transition(S.OK, Trip("tracking: 9 N > 6 N"))
@@ -171,14 +182,7 @@ def test_paper_estimator_measures_distance_to_the_waypoint() -> None:
     m.tick(0.0)
     m.on_joint_state(_js(0.0, Q0), wall=0.0)
     goal = Q0 + np.array([-2.3, -0.5, 0.96, 1.1, -3.9, 1.57])
-    traj = JointTrajectory(
-        id="far",
-        source="test",
-        phase="approach",
-        joint_names=JOINT_NAMES,
-        points=(TrajectoryPoint(positions=tuple(goal), velocities=(0.0,) * 6, time_from_start=6.0),),
-    )
-    m.on_trajectory(traj)
+    m.on_trajectory(_six_second_approach("far", goal))
     m.on_sim_status(0.0, "executing", "far")
     m.on_joint_state(_js(0.1, Q0), wall=0.1)
     e = m.estimates["paper"]
@@ -452,14 +456,7 @@ def _run_silent(
     m.tick(0.0)
     m.on_joint_state(_js(0.0, start), wall=0.0)
     if goal is not None:
-        traj = JointTrajectory(
-            id="move",
-            source="test",
-            phase="approach",
-            joint_names=JOINT_NAMES,
-            points=(TrajectoryPoint(positions=tuple(goal), velocities=(0.0,) * 6, time_from_start=6.0),),
-        )
-        m.on_trajectory(traj)
+        m.on_trajectory(_six_second_approach("move", goal))
     holds: list[tuple[float, str]] = []
     started = False
     for k in range(1, round(until / 0.004) + 1):
