@@ -57,15 +57,19 @@ BEAT_FLOOR = 0.95
 
 
 def config_at_rate(rate: float, path: Path) -> tuple[Path, float, float]:
-    """config/feeding.toml with [sim] publish_rate_hz = ``rate`` and, above 500 Hz, timestep = 1/rate s;
-    the ground truth stays at 250 Hz where that divides ``rate``. Returns the path, the step and the truth rate."""
+    """config/feeding.toml with [sim] publish_rate_hz = ``rate``, the control period at least that fast and, where
+    the physics step is longer than 1/rate s, that step; the ground truth stays at 250 Hz where that divides
+    ``rate``. Returns the path, the step and the truth rate."""
     text = DEFAULT_CONFIG.read_text()
-    step = min(0.002, 1.0 / rate)
+    base = load_config(DEFAULT_CONFIG).sim
+    step = min(base.timestep, 1.0 / rate)
     truth = 250.0 if (rate / 250.0).is_integer() else rate
-    text, n = re.subn(r"(?m)^timestep = 0\.002\b", f"timestep = {step:g}", text)
+    text, n = re.subn(r"(?m)^timestep = [0-9.]+", f"timestep = {step:g}", text)
     text, m = re.subn(r"(?m)^publish_rate_hz = [0-9.]+", f"publish_rate_hz = {rate:g}", text)
     text, k = re.subn(r"(?m)^truth_rate_hz = [0-9.]+", f"truth_rate_hz = {truth:g}", text)
-    assert n == m == k == 1, "config/feeding.toml lacks a [sim] timestep = 0.002, publish_rate_hz or truth_rate_hz line"
+    control = max(base.control_rate_hz, rate)  # the sim publishes at the end of a control period
+    text, c = re.subn(r"(?m)^control_rate_hz = [0-9.]+", f"control_rate_hz = {control:g}", text)
+    assert n == m == k == c == 1, "config/feeding.toml lacks a [sim] timestep, publish, truth or control rate line"
     path.write_text(text)
     load_config(path)  # checked as the services will check it
     return path, step, truth
