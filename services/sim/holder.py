@@ -30,6 +30,10 @@ Array = npt.NDArray[np.float64]
 
 logger = logging.getLogger(__name__)
 
+SETTLED_M = 1e-4  # m: a slide this close to its stop, and
+SETTLED_MPS = 0.01  # m/s this slow, is seated (the 2 ms step may carry it, locked)
+LOCKED_ARMATURE = 100.0  # kg on the slide for a 2 ms step: ~3000 times the spoon's 30 g, so it does not move
+
 
 @dataclass(frozen=True, slots=True)
 class Reading:
@@ -61,6 +65,8 @@ class Holder:
         self._rgba = model.geom_rgba[self.geoms].copy()
         self.release_deflection = (c.release_n - c.preload_n) / c.stiffness
         self._f6 = np.zeros(6)
+        self._armature = float(model.dof_armature[self.dofadr])
+        self._held = 0.0  # m, where lock found the slide
 
     def deflection(self, data: mujoco.MjData) -> float:
         """m the spoon is pushed back from its stop (the slide's range is [-travel, 0])."""
@@ -119,6 +125,30 @@ class Holder:
         if released:
             rgba[:, 3] = 0.25  # drawn faint: off the flange
         model.geom_rgba[self.geoms] = rgba
+
+    def settled(self, data: mujoco.MjData) -> bool:
+        """Seated on its stop and still (or absent, or off the flange): what a 2 ms step may carry (``pin``)."""
+        if not self.present or self.released:
+            return True
+        return self.deflection(data) < SETTLED_M and abs(float(data.qvel[self.dofadr])) < SETTLED_MPS
+
+    def lock(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Before a 2 ms step with nothing touching: the seated spoon held where it sits on its stop, as one body with
+        the flange (its slide made heavy, its armature), until :meth:`unlock`.
+
+        The stop is stiff for the 0.5 ms step (``common.scene``); stepped at 2 ms the preloaded slide chattered
+        on it at 0.14 m/s, and the arm with it at 1.5 mrad/s. With no contact nothing can lift it: the 2 N
+        preload holds its 30 g against 67 m/s² along the spoon, far beyond the arm's accelerations."""
+        if self.present:
+            self._held = float(data.qpos[self.qadr])
+            model.dof_armature[self.dofadr] = LOCKED_ARMATURE
+
+    def unlock(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """After that step: the slide where it was, at rest, its own mass again."""
+        if self.present:
+            model.dof_armature[self.dofadr] = self._armature
+            data.qpos[self.qadr] = self._held
+            data.qvel[self.dofadr] = 0.0
 
     def reading(self, data: mujoco.MjData) -> Reading:
         """The sensors: the hall sensor's deflection (noise, never below 0), its force, the coupling's switch."""

@@ -241,9 +241,10 @@ class SimWorld:
         The servo's target and its inverse-dynamics feed-forward are set once a period, as a UR's 500 Hz
         controller sets them; its PD acts at every physics step (MuJoCo's actuator). The tissue springs' broad
         phase runs once a period: robot–person pairs within ``NEAR_SPEED_MPS`` × the period of touching are
-        looked at every step. Away from any contact (no such pair, no MuJoCo contact) the period is one
-        physics step (``sim.free_period_step``: 2 ms, the step the rigid spoon had everywhere); near one,
-        ``steps`` steps of ``sim.timestep``, the step the holder's 30 g on stiff tissue needs.
+        looked at every step. Away from any contact (no such pair, no MuJoCo contact, the holder's slide seated
+        and still) the period is one physics step (``sim.free_period_step``: 2 ms, the step the rigid spoon had
+        everywhere), the seated spoon locked on its stop; near one, ``steps`` steps of ``sim.timestep``, the step
+        the holder's 30 g on stiff tissue needs.
         """
         m, d, v = self.model, self.data, self._v
         dt = m.opt.timestep
@@ -258,12 +259,15 @@ class SimWorld:
             ctrl, rate = q_ref, qd_ref
         self._move_hand_anchor(dt * steps)
         near = self.tissue.look(d, NEAR_SPEED_MPS * dt * steps)
-        if self.free_period_step and not near and d.ncon == 0:
+        if self.free_period_step and not near and d.ncon == 0 and self.holder.settled(d):
             span = steps * dt - dt  # one step to the period's end
             self._ctrl[:] = ctrl + span * rate + 0.5 * span * span * qdd_ref
             v_before = v.copy()
             m.opt.timestep = steps * dt
+            self.holder.lock(m, d)
+            mujoco.mj_step1(m, d)  # the mass matrix again, with the slide locked (the feed-forward is the arm's)
             mujoco.mj_step2(m, d)
+            self.holder.unlock(m, d)
             m.opt.timestep = dt
             self.steps += steps
         else:
