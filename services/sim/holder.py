@@ -127,7 +127,7 @@ class Holder:
         model.geom_rgba[self.geoms] = rgba
 
     def settled(self, data: mujoco.MjData) -> bool:
-        """Seated on its stop and still (or absent, or off the flange): what a 2 ms step may carry (``pin``)."""
+        """Seated on its stop and still (or absent, or off the flange): what a 2 ms step may carry (:meth:`lock`)."""
         if not self.present or self.released:
             return True
         return self.deflection(data) < SETTLED_M and abs(float(data.qvel[self.dofadr])) < SETTLED_MPS
