@@ -27,6 +27,12 @@ can reach the person), each a sphere; the person is the config's seated figure: 
 sphere (face or skull by where it would be hit), the neck, the torso (chest), upper and
 lower arms and the hands, as capsules and a box. The planner and the safety monitor both
 evaluate :meth:`ImpactModel.evaluate`.
+
+One more part is not a place the person's body is, but a place a hand can be unseen: the plate,
+as a cylinder over it (``[speed_limits] hand_reach_height``), the person's hand (ISO/TS 15066
+"hand and fingers"). A hand there may be anywhere in it, so it is met in whatever direction the
+point moves: its speed counts whole (not its component towards the part), and the robot's
+reflected mass is the largest along any direction (1 / the smallest eigenvalue of J M⁻¹ Jᵀ).
 """
 
 from __future__ import annotations
@@ -61,12 +67,21 @@ class SpeedLimitConfig:
     margin: float  # m, C: intrusion distance and geometric uncertainty
     monitor_tolerance: float  # dimensionless: the monitor trips above (1 + this) × v_allowed + monitor_floor
     monitor_floor: float  # m/s added to the monitor's threshold (velocity noise at rest)
+    hand_reach_height: float = 0.15  # m over the plate's top: where an unseen hand can be (0: no such part)
 
     def check(self) -> SpeedLimitConfig:
         for name in ("force_limit_n",):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"speed_limits.{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("tracker_latency_s", "reaction_s", "stop_time_s", "margin", "monitor_tolerance", "monitor_floor"):
+        for name in (
+            "tracker_latency_s",
+            "reaction_s",
+            "stop_time_s",
+            "margin",
+            "monitor_tolerance",
+            "monitor_floor",
+            "hand_reach_height",
+        ):
             if getattr(self, name) < 0:
                 raise ConfigError(f"speed_limits.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.tracker_latency_s + self.reaction_s + self.stop_time_s <= 0:
@@ -113,6 +128,31 @@ class Capsule:
 
 
 @dataclass(frozen=True, slots=True)
+class ReachZone:
+    """A vertical cylinder where a hand can be that perception may not see (over the plate)."""
+
+    part: str  # its name among the parts, e.g. "plate_reach"
+    region: str  # the common.body region a point meets there ("hand")
+    center: Array  # m (2,), x and y of its axis
+    radius: float  # m
+    z_lo: float  # m, its bottom (the plate's top)
+    z_hi: float  # m, its top
+
+    def separation(self, points: Array) -> tuple[Array, Array]:
+        """Distance (P,) m from each point to the cylinder (0 inside) and the unit direction (P, 3) to its nearest
+        point (0 inside)."""
+        rel = points[:, :2] - self.center[None, :]
+        rho = np.linalg.norm(rel, axis=1)
+        scale = np.where(rho > self.radius, self.radius / np.where(rho > 0, rho, 1.0), 1.0)
+        z = np.clip(points[:, 2], self.z_lo, self.z_hi)
+        near = np.column_stack([self.center[None, :] + rel * scale[:, None], z])
+        gap = near - points
+        dist = np.linalg.norm(gap, axis=1)
+        unit = np.where(dist[:, None] > 1e-9, gap / np.where(dist > 1e-9, dist, 1.0)[:, None], 0.0)
+        return dist, unit
+
+
+@dataclass(frozen=True, slots=True)
 class PersonGeometry:
     """The seated person of the config's scene, for the speed limits (head at its rest centre)."""
 
@@ -123,10 +163,12 @@ class PersonGeometry:
     torso_lo: Array  # m (3,), the torso box's lower corner
     torso_hi: Array  # m (3,), upper corner
     limbs: tuple[Capsule, ...]  # upper arms, lower arms, hands
+    reach: ReachZone | None = None  # where a hand can be unseen (None: nowhere but the limbs)
 
 
-def person_geometry(cfg: FeedingConfig) -> PersonGeometry:
-    """The person at rest from ``common.scene.person_parts``: the very parts the sim's body model is built of."""
+def person_geometry(cfg: FeedingConfig, *, hand_reach_height: float = 0.0) -> PersonGeometry:
+    """The person at rest from ``common.scene.person_parts``: the very parts the sim's body model is built of, and
+    the plate's cylinder to ``hand_reach_height`` m over its top (0: none) as where a hand can be unseen."""
     parts = {part.name: part for part in person_parts(cfg)}
     head, neck, torso = parts["head"], parts["neck"], parts["torso"]
     limbs = tuple(
@@ -143,7 +185,15 @@ def person_geometry(cfg: FeedingConfig) -> PersonGeometry:
         torso_lo=centre - half,
         torso_hi=centre + half,
         limbs=limbs,
+        reach=_plate_reach(cfg, hand_reach_height) if hand_reach_height > 0 else None,
     )
+
+
+def _plate_reach(cfg: FeedingConfig, height: float) -> ReachZone:
+    """The cylinder over the plate: its rim, from its top to ``height`` m above (a hand steadying the plate or
+    held over the food while the spoon scoops)."""
+    plate, top = cfg.scene.plate, cfg.scene.table.top_z + cfg.scene.plate.height
+    return ReachZone("plate_reach", "hand", np.array(plate.center, dtype=np.float64), plate.radius, top, top + height)
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,6 +210,7 @@ class Evaluation:
     robot_mass: Array  # kg, m_R along the normal
     v_pfl: Array  # m/s, the power-and-force limit
     allowed: Array  # m/s, max(v_pfl, v_ssm(separation))
+    whole: npt.NDArray[np.bool_]  # (K,) parts met whichever way a point moves (a reach zone): the speed counts whole
 
     def region(self, i: int, j: int) -> str:
         """The common.body region probe ``i`` would meet on part ``j``."""
@@ -175,7 +226,10 @@ class Evaluation:
     def approach(self, qd: Array) -> Array:
         """Speed of each point towards each part (m/s, (P, K); positive: approaching) for joint rates qd (6,)."""
         v = self.jacobians @ qd  # (P, 3)
-        return np.einsum("pkx,px->pk", self.normals, v)
+        towards = np.einsum("pkx,px->pk", self.normals, v)
+        if self.whole.any():
+            towards[:, self.whole] = np.linalg.norm(v, axis=1)[:, None]
+        return towards
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,14 +271,15 @@ class ImpactModel:
             raise ConfigError(f"probe frames {[p.frame for p in probes]}: not all in the robot model")
         self.probe_radius = np.array([p.radius for p in probes])
         limbs = person.limbs
-        self.parts = ("head", "neck", "chest") + tuple(c.part for c in limbs)
+        self.reach = person.reach
+        self.parts = ("head", "neck", "chest") + tuple(c.part for c in limbs) + self._reach_parts()
         self._limb_a = np.array([c.a for c in limbs]).reshape(-1, 3)
         self._limb_b = np.array([c.b for c in limbs]).reshape(-1, 3)
         self._limb_r = np.array([c.radius for c in limbs])
         self._limb_region = [c.region for c in limbs]
         self._neck_bottom = person.neck_bottom
         # Per region: k (N/m) and m_H (kg); the head's pairs choose face or skull per contact point.
-        fixed = ["", "neck", "chest"] + self._limb_region
+        fixed = ["", "neck", "chest"] + self._limb_region + ([self.reach.region] if self.reach else [])
         self._k = np.array([0.0] + [REGIONS[r].stiffness for r in fixed[1:]])
         self._m_h = np.array([0.0] + [REGIONS[r].effective_mass for r in fixed[1:]])
         self._part_regions = tuple(fixed)
@@ -232,6 +287,10 @@ class ImpactModel:
         self._head_k = (face.stiffness, skull.stiffness)
         self._head_m = (face.effective_mass, skull.effective_mass)
         self._horizon = cfg.tracker_latency_s + cfg.reaction_s + cfg.stop_time_s
+        self._whole = np.array([False] * (len(self.parts) - 1) + [self.reach is not None])
+
+    def _reach_parts(self) -> tuple[str, ...]:
+        return () if self.reach is None else (self.reach.part,)
 
     # -- the two formulas
 
@@ -293,12 +352,19 @@ class ImpactModel:
         box_sep = np.where(inside, -np.min(np.minimum(pts - pers.torso_lo, pers.torso_hi - pts), axis=1), box_dist)
         # Order the parts as self.parts: head, neck, chest, limbs.
         gaps = np.concatenate([gap[:, :2], box_gap[:, None], gap[:, 2:]], axis=1)  # (P, K, 3)
-        sep = np.concatenate([sep_caps[:, :2], box_sep[:, None], sep_caps[:, 2:]], axis=1) - self.probe_radius[:, None]
+        sep = np.concatenate([sep_caps[:, :2], box_sep[:, None], sep_caps[:, 2:]], axis=1)
         norm = np.linalg.norm(gaps, axis=2, keepdims=True)
         normals = np.where(norm > 1e-9, gaps / np.where(norm > 1e-9, norm, 1.0), 0.0)
         # m_R along each normal: 1/(nᵀ J M⁻¹ Jᵀ n).
         lam_inv = (jac @ minv) @ jac.transpose(0, 2, 1)  # (P, 3, 3)
         inv_mr = np.maximum(np.einsum("pkx,pkx->pk", normals @ lam_inv, normals), 1e-12)
+        if self.reach is not None:
+            # Met whichever way the point moves: the largest reflected mass of any direction.
+            zone_sep, zone_dir = self.reach.separation(pts)
+            sep = np.column_stack([sep, zone_sep])
+            normals = np.concatenate([normals, zone_dir[:, None, :]], axis=1)
+            inv_mr = np.column_stack([inv_mr, np.maximum(np.linalg.eigvalsh(lam_inv)[:, 0], 1e-12)])
+        sep = sep - self.probe_radius[:, None]
         robot_mass = 1.0 / inv_mr
         # The head: face below the brow on the robot's side, skull and forehead elsewhere.
         outward = -normals[:, 0, :]  # the head surface's normal where the point would hit
@@ -320,6 +386,7 @@ class ImpactModel:
             robot_mass=robot_mass,
             v_pfl=v_pfl,
             allowed=self.allowed_speed(sep, v_pfl),
+            whole=self._whole,
         )
 
     def worst(self, ev: Evaluation, speed: Array) -> Excess:
@@ -337,8 +404,12 @@ class ImpactModel:
         )
 
 
-def impact_model(cfg: FeedingConfig, robot: RobotModel, slc: SpeedLimitConfig) -> ImpactModel:
-    """The model for the configured scene and tool, with the default probe points."""
+def impact_model(
+    cfg: FeedingConfig, robot: RobotModel, slc: SpeedLimitConfig, *, unseen_hands: bool = True
+) -> ImpactModel:
+    """The model for the configured scene and tool, with the default probe points; ``unseen_hands``: with the
+    plate's reach zone (``slc.hand_reach_height``) as a hand, as the planner times its paths."""
     if slc.force_limit_n != PAPER_FORCE_LIMIT_N:
         logger.info("speed limits for %.1f N (the paper's threshold is %.1f N)", slc.force_limit_n, PAPER_FORCE_LIMIT_N)
-    return ImpactModel(robot, person_geometry(cfg), slc, probes=default_probes(cfg))
+    person = person_geometry(cfg, hand_reach_height=slc.hand_reach_height if unseen_hands else 0.0)
+    return ImpactModel(robot, person, slc, probes=default_probes(cfg))

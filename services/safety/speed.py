@@ -114,5 +114,10 @@ class SpeedCheck:
 
 
 def speed_check(cfg: FeedingConfig, robot: RobotModel) -> SpeedCheck:
-    """The check for the configured scene, with ``[speed_limits]`` from the same config file."""
-    return SpeedCheck(impact_model(cfg, robot, load_speed_limits(cfg.source)))
+    """The check for the configured scene, with ``[speed_limits]`` from the same config file.
+
+    Without the plate's reach zone: that is where the planner assumes a hand it cannot see and times its paths
+    for one; the monitor judges the person it perceives and the configured body, and every motion, the scripted
+    ones of the tests and benches too (docs/safety.md, "Where a hand can be unseen").
+    """
+    return SpeedCheck(impact_model(cfg, robot, load_speed_limits(cfg.source), unseen_hands=False))

@@ -9,7 +9,7 @@ ball detent would:
 
 A released spoon is off the flange: it takes no further part in contacts (its geoms leave MuJoCo's
 collisions and the tissue springs) until it is re-seated. What that leaves out is the loose spoon's own
-impact, at most v·sqrt(m·k) for its 30 g (docs/scene.md). The hall sensor's reading and the coupling's
+impact, at most v·sqrt(m·k) for its 20 g (docs/scene.md). The hall sensor's reading and the coupling's
 switch are what robot/holder publishes (``reading``).
 """
 
@@ -32,7 +32,7 @@ logger = logging.getLogger(__name__)
 
 SETTLED_M = 1e-4  # m: a slide this close to its stop, and
 SETTLED_MPS = 0.01  # m/s this slow, is seated (the 2 ms step may carry it, locked)
-LOCKED_ARMATURE = 100.0  # kg on the slide for a 2 ms step: ~3000 times the spoon's 30 g, so it does not move
+LOCKED_ARMATURE = 100.0  # kg on the slide for a 2 ms step: 5000 times the spoon's 20 g, so it does not move
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,9 +136,10 @@ class Holder:
         """Before a 2 ms step with nothing touching: the seated spoon held where it sits on its stop, as one body with
         the flange (its slide made heavy, its armature), until :meth:`unlock`.
 
-        The stop is stiff for the 0.5 ms step (``common.scene``); stepped at 2 ms the preloaded slide chattered
-        on it at 0.14 m/s, and the arm with it at 1.5 mrad/s. With no contact nothing can lift it: the 2 N
-        preload holds its 30 g against 67 m/s² along the spoon, far beyond the arm's accelerations."""
+        The stop is stiff for the fine step (``common.scene``: its time constant is 4 ``sim.timestep``); stepped
+        at 2 ms the preloaded slide chattered on it at 0.14 m/s (30 g, 0.5 ms), and the arm with it at 1.5 mrad/s.
+        With no contact nothing can lift it: the 2 N preload holds its 20 g against 100 m/s² along the spoon, far
+        beyond the arm's accelerations."""
         if self.present:
             self._held = float(data.qpos[self.qadr])
             model.dof_armature[self.dofadr] = LOCKED_ARMATURE

@@ -244,7 +244,7 @@ class SimWorld:
         looked at every step. Away from any contact (no such pair, no MuJoCo contact, the holder's slide seated
         and still) the period is one physics step (``sim.free_period_step``: 2 ms, the step the rigid spoon had
         everywhere), the seated spoon locked on its stop; near one, ``steps`` steps of ``sim.timestep``, the step
-        the holder's 30 g on stiff tissue needs.
+        the holder's 20 g on stiff tissue needs (0.4 ms).
         """
         m, d, v = self.model, self.data, self._v
         dt = m.opt.timestep

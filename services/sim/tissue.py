@@ -20,7 +20,7 @@ head sphere is the face where its front (facing direction) is touched below the 
 and the skull and forehead elsewhere. Frictionless.
 
 Explicit in time: stable while the contact's period 2π·sqrt(μ/k) is well above the physics
-step; the 30 g spoon on its holder against 150 N/mm is why the step is 0.5 ms (config refuses
+step; the 20 g spoon on its holder against 150 N/mm is why the step is 0.4 ms (config refuses
 the holder at 2 ms). The broad phase runs once a control period with a margin that covers what
 the pairs can close in it (``look``); the springs act at every physics step.
 """
