@@ -25,6 +25,7 @@ line against the targets. Exits 1 on FAIL.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import sys
@@ -57,12 +58,16 @@ BEAT_FLOOR = 0.95
 
 
 def config_at_rate(rate: float, path: Path) -> tuple[Path, float, float]:
-    """config/feeding.toml with [sim] publish_rate_hz = ``rate``, the control period at least that fast and, where
-    the physics step is longer than 1/rate s, that step; the ground truth stays at 250 Hz where that divides
-    ``rate``. Returns the path, the step and the truth rate."""
+    """config/feeding.toml with [sim] publish_rate_hz = ``rate``, the control period at least that fast and the
+    longest physics step no longer than the default's on which ``rate`` falls on whole steps (1 kHz: 0.25 ms); the
+    ground truth stays at 250 Hz where that divides ``rate``. Returns the path, the step and the truth rate."""
     text = DEFAULT_CONFIG.read_text()
     base = load_config(DEFAULT_CONFIG).sim
-    step = min(base.timestep, 1.0 / rate)
+    # The longest step no longer than the default's on which ``rate`` falls every n steps, in whole ns.
+    n = math.ceil(round(1.0 / (rate * base.timestep), 9))
+    while not (1e9 / (rate * n)).is_integer():
+        n += 1
+    step = 1.0 / (rate * n)
     truth = 250.0 if (rate / 250.0).is_integer() else rate
     text, n = re.subn(r"(?m)^timestep = [0-9.]+", f"timestep = {step:g}", text)
     text, m = re.subn(r"(?m)^publish_rate_hz = [0-9.]+", f"publish_rate_hz = {rate:g}", text)

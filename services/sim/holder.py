@@ -137,7 +137,7 @@ class Holder:
         the flange (its slide made heavy, its armature), until :meth:`unlock`.
 
         The stop is stiff for the fine step (``common.scene``: its time constant is 4 ``sim.timestep``); stepped
-        at 2 ms the preloaded slide chattered on it at 0.14 m/s (30 g, 0.5 ms), and the arm with it at 1.5 mrad/s.
+        at 2 ms the preloaded slide chattered on it at 0.14 m/s (30 g at 0.5 ms), and the arm with it at 1.5 mrad/s.
         With no contact nothing can lift it: the 2 N preload holds its 20 g against 100 m/s² along the spoon, far
         beyond the arm's accelerations."""
         if self.present:

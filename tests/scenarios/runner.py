@@ -1,6 +1,6 @@
 """Run a scenario in process: the sim's world and executor, the perception stand-in, the safety Monitor.
 
-The loop is the sim node's (a 500 Hz control period: one 2 ms physics step away from contact, 0.5 ms
+The loop is the sim node's (a 500 Hz control period: one 2 ms physics step away from contact, 0.4 ms
 ones near it; joint_states at 250 Hz) with the bus taken out: the Monitor gets each joint state as it
 is measured (with the sim's noise when imperfect) and the person only as the perception stand-in's
 frames (services/perception: 30 Hz, 60 ms late, noisy, with dropouts, by default), never the truth; its holds reach

@@ -18,6 +18,7 @@ from common.model import RobotModel, build_robot_model
 from common.scene import build_model
 
 AT_MOUTH = np.array([-3.7073, -1.8555, 2.4236, -0.568, -5.2781, 1.5708])  # [demo] at_mouth: tip at (0.55, 0, 0.26)
+ABOVE_PLATE = np.array([-2.034, -0.978, 2.114, -1.136, -3.605, 1.571])  # ik.seeds.plate: tip 7 cm over the plate top
 
 
 @pytest.fixture(scope="module")
@@ -129,3 +130,36 @@ def test_config_errors_name_the_key(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="speed_limits.tracker_latency_s must be >= 0"):
         load_speed_limits(path)
     assert dataclasses.is_dataclass(load_speed_limits(feeding.source))
+
+
+def test_the_plate_is_a_hand_met_whichever_way_the_arm_moves(feeding: FeedingConfig, impact: ImpactModel) -> None:
+    """Over the plate a hand can be unseen: its cylinder counts the point's whole speed, at the largest reflected
+    mass of any direction, so v_pfl there is at most the hand's 25 N speed and at least its m_R = inf bound."""
+    assert impact.parts[-1] == "plate_reach"
+    ev = impact.evaluate(ABOVE_PLATE)  # the spoon tip 7 cm over the plate's top
+    hand = REGIONS["hand"]
+    floor = max_speed(PAPER_FORCE_LIMIT_N, m_human=hand.effective_mass, m_robot=np.inf, stiffness=hand.stiffness)
+    tip = 0
+    assert ev.separation[tip, -1] < 0 and ev.region(tip, len(impact.parts) - 1) == "hand"
+    assert floor <= ev.v_pfl[tip, -1] and ev.allowed[tip, -1] == ev.v_pfl[tip, -1]
+    # Its m_R is the largest of any direction: no axis of the tip reflects more.
+    assert ev.robot_mass[tip, -1] >= max(impact.reflected_mass(ABOVE_PLATE, tip, u) for u in np.eye(3)) - 1e-9
+    # The whole speed counts, not the part towards the plate: a sideways motion is as fast towards the hand.
+    qd = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+    whole = float(np.linalg.norm(ev.jacobians[tip] @ qd))
+    assert ev.approach(qd)[tip, -1] == pytest.approx(whole)
+    # The monitor's model (no reach zone) and a config without one have one part fewer.
+    without = impact_model(feeding, impact.robot, impact.cfg, unseen_hands=False)
+    assert without.parts == impact.parts[:-1]
+    assert without.evaluate(ABOVE_PLATE).separation.shape[1] == len(impact.parts) - 1
+
+
+def test_the_plate_reach_is_a_cylinder_from_the_plate_top(impact: ImpactModel) -> None:
+    """Separation to the plate's cylinder: 0 inside, the vertical gap above it, the radial gap beside it."""
+    zone = impact.reach
+    assert zone is not None
+    cx, cy = zone.center
+    points = np.array([[cx, cy, zone.z_lo + 0.05], [cx, cy, zone.z_hi + 0.1], [cx + zone.radius + 0.2, cy, zone.z_lo]])
+    dist, unit = zone.separation(points)
+    assert dist == pytest.approx([0.0, 0.1, 0.2])
+    assert np.allclose(unit[1], [0, 0, -1]) and np.allclose(unit[2], [-1, 0, 0]) and np.allclose(unit[0], 0.0)

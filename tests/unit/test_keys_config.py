@@ -56,7 +56,7 @@ def test_default_config_loads_with_paper_values() -> None:
     p = cfg.scene.person
     assert p.distance == 0.72 and p.torso_size == (0.16, 0.30, 0.38)
     assert p.head_radius == 0.15 and p.safety_radius == 0.22
-    assert cfg.sim.timestep == 0.0005 and cfg.sim.publish_rate_hz >= 250  # the spoon holder's step
+    assert cfg.sim.timestep == 0.0004 and cfg.sim.publish_rate_hz >= 250  # the spoon holder's step
 
 
 def _write(tmp_path: Path, text: str) -> Path:
@@ -69,7 +69,7 @@ def test_bad_values_are_named(tmp_path: Path) -> None:
     """A wrong type, an unknown key and a missing key each name the key."""
     src = DEFAULT_CONFIG.read_text()
     with pytest.raises(ConfigError, match=r"sim.timestep: expected a finite number"):
-        load_config(_write(tmp_path, src.replace("timestep = 0.0005 ", 'timestep = "fast"')))
+        load_config(_write(tmp_path, src.replace("timestep = 0.0004 ", 'timestep = "fast"')))
     with pytest.raises(ConfigError, match=r"unknown key\(s\) \['bogus'\]"):
         load_config(_write(tmp_path, src.replace("[sim]\n", "[sim]\nbogus = 1\n")))
     with pytest.raises(ConfigError, match="missing key 'publish_rate_hz'"):
@@ -151,8 +151,8 @@ def test_a_service_space_is_everything_under_its_prefix() -> None:
 
 def test_publish_rates_must_fall_on_whole_physics_steps(tmp_path: Path) -> None:
     """1 kHz joint states need a 1 ms step (at 2 ms they were rounded to 500 Hz); truth rates divide theirs."""
-    # The rigid spoon at the 2 ms step (the holder needs 0.5 ms, at which 1 kHz falls on whole steps).
-    src = DEFAULT_CONFIG.read_text().replace("timestep = 0.0005 ", "timestep = 0.002 ")
+    # The rigid spoon at the 2 ms step (the holder needs 0.4 ms; 1 kHz needs a step that divides 1 ms).
+    src = DEFAULT_CONFIG.read_text().replace("timestep = 0.0004 ", "timestep = 0.002 ")
     src = src.replace("enabled = true                  # false: the rigid spoon", "enabled = false # the rigid spoon")
     khz = src.replace("publish_rate_hz = 250.0", "publish_rate_hz = 1000.0")
     with pytest.raises(ConfigError, match=r"control_rate_hz 500 must divide .* multiple of publish_rate_hz 1000"):

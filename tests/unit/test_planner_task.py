@@ -176,3 +176,31 @@ def test_the_body_model_limit_times_the_feeding_move_when_nothing_else_binds(
     last = impact.evaluate(seg.path.positions[-1])
     speed_at_end = last.approach(seg.path.velocities[-2])[0, 0]  # the tip towards the head, near the end
     assert speed_at_end <= last.v_pfl[0, 0]
+
+
+def test_the_way_down_to_the_plate_is_timed_for_an_unseen_hand(
+    feeding: FeedingConfig, planner: PlannerConfig, robot: RobotModel, ik: LocalIk
+) -> None:
+    """safe_height -> at_plate with loose joint limits: inside the plate's reach every probe point moves at most at
+    the hand's v_pfl there (with the time margin); without the reach zone the same line is faster than that."""
+    slc = load_speed_limits(feeding.source)
+    impact = impact_model(feeding, robot, slc)
+    q_high = ik.solve_pose(waypoint_pose(planner.waypoints[planner.index_of("safe_height")]), seed_name="plate")
+    loose = PhaseLimit(joint_velocity=3.0, joint_acceleration=50.0, tool_speed=10.0)
+    i = planner.index_of("at_plate")
+    seg = plan_segment(planner, robot, ik, index=i, mode="lin", q_now=q_high, limit=loose, impact=impact)
+    blind = impact_model(feeding, robot, slc, unseen_hands=False)
+    fast = plan_segment(planner, robot, ik, index=i, mode="lin", q_now=q_high, limit=loose, impact=blind)
+
+    def worst_in_reach(path_q: np.ndarray, path_qd: np.ndarray) -> float:
+        use = 0.0
+        for q, qd in zip(path_q, path_qd, strict=True):
+            ev = impact.evaluate(q)
+            inside = ev.separation[:, -1] <= 0.0
+            if inside.any():
+                use = max(use, float(np.max(ev.approach(qd)[inside, -1] / ev.v_pfl[inside, -1])))
+        return use
+
+    assert worst_in_reach(seg.path.positions, seg.path.velocities) <= 1.0
+    assert worst_in_reach(fast.path.positions, fast.path.velocities) > 1.0
+    assert seg.path.timing.limited_by == "body_model"
