@@ -1,7 +1,7 @@
 """The person-safety campaign (issue "Safe by default", 2 and 6): seeded randomised trials per profile, in process.
 
 Run:  .venv/bin/python bench/person.py [--trials N] [--profile NAME ...] [--seed 0] [--rigid-spoon]
-                                       [--jobs 2] [--json PATH]
+                                       [--jobs 2 | --scheduler tcp://HOST:8786 [--workers N]] [--json PATH]
 
 Default: 100 trials per profile (1000 for the ten), the force-limited spoon holder (config/feeding.toml
 [tool.compliance]); ``--rigid-spoon``: the paper's rigid spoon. Profiles (tests/scenarios/campaign.py),
@@ -16,7 +16,9 @@ target, the robot's own speed towards the region at the first contact against it
 (judged where the person moves into the robot outside the head), latency from the first true contact
 to the physics step at which the sim holds (sim time; negative: held before the contact), false trips
 per hour of nominal feeding. Then the per-profile table (prevented, worst region against ISO, head
-speeds) and the CPU seconds one trial of each profile took. The same seed gives the same tables.
+speeds) and the CPU seconds one trial of each profile took. The same seed gives the same tables, wherever
+the trials run: on Dask distributed (bench/cluster.py), a local cluster of ``--jobs`` worker processes by
+default, ``--scheduler`` for a cluster over several machines, ``--jobs 0`` serially in this process.
 """
 
 from __future__ import annotations
@@ -25,15 +27,16 @@ import argparse
 import dataclasses
 import json
 import math
-import multiprocessing
 import shlex
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.scenarios.campaign import PROFILES, Trial, TrialResult, generate, run_trial  # noqa: E402
+from bench.cluster import engine_name, run_all  # noqa: E402
+from tests.scenarios.campaign import PROFILES, TrialResult, generate, run_trial  # noqa: E402
 from tests.scenarios.campaign_table import (  # noqa: E402
     cpu_per_trial,
     markdown,
@@ -43,11 +46,6 @@ from tests.scenarios.campaign_table import (  # noqa: E402
 )
 
 MIN_PER_PROFILE = 100  # the issue's: >= 100 trials per profile
-
-
-def _run(args: tuple[Trial, bool]) -> TrialResult:
-    trial, rigid = args
-    return run_trial(trial, rigid=rigid)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,7 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profile", action="append", choices=PROFILES, help="a profile to run (repeatable; default all)")
     p.add_argument("--seed", type=int, default=0, help="the generator's seed (numpy default_rng)")
     p.add_argument("--rigid-spoon", action="store_true", help="the paper's rigid spoon (default: the holder)")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes")
+    p.add_argument("--jobs", type=int, default=2, help="a local Dask cluster of N worker processes; 0: serially")
+    p.add_argument("--scheduler", help="run on this Dask cluster (tcp://HOST:PORT) instead of a local one")
+    p.add_argument("--workers", type=int, default=0, help="with --scheduler: wait for this many workers first")
     p.add_argument("--json", type=Path, help="write every trial's parameters and figures here")
     p.add_argument("--allow-few", action="store_true", help=f"allow fewer than {MIN_PER_PROFILE} trials per profile")
     args = p.parse_args(argv)
@@ -71,14 +71,17 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--trials {args.trials} gives fewer than {MIN_PER_PROFILE} per profile; raise it or --allow-few")
     trials = generate(args.trials, profiles=profiles, seed=args.seed)
     t0 = time.perf_counter()
-    work = [(t, args.rigid_spoon) for t in trials]
-    results: list[TrialResult] = []
-    with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
-        for k, r in enumerate(pool.imap_unordered(_run, work, chunksize=1), 1):
-            results.append(r)
-            if k % 10 == 0 or k == len(work):
-                print(f"  {k}/{len(work)} trials, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    results.sort(key=lambda r: (PROFILES.index(r.profile), r.index))
+    calls = [((t,), {"rigid": args.rigid_spoon}) for t in trials]
+
+    def progress(k: int) -> None:
+        if k % 10 == 0 or k == len(calls):
+            print(f"  {k}/{len(calls)} trials, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+
+    done = run_all(run_trial, calls, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers, progress=progress)
+    done.sort(key=lambda rw: (PROFILES.index(rw[0].profile), rw[0].index))
+    results: list[TrialResult] = [r for r, _ in done]
+    where = Counter(w for _, w in done)
+    engine = engine_name(args.jobs, args.scheduler)
     wall = time.perf_counter() - t0
     holder = "rigid" if args.rigid_spoon else "force-limited"
     print(f"person-safety campaign: {len(results)} trials, seed {args.seed}, {holder} spoon holder, imperfections on")
@@ -88,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     cpu = cpu_per_trial(results)
     print("\nCPU s per trial, mean / max: " + "; ".join(f"{k} {a:.1f} / {b:.1f}" for k, (a, b) in cpu.items()))
     sim = sum(r.sim_time for r in results)
-    print(f"\n{sim:.0f} s of sim time in {wall:.0f} s wall on {args.jobs} jobs")
+    print(f"\n{sim:.0f} s of sim time in {wall:.0f} s wall, {engine}")
+    print("trials per worker: " + ", ".join(f"{w} {n}" for w, n in sorted(where.items())))
     print(
         "command: " + shlex.join([".venv/bin/python", "bench/person.py", *(argv if argv is not None else sys.argv[1:])])
     )
@@ -104,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
             "cpu_s_per_trial": {k: {"mean": a, "max": b} for k, (a, b) in cpu.items()},
             "wall_s": wall,
             "jobs": args.jobs,
-            "trials": [dataclasses.asdict(r) for r in results],
+            "engine": engine,
+            "trials": [{**dataclasses.asdict(r), "worker": w} for r, w in done],
         }
         args.json.write_text(json.dumps(_clean(out), indent=1, default=str))
     return 0
