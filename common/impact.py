@@ -272,7 +272,8 @@ class ImpactModel:
         self.probe_radius = np.array([p.radius for p in probes])
         limbs = person.limbs
         self.reach = person.reach
-        self.parts = ("head", "neck", "chest") + tuple(c.part for c in limbs) + self._reach_parts()
+        zone = (self.reach.part,) if self.reach else ()
+        self.parts = ("head", "neck", "chest") + tuple(c.part for c in limbs) + zone
         self._limb_a = np.array([c.a for c in limbs]).reshape(-1, 3)
         self._limb_b = np.array([c.b for c in limbs]).reshape(-1, 3)
         self._limb_r = np.array([c.radius for c in limbs])
@@ -288,9 +289,6 @@ class ImpactModel:
         self._head_m = (face.effective_mass, skull.effective_mass)
         self._horizon = cfg.tracker_latency_s + cfg.reaction_s + cfg.stop_time_s
         self._whole = np.array([False] * (len(self.parts) - 1) + [self.reach is not None])
-
-    def _reach_parts(self) -> tuple[str, ...]:
-        return () if self.reach is None else (self.reach.part,)
 
     # -- the two formulas
 
