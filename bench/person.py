@@ -64,6 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, help="write every trial's parameters and figures here")
     p.add_argument("--allow-few", action="store_true", help=f"allow fewer than {MIN_PER_PROFILE} trials per profile")
     args = p.parse_args(argv)
+    if args.jobs < 0 or args.workers < 0:
+        p.error("--jobs and --workers take 0 or more")
+    if args.workers and args.scheduler is None:
+        p.error("--workers waits for a --scheduler's workers; a local cluster has --jobs of them")
     profiles = tuple(args.profile or PROFILES)
     if args.trials is None:
         args.trials = MIN_PER_PROFILE * len(profiles)
