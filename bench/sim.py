@@ -104,7 +104,7 @@ def main() -> None:
     bare = bench_bare(cfg, args.seconds)
     loop = bench_loop(cfg, args.seconds)
     node, published, received = bench_node(cfg, args.seconds)
-    print(f"feeding scene, {cfg.sim.timestep * 1e3:.0f} ms steps, {args.seconds:.0f} sim s per case")
+    print(f"feeding scene, {cfg.sim.timestep * 1e3:g} ms steps, {args.seconds:.0f} sim s per case")
     print(f"{'case':<44} {'steps/s':>10} {'x real time':>12}")
     print(f"{'bare mj_step':<44} {bare:>10.0f} {bare / rate:>12.1f}")
     print(f"{'sim loop in process, no publishing':<44} {loop:>10.0f} {loop / rate:>12.1f}")
