@@ -4,14 +4,18 @@ Run:  .venv/bin/python bench/lockstep.py [--runs 1]
 
 Starts the whole stack as processes on a loopback hub, every consumer in lockstep (the sim with
 ``--lockstep``, the perception stand-in, the safety monitor, the recorder and the planner with
-``--lockstep``; the IK service as it is), the planner with ``--auto`` for one cycle, imperfections
-off. Measured over the cycle, from the planner's first 'running' to its 'done' on planner/status:
+``--lockstep``; the IK service as it is), the planner with ``--auto`` for one cycle; the default spoon
+holder, the sim's imperfections on (``--imperfect``), the camera's noise on (the perception stand-in's
+default), the recorder recording. Measured over the cycle, from the planner's first 'running' to its 'done'
+on planner/status:
 
 - the real-time factor: sim time over wall time (``time.monotonic`` of this process, at the
   arrival of the statuses);
 - each process's CPU time (user + system, /proc/<pid>/stat) over the same span, per second of
   sim time, and their sum: on a machine with N cores no schedule can run faster than
-  N / (sum) times real time, whatever the waiting.
+  N / (sum) times real time, whatever the waiting;
+- beside them, in the same run: bare ``mj_step`` of the same scene at the same physics step
+  (``sim.timestep``), CPU s (``time.process_time`` of this process) per sim s, the physics' floor.
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ def run_cycle(out: Path) -> tuple[float, float, dict[str, float]]:
     hub = f"tcp/127.0.0.1:{free_port()}"
     connect = ["--connect", hub]
     args = {
-        "sim": ["--listen", hub, "--lockstep", "--lockstep-wait", "perception,safety,recorder,planner"],
+        "sim": ["--listen", hub, "--imperfect", "--lockstep", "--lockstep-wait", "perception,safety,recorder,planner"],
         "perception": [*connect, "--lockstep"],
         "safety": [*connect, "--lockstep"],
         "recorder": [*connect, "--lockstep", "--output", str(out / "run.mcap")],
@@ -100,6 +104,33 @@ def run_cycle(out: Path) -> tuple[float, float, dict[str, float]]:
                 os.killpg(p.pid, signal.SIGKILL)
 
 
+def bare_cpu_per_sim_s(seconds: float = 5.0) -> float:
+    """CPU s (this process) per sim s of bare ``mj_step`` on the default scene at ``sim.timestep``."""
+    import mujoco
+
+    from common.config import load_config
+    from services.sim.physics import SimWorld
+
+    cfg = load_config()
+    w = SimWorld(cfg)
+    n = int(seconds / cfg.sim.timestep)
+    t0 = time.process_time()
+    for _ in range(n):
+        mujoco.mj_step(w.model, w.data)
+    return (time.process_time() - t0) / (n * cfg.sim.timestep)
+
+
+def print_shares(cpu: dict[str, float], sim_s: float, bare: float) -> float:
+    """Each process's CPU s per sim s and its multiple of bare ``mj_step``; returns the stack's sum."""
+    total = sum(cpu.values()) / sim_s
+    for name, c in cpu.items():
+        share = c / sim_s
+        print(f"  {name:<11} {share:6.3f} CPU s per sim s  {share / bare:6.1f}x bare mj_step  {share / total:5.1%}")
+    print(f"  {'all':<11} {total:6.3f} CPU s per sim s  {total / bare:6.1f}x bare mj_step")
+    print(f"  {'mj_step':<11} {bare:6.3f} CPU s per sim s  (bare, the same scene and step, this run)")
+    return total
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     p.add_argument("--runs", type=int, default=1, help="cycles, each on a fresh stack (default 1)")
@@ -108,13 +139,12 @@ def main() -> int:
     for k in range(args.runs):
         with tempfile.TemporaryDirectory(prefix="lockstep-bench-") as tmp:
             sim_s, wall_s, cpu = run_cycle(Path(tmp))
-        total = sum(cpu.values()) / sim_s
+        bare = bare_cpu_per_sim_s()
         print(
             f"lockstep cycle {k + 1}: {sim_s:.2f} s of sim time in {wall_s:.2f} s of wall time: {sim_s / wall_s:.2f}x"
         )
-        for name, c in cpu.items():
-            print(f"  {name:<11} {c / sim_s:6.3f} CPU s per sim s")
-        print(f"  {'all':<11} {total:6.3f} CPU s per sim s: on {cores} cores at most {cores / total:.2f}x real time")
+        total = print_shares(cpu, sim_s, bare)
+        print(f"  on {cores} cores at most {cores / total:.2f}x real time (target: <= 0.20 CPU s per sim s)")
     return 0
 
 

@@ -10,8 +10,9 @@ Run:  .venv/bin/python bench/ratios.py [--seconds 10] [--poses 500] [--round-tri
    floor);
 4. the hybrid feeding cycle's duration with Ruckig-timed PTP segments against the same cycle with one
    quintic per segment under the same limits (planned and executed in process, tools/offline);
-5. a whole feeding cycle in lockstep with safety on (bench/lockstep.py): its sim time against its wall time, and
-   the CPU bound of this machine (its cores over the stack's CPU seconds per sim second).
+5. a whole feeding cycle in lockstep with safety on (bench/lockstep.py): its sim time against its wall time, each
+   process's CPU s per sim s beside bare ``mj_step`` of the same scene and step in the same run, and the CPU bound
+   of this machine (its cores over the stack's CPU seconds per sim second).
 
 Clocks: ``time.perf_counter`` of this process for 1-3; sim time for 4; sim time over ``time.monotonic`` for 5.
 Each ratio's two figures come
@@ -127,11 +128,9 @@ def main() -> int:
         "of wall time: the real-time factor",
         " (target >= 10x)",
     )
-    busiest = max(cpu, key=lambda n: cpu[n])
-    print(
-        f"  {'':<34} the stack takes {sum(cpu.values()) / sim_s:.3f} CPU s per sim s "
-        f"({busiest} {cpu[busiest] / sim_s:.3f}): on {cores} cores at most {cores * sim_s / sum(cpu.values()):.2f}x"
-    )
+    print(f"  {'':<34} each process's share of the stack, beside bare mj_step of the same scene and step:")
+    total = lockstep_bench.print_shares(cpu, sim_s, lockstep_bench.bare_cpu_per_sim_s())
+    print(f"  {'':<34} on {cores} cores at most {cores / total:.2f}x real time (target: <= 0.20 CPU s per sim s)")
     return 0
 
 
