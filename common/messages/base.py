@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, TypeVar, dataclass_transform
 
@@ -116,82 +116,157 @@ def _finite(cls_name: str, name: str, value: Any) -> float:
     return v
 
 
-def _check_field(cls_name: str, f: dataclasses.Field[Any], value: Any) -> Any:  # noqa: C901
-    """Validate and normalise one field value; returns the value to store."""
+_PLAIN_SEQUENCES = (tuple, list)  # what a message is made of and decoded into: checked without the ABCs' cost
+
+Checker = Callable[[Any], Any]
+"""Validates one field's value and returns the value to store; raises ValidationError."""
+
+
+def _checker(cls_name: str, f: dataclasses.Field[Any]) -> Checker:  # noqa: C901 - one branch per field kind
+    """The checker of field ``f`` of message ``cls_name``, built once per class from the field's metadata.
+
+    Every message is checked when it is made and when it is decoded, hundreds of times a sim second per key:
+    the metadata is read here, once, not on every value."""
     md = f.metadata
-    kind = md["kind"]
-    name = f.name
+    kind, name = md["kind"], f.name
+
+    def bad(expected: str, value: Any) -> ValidationError:
+        return ValidationError(cls_name, name, expected, value)
+
     if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise ValidationError(cls_name, name, "an integer", value)
-        v = int(value)
-        if md["minimum"] is not None and v < md["minimum"]:
-            raise ValidationError(cls_name, name, f"an integer >= {md['minimum']}", value)
-        return v
+        lo = md["minimum"]
+
+        def check_int(value: Any) -> Any:
+            if type(value) is not int and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
+                raise bad("an integer", value)
+            v = int(value)
+            if lo is not None and v < lo:
+                raise bad(f"an integer >= {lo}", value)
+            return v
+
+        return check_int
     if kind == "float":
-        if value is None and md.get("optional"):
-            return None
-        x = _finite(cls_name, name, value)
-        if md["minimum"] is not None and x < md["minimum"]:
-            raise ValidationError(cls_name, name, f"a number >= {md['minimum']}", value)
-        if md["maximum"] is not None and x > md["maximum"]:
-            raise ValidationError(cls_name, name, f"a number <= {md['maximum']}", value)
-        return x
-    if kind == "str":
-        if not isinstance(value, str):
-            raise ValidationError(cls_name, name, "a string", value)
-        if len(value) > md["max_len"]:
-            raise ValidationError(cls_name, name, f"at most {md['max_len']} characters", value)
-        if md["choices"] is not None and value not in md["choices"]:
-            raise ValidationError(cls_name, name, f"one of {list(md['choices'])}", value)
-        return value
-    if kind == "bool":
-        if not isinstance(value, (bool, np.bool_)):
-            raise ValidationError(cls_name, name, "true or false", value)
-        return bool(value)
-    if kind == "floats":
-        if value is None:
-            if md["optional"]:
+        lo, hi, optional = md["minimum"], md["maximum"], md.get("optional")
+
+        def check_float(value: Any) -> Any:
+            if value is None and optional:
                 return None
-            raise ValidationError(cls_name, name, "a list of numbers", value)
-        if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
-            raise ValidationError(cls_name, name, "a list of numbers", value)
-        n = len(value)
-        if md["length"] is not None and n != md["length"]:
-            raise ValidationError(cls_name, name, f"{md['length']} numbers", value)
-        if n > md["max_len"]:
-            raise ValidationError(cls_name, name, f"at most {md['max_len']} numbers", value)
-        vals = tuple(value)
-        if set(map(type, vals)) <= {float} and math.isfinite(sum(vals)):
-            return vals  # fast path (every joint state): plain finite floats; anything else is checked one by one
-        return tuple(_finite(cls_name, f"{name}[{i}]", x) for i, x in enumerate(vals))
+            x = value if type(value) is float and math.isfinite(value) else _finite(cls_name, name, value)
+            if lo is not None and x < lo:
+                raise bad(f"a number >= {lo}", value)
+            if hi is not None and x > hi:
+                raise bad(f"a number <= {hi}", value)
+            return x
+
+        return check_float
+    if kind == "str":
+        max_len, choices = md["max_len"], md["choices"]
+
+        def check_str(value: Any) -> Any:
+            if not isinstance(value, str):
+                raise bad("a string", value)
+            if len(value) > max_len:
+                raise bad(f"at most {max_len} characters", value)
+            if choices is not None and value not in choices:
+                raise bad(f"one of {list(choices)}", value)
+            return value
+
+        return check_str
+    if kind == "bool":
+
+        def check_bool(value: Any) -> Any:
+            if not isinstance(value, (bool, np.bool_)):
+                raise bad("true or false", value)
+            return bool(value)
+
+        return check_bool
+    if kind == "floats":
+        length, max_len, optional = md["length"], md["max_len"], md["optional"]
+
+        def check_floats(value: Any) -> Any:
+            if value is None:
+                if optional:
+                    return None
+                raise bad("a list of numbers", value)
+            if type(value) not in _PLAIN_SEQUENCES and (
+                isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray))
+            ):
+                raise bad("a list of numbers", value)
+            n = len(value)
+            if length is not None and n != length:
+                raise bad(f"{length} numbers", value)
+            if n > max_len:
+                raise bad(f"at most {max_len} numbers", value)
+            vals = tuple(value)
+            if set(map(type, vals)) <= {float} and math.isfinite(sum(vals)):
+                return vals  # fast path (every joint state): plain finite floats; anything else is checked one by one
+            return tuple(_finite(cls_name, f"{name}[{i}]", x) for i, x in enumerate(vals))
+
+        return check_floats
     if kind == "strs":
-        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
-            raise ValidationError(cls_name, name, "a list of strings", value)
-        if md["length"] is not None and len(value) != md["length"]:
-            raise ValidationError(cls_name, name, f"{md['length']} strings", value)
-        for i, s in enumerate(value):
-            if not isinstance(s, str):
-                raise ValidationError(cls_name, f"{name}[{i}]", "a string", s)
-        return tuple(value)
+        length = md["length"]
+
+        def check_strs(value: Any) -> Any:
+            if type(value) not in _PLAIN_SEQUENCES and (
+                isinstance(value, (str, bytes)) or not isinstance(value, Sequence)
+            ):
+                raise bad("a list of strings", value)
+            if length is not None and len(value) != length:
+                raise bad(f"{length} strings", value)
+            vals = tuple(value)
+            if set(map(type, vals)) <= {str}:
+                return vals
+            for i, s in enumerate(vals):
+                if not isinstance(s, str):
+                    raise ValidationError(cls_name, f"{name}[{i}]", "a string", s)
+            return vals
+
+        return check_strs
     if kind == "msgs":
-        item_cls = _REGISTRY[md["item"]]
-        if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
-            raise ValidationError(cls_name, name, f"a list of {md['item']}", value)
-        if not md["min_len"] <= len(value) <= md["max_len"]:
-            raise ValidationError(cls_name, name, f"{md['min_len']} to {md['max_len']} items", f"{len(value)} items")
-        out = []
-        for i, item in enumerate(value):
-            if isinstance(item, Mapping):
-                try:
-                    item = item_cls.from_dict(item)
-                except ValidationError as exc:
-                    raise ValidationError(cls_name, f"{name}[{i}].{exc.field}", exc.expected, exc.received) from exc
-            if not isinstance(item, item_cls):
-                raise ValidationError(cls_name, f"{name}[{i}]", md["item"], item)
-            out.append(item)
-        return tuple(out)
+        item, lo_n, hi_n = md["item"], md["min_len"], md["max_len"]
+
+        def check_msgs(value: Any) -> Any:
+            item_cls = _REGISTRY[item]
+            if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
+                raise bad(f"a list of {item}", value)
+            if not lo_n <= len(value) <= hi_n:
+                raise bad(f"{lo_n} to {hi_n} items", f"{len(value)} items")
+            out = []
+            for i, x in enumerate(value):
+                if isinstance(x, Mapping):
+                    try:
+                        x = item_cls.from_dict(x)
+                    except ValidationError as exc:
+                        raise ValidationError(cls_name, f"{name}[{i}].{exc.field}", exc.expected, exc.received) from exc
+                if not isinstance(x, item_cls):
+                    raise ValidationError(cls_name, f"{name}[{i}]", item, x)
+                out.append(x)
+            return tuple(out)
+
+        return check_msgs
     raise AssertionError(f"unknown field kind {kind}")  # a programming error, not bad input
+
+
+@dataclass(frozen=True, slots=True)
+class _Spec:
+    """What the framework reads of a message class on every message, worked out once when it is registered."""
+
+    checks: tuple[tuple[str, Checker], ...]  # each field's name and checker, in declaration order
+    known: frozenset[str]  # the field names
+    required: tuple[str, ...]  # the fields without a default
+    nested: frozenset[str]  # the fields of nested messages (to_dict recurses into them)
+
+
+def _spec_of(cls: type[Message]) -> _Spec:
+    fields = dataclasses.fields(cls)  # type: ignore[arg-type]
+    return _Spec(
+        checks=tuple((f.name, _checker(cls.TYPE, f)) for f in fields),
+        known=frozenset(f.name for f in fields),
+        required=tuple(
+            f.name for f in fields if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        ),
+        nested=frozenset(f.name for f in fields if f.metadata["kind"] == "msgs"),
+    )
 
 
 class Message:
@@ -203,10 +278,14 @@ class Message:
 
     __slots__ = ()
 
+    _SPEC: ClassVar[_Spec]  # set by @message
+
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            value = getattr(self, f.name)
-            object.__setattr__(self, f.name, _check_field(self.TYPE, f, value))
+        for name, check in self._SPEC.checks:
+            value = getattr(self, name)
+            checked = check(value)
+            if checked is not value:  # normalised (a list to a tuple, an int to a float): store what was checked
+                object.__setattr__(self, name, checked)
         self.check()
 
     def check(self) -> None:
@@ -217,28 +296,28 @@ class Message:
     def to_dict(self) -> dict[str, Any]:
         """Plain dict of builtins (lists, not tuples): the JSON and msgpack body."""
         out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            v = getattr(self, f.name)
-            if f.metadata["kind"] == "msgs":
-                out[f.name] = [item.to_dict() for item in v]
-            elif isinstance(v, tuple):
-                out[f.name] = list(v)
+        nested = self._SPEC.nested
+        for name, _ in self._SPEC.checks:
+            v = getattr(self, name)
+            if name in nested:
+                out[name] = [item.to_dict() for item in v]
+            elif type(v) is tuple:
+                out[name] = list(v)
             else:
-                out[f.name] = v
+                out[name] = v
         return out
 
     @classmethod
     def from_dict(cls: type[T], data: Mapping[str, Any]) -> T:
         if not isinstance(data, Mapping):
             raise ValidationError(cls.TYPE, "<body>", "a map of fields", data)
-        known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-        unknown = [k for k in data if k not in known]
-        if unknown:
-            raise ValidationError(cls.TYPE, str(unknown[0]), f"one of the fields {sorted(known)}", data[unknown[0]])
-        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-            required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-            if required and f.name not in data:
-                raise ValidationError(cls.TYPE, f.name, "a value (field is required)", None)
+        spec = cls._SPEC
+        if not spec.known.issuperset(data):
+            unknown = next(k for k in data if k not in spec.known)
+            raise ValidationError(cls.TYPE, str(unknown), f"one of the fields {sorted(spec.known)}", data[unknown])
+        for name in spec.required:
+            if name not in data:
+                raise ValidationError(cls.TYPE, name, "a value (field is required)", None)
         return cls(**data)
 
     def encode(self) -> bytes:
@@ -337,6 +416,7 @@ M = TypeVar("M", bound=type)
 def message(cls: M) -> M:
     """Class decorator: a frozen, slotted, keyword-only dataclass, registered by TYPE."""
     out: Any = dataclass(frozen=True, slots=True, kw_only=True)(cls)
+    out._SPEC = _spec_of(out)
     _REGISTRY[out.TYPE] = out
     return out  # type: ignore[no-any-return]
 
