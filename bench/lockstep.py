@@ -104,20 +104,24 @@ def run_cycle(out: Path) -> tuple[float, float, dict[str, float]]:
                 os.killpg(p.pid, signal.SIGKILL)
 
 
-def bare_cpu_per_sim_s(seconds: float = 5.0) -> float:
-    """CPU s (this process) per sim s of bare ``mj_step`` on the default scene at ``sim.timestep``."""
+def bare_cpu_per_sim_s(seconds: float = 2.0, repeats: int = 3) -> float:
+    """CPU s (this process) per sim s of bare ``mj_step`` on the default scene at ``sim.timestep``: the best of
+    ``repeats`` runs of ``seconds`` of sim time (a floor: the least this machine took)."""
     import mujoco
 
     from common.config import load_config
     from services.sim.physics import SimWorld
 
     cfg = load_config()
-    w = SimWorld(cfg)
     n = int(seconds / cfg.sim.timestep)
-    t0 = time.process_time()
-    for _ in range(n):
-        mujoco.mj_step(w.model, w.data)
-    return (time.process_time() - t0) / (n * cfg.sim.timestep)
+    best = float("inf")
+    for _ in range(repeats):
+        w = SimWorld(cfg)
+        t0 = time.process_time()
+        for _ in range(n):
+            mujoco.mj_step(w.model, w.data)
+        best = min(best, (time.process_time() - t0) / (n * cfg.sim.timestep))
+    return best
 
 
 def print_shares(cpu: dict[str, float], sim_s: float, bare: float) -> float:

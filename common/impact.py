@@ -68,6 +68,7 @@ class SpeedLimitConfig:
     monitor_tolerance: float  # dimensionless: the monitor trips above (1 + this) × v_allowed + monitor_floor
     monitor_floor: float  # m/s added to the monitor's threshold (velocity noise at rest)
     hand_reach_height: float = 0.15  # m over the plate's top: where an unseen hand can be (0: no such part)
+    monitor_exact_above: float = 0.5  # the monitor evaluates in full every state its bound cannot show below this
 
     def check(self) -> SpeedLimitConfig:
         for name in ("force_limit_n",):
@@ -84,6 +85,8 @@ class SpeedLimitConfig:
         ):
             if getattr(self, name) < 0:
                 raise ConfigError(f"speed_limits.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0 < self.monitor_exact_above <= 1:
+            raise ConfigError(f"speed_limits.monitor_exact_above must be in (0, 1], got {self.monitor_exact_above!r}")
         if self.tracker_latency_s + self.reaction_s + self.stop_time_s <= 0:
             raise ConfigError("speed_limits: tracker_latency_s + reaction_s + stop_time_s must be positive")
         return self
@@ -283,11 +286,11 @@ class ImpactModel:
         fixed = ["", "neck", "chest"] + self._limb_region + ([self.reach.region] if self.reach else [])
         self._k = np.array([0.0] + [REGIONS[r].stiffness for r in fixed[1:]])
         self._m_h = np.array([0.0] + [REGIONS[r].effective_mass for r in fixed[1:]])
-        self._part_regions = tuple(fixed)
+        self.part_regions = tuple(fixed)
         face, skull = REGIONS["face"], REGIONS["skull"]
         self._head_k = (face.stiffness, skull.stiffness)
         self._head_m = (face.effective_mass, skull.effective_mass)
-        self._horizon = cfg.tracker_latency_s + cfg.reaction_s + cfg.stop_time_s
+        self.horizon = cfg.tracker_latency_s + cfg.reaction_s + cfg.stop_time_s
         self._whole = np.array([False] * (len(self.parts) - 1) + [self.reach is not None])
 
     # -- the two formulas
@@ -302,7 +305,7 @@ class ImpactModel:
     def allowed_speed(self, separation: Array | float, v_pfl: Array | float) -> Array:
         """v_allowed = max(v_pfl, (s − C + v_pfl·T_s)/(T_l + T_r + T_s)), m/s (element-wise)."""
         c = self.cfg
-        ssm = (np.asarray(separation) - c.margin + np.asarray(v_pfl) * c.stop_time_s) / self._horizon
+        ssm = (np.asarray(separation) - c.margin + np.asarray(v_pfl) * c.stop_time_s) / self.horizon
         return np.maximum(v_pfl, ssm)
 
     # -- evaluation
@@ -375,7 +378,7 @@ class ImpactModel:
         v_pfl = self.cfg.force_limit_n / np.sqrt(mu * k)
         return Evaluation(
             parts=self.parts,
-            part_regions=self._part_regions,
+            part_regions=self.part_regions,
             face=face,
             points=pts,
             jacobians=jac,

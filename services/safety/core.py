@@ -185,7 +185,7 @@ class Monitor:
         self._steps: dict[tuple[bytes, bytes], Array | None] = {}  # retract joint steps tried on this state
         self.speed = speed  # None: no body-model speed check
         self.holder = holder or HolderWatch(expected=False, stale_after_s=cfg.holder_stale_s)
-        self.speed_verdict: SpeedVerdict | None = None  # the last joint state's
+        self.speed_verdict: SpeedVerdict | None = None  # the last state's (None: at rest, or cleared by the bound)
         self.alert: Alert | None = None
         self.kin = Kinematics(robot)
         self.limits = limits
@@ -390,9 +390,10 @@ class Monitor:
         if self.speed.at_rest(v, commanded):  # nothing can be over the floor: spare the 250 Hz loop the work
             self.speed_verdict = None
             return None
-        # The head as perceived: the guard's filtered track (self.head_center follows it).
-        self.speed_verdict = self.speed.check(q, v, commanded=commanded, head_center=self.head_center)
-        return self.speed_verdict.reason or None
+        # The head as perceived: the guard's filtered track (self.head_center follows it). None: the bound showed
+        # every probe below monitor_exact_above of every threshold (services/safety/speed.py).
+        self.speed_verdict = verdict = self.speed.judge(q, v, commanded=commanded, head_center=self.head_center)
+        return (verdict.reason or None) if verdict is not None else None
 
     def _clock_went_back(self, previous: JointState, js: JointState, wall: float) -> Outgoing:
         """The sim's clock went back: a restarted sim (its arm where it starts), or a recording played

@@ -105,3 +105,50 @@ def test_at_rest_skips_only_what_cannot_exceed_any_threshold(check: SpeedCheck) 
         ev = check.impact.evaluate(q)
         threshold = ev.allowed * (1 + check.tolerance) + check.floor
         assert np.all(ev.approach(qd) <= threshold)
+
+
+def test_the_bound_clears_only_states_below_the_exact_fraction() -> None:
+    """Seeded random states near a full evaluation (up to 0.1 rad and 3 cm of head away from it, speeds around the
+    thresholds): every state the bound clears has a use below ``exact_above`` by the full check, and the bound both
+    clears and refuses (it is not vacuous)."""
+    check = speed_check(CFG, ROBOT)
+    rng = np.random.default_rng(7)
+    head0 = np.array(CFG.scene.head_center)
+    cleared = refused = 0
+    for _ in range(300):
+        q0 = np.clip(AT_MOUTH + rng.normal(scale=0.4, size=6), ROBOT.lower, ROBOT.upper)
+        check.check(q0, np.zeros(6), commanded=None, head_center=head0)  # the full evaluation the bound starts from
+        q = q0 + rng.uniform(-0.1, 0.1, 6) * rng.uniform(0, 1)
+        head = head0 + rng.uniform(-0.03, 0.03, 3) * rng.uniform(0, 1)
+        v = rng.normal(size=6) * 10 ** rng.uniform(-3, 0)
+        c = rng.normal(size=6) * 10 ** rng.uniform(-3, 0) if rng.uniform() < 0.5 else None
+        if check._cleared(q, v, c, head):
+            cleared += 1
+            assert check.check(q, v, commanded=c, head_center=head).use <= check.exact_above
+        else:
+            refused += 1
+    assert cleared > 50 and refused > 50, (cleared, refused)
+
+
+def test_judge_gives_the_full_verdict_wherever_it_matters() -> None:
+    """A spoon sped up at the face: judge (the bound, else the full check) trips exactly where check trips, agrees
+    on the use wherever it evaluates, and spares the evaluations of the slow start."""
+    bounded, full = speed_check(CFG, ROBOT), speed_check(CFG, ROBOT)
+    q = AT_MOUTH.copy()
+    for k in range(200):
+        speed = 0.0002 * k  # 0 to 0.04 m/s over 200 states (0.8 s), 2 cm from the face: its limit is 0.05-0.08 m/s
+        v = _towards_face(full, q, speed)
+        a = bounded.judge(q, v, commanded=None, head_center=None)
+        b = full.check(q, v, commanded=None, head_center=None)
+        if a is None:
+            assert b.use <= bounded.exact_above
+        else:
+            assert a.use == pytest.approx(b.use) and a.over_kind == b.over_kind
+        q = q + v * 0.004
+    slow = bounded.full_evaluations
+    for _ in range(50):  # then over the limit: every one of them evaluated and over
+        v = _towards_face(full, q, 0.2)
+        a = bounded.judge(q, v, commanded=None, head_center=None)
+        assert a is not None and a.over is not None
+    assert bounded.judged == 250 and bounded.full_evaluations == slow + 50
+    assert slow < 120, slow  # 2 cm from the face: the ramp's slow part, far below half its limit, is cleared
