@@ -516,6 +516,7 @@ class SceneIndex:
     pitch_actuator: int  # the head's nod
     tool_site: int
     flange_site: int
+    mouth_site: int
     head_body: int
     head_geom: int
     hand_body: int  # the hand that can leave the lap
@@ -576,6 +577,7 @@ def index_scene(model: mujoco.MjModel) -> SceneIndex:
         pitch_actuator=model.actuator(NECK_PITCH_JOINT).id,
         tool_site=model.site(TOOL_SITE).id,
         flange_site=model.site(FLANGE_SITE).id,
+        mouth_site=model.site("mouth").id,
         head_body=model.body(HEAD_BODY).id,
         head_geom=model.geom(HEAD_GEOM).id,
         hand_body=hand,

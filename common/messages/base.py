@@ -116,6 +116,7 @@ def _finite(cls_name: str, name: str, value: Any) -> float:
     return v
 
 
+_FLOATS, _PLAIN_FLOAT = {float, np.float64}, {float}  # a tuple of a numpy array holds np.float64 (a float)
 _PLAIN_SEQUENCES = (tuple, list)  # what a message is made of and decoded into: checked without the ABCs' cost
 
 Checker = Callable[[Any], Any]
@@ -198,8 +199,9 @@ def _checker(cls_name: str, f: dataclasses.Field[Any]) -> Checker:  # noqa: C901
             if n > max_len:
                 raise bad(f"at most {max_len} numbers", value)
             vals = tuple(value)
-            if set(map(type, vals)) <= {float} and math.isfinite(sum(vals)):
-                return vals  # fast path (every joint state): plain finite floats; anything else is checked one by one
+            kinds = set(map(type, vals))
+            if kinds <= _FLOATS and math.isfinite(sum(vals)):  # fast path (every joint state): finite floats
+                return vals if kinds <= _PLAIN_FLOAT else tuple(map(float, vals))
             return tuple(_finite(cls_name, f"{name}[{i}]", x) for i, x in enumerate(vals))
 
         return check_floats

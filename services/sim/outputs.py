@@ -35,7 +35,12 @@ def joint_state(w: SimWorld, seq: int) -> JointState:
     """robot/joint_states: the joint sensors' view of the step (with noise when imperfect)."""
     q, qd, tau = w.measured()
     return JointState(
-        stamp_ns=w.stamp_ns, seq=seq, name=JOINT_NAMES, position=tuple(q), velocity=tuple(qd), effort=tuple(tau)
+        stamp_ns=w.stamp_ns,
+        seq=seq,
+        name=JOINT_NAMES,
+        position=tuple(q.tolist()),
+        velocity=tuple(qd.tolist()),
+        effort=tuple(tau.tolist()),
     )
 
 

@@ -8,6 +8,8 @@ stays the world's own business.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common.messages import HeadPose
@@ -19,26 +21,25 @@ FACE_FORWARD = np.array([-1.0, 0.0, 0.0])  # the face's outward direction in the
 def head_truth(world: SimWorld) -> HeadPose:
     """The person's exact pose now: head centre and orientation, mouth and its facing, hand, flange."""
     d, i = world.data, world.idx
-    center = world.head_center()
-    rot = d.xmat[i.head_body].reshape(3, 3)
-    quat = np.array(d.xquat[i.head_body], dtype=np.float64)
-    if quat[0] < 0:
-        quat = -quat
-    mouth = np.array(d.site_xpos[world.model.site("mouth").id], dtype=np.float64)
-    facing = rot @ FACE_FORWARD
-    flange, _ = world.site_pose(i.flange_site)
-    tip, _ = world.site_pose(i.tool_site)
-    axis = tip - flange
-    norm = float(np.linalg.norm(axis))
+    # 250 times a sim second: plain floats from each array at once (``tolist``), the few norms by hand.
+    center = d.xpos[i.head_body]
+    quat = d.xquat[i.head_body].tolist()
+    sign = -1.0 if quat[0] < 0 else 1.0
+    qn = sign / math.sqrt(sum(x * x for x in quat))
+    facing = (d.xmat[i.head_body].reshape(3, 3) @ FACE_FORWARD).tolist()
+    fn = 1.0 / math.sqrt(sum(x * x for x in facing))
+    flange, tip = d.site_xpos[i.flange_site], d.site_xpos[i.tool_site]
+    axis = (tip - flange).tolist()
+    norm = math.sqrt(sum(x * x for x in axis))
     hand = world.tracked_hand()
     return HeadPose(
         stamp_ns=world.stamp_ns,
-        center=tuple(center),
-        offset=tuple(center - world.head_rest),
-        hand_center=None if hand is None else tuple(hand),
-        quaternion=tuple(quat / np.linalg.norm(quat)),
-        mouth=tuple(mouth),
-        facing=tuple(facing / np.linalg.norm(facing)),
-        flange=tuple(flange),
-        tool_axis=tuple(axis / norm) if norm > 1e-9 else None,
+        center=tuple(center.tolist()),
+        offset=tuple((center - world.head_rest).tolist()),
+        hand_center=None if hand is None else tuple(hand.tolist()),
+        quaternion=tuple(x * qn for x in quat),
+        mouth=tuple(d.site_xpos[i.mouth_site].tolist()),
+        facing=tuple(x * fn for x in facing),
+        flange=tuple(flange.tolist()),
+        tool_axis=tuple(x / norm for x in axis) if norm > 1e-9 else None,
     )
