@@ -185,6 +185,7 @@ class Monitor:
         self._steps: dict[tuple[bytes, bytes], Array | None] = {}  # retract joint steps tried on this state
         self.speed = speed  # None: no body-model speed check
         self.holder = holder or HolderWatch(expected=False, stale_after_s=cfg.holder_stale_s)
+        self._tips: dict[tuple[int, int], Array] = {}  # (reference version, sim time ns) -> commanded tool position
         self.speed_verdict: SpeedVerdict | None = None  # the last state's (None: at rest, or cleared by the bound)
         self.alert: Alert | None = None
         self.kin = Kinematics(robot)
@@ -401,6 +402,7 @@ class Monitor:
         estimators afresh from this state, and fault, so that only a reset (arm still, estimates low)
         lets the arm move again."""
         self.reference = ReferenceTracker(self.limits, np.zeros(6))
+        self._tips.clear()  # the new tracker's versions start again
         self.reference.on_joint_state(js.stamp_ns * 1e-9, np.array(js.position), np.array(js.velocity))
         for est in self.estimators:
             est.reset()
@@ -412,8 +414,19 @@ class Monitor:
         """The commanded tool position nearest ``x`` within one step of timing slack, m (3,)."""
         slack = self.cfg.tracking.reference_slack_s
         times = (t - slack, t, t + slack) if slack > 0 else (t,)
-        refs = [self.kin.tool_position(self.reference.reference(tt)) for tt in times]
+        refs = [self._reference_tip(tt) for tt in times]
         return min(refs, key=lambda r: float(np.linalg.norm(r - x)))
+
+    def _reference_tip(self, t: float) -> Array:
+        """The commanded tool position at sim time ``t``, m (3,): FK once per time and plan change (the slack
+        around one state's time is the next state's, 4 ms on)."""
+        key = (self.reference.version, round(t * 1e9))
+        tip = self._tips.get(key)
+        if tip is None:
+            if len(self._tips) >= 8:
+                self._tips.clear()
+            tip = self._tips[key] = self.kin.tool_position(self.reference.reference(t))
+        return tip
 
     def tick(self, wall: float) -> Outgoing:
         """Heartbeat tick at wall time ``wall`` s: check that inputs are fresh and that we ran."""

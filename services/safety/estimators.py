@@ -27,6 +27,9 @@ from services.safety.config import MomentumEstimatorConfig, PaperEstimatorConfig
 Array = npt.NDArray[np.float64]
 
 
+_LOWER = np.tril_indices(6, -1)  # the strict lower triangle of a 6 x 6 matrix
+_EYE6 = np.eye(6)
+
 class Kinematics:
     """Tool position, Jacobian and rigid-body dynamics of the arm model (one Pinocchio data)."""
 
@@ -49,15 +52,15 @@ class Kinematics:
     def dynamics(self, q: Array, v: Array) -> tuple[Array, Array, Array, Array]:
         """M (6, 6), C (6, 6), g (6,) and the tool Jacobian (6, 6, LOCAL_WORLD_ALIGNED) at (q, v)."""
         m, d = self.model, self.data
-        mass = pin.crba(m, d, q)
-        mass = np.triu(mass) + np.triu(mass, 1).T  # crba fills the upper triangle
+        mass = np.array(pin.crba(m, d, q), dtype=np.float64)
+        mass[_LOWER] = mass.T[_LOWER]  # crba fills the upper triangle
         cor = np.array(pin.computeCoriolisMatrix(m, d, q, v), dtype=np.float64)
         grav = np.array(pin.computeGeneralizedGravity(m, d, q), dtype=np.float64)
         jac = np.array(
             pin.computeFrameJacobian(m, d, q, self.robot.tool_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED),
             dtype=np.float64,
         )
-        return np.array(mass, dtype=np.float64), cor, grav, jac
+        return mass, cor, grav, jac
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,7 +231,7 @@ class MomentumObserver:
             self.t_last = s.t
         # Tool wrench w with Jᵀ w = r, damped least squares: w = J (JᵀJ + λ²I)⁻¹ r.
         lam2 = cfg.damping**2
-        self.tool_wrench = jac @ np.linalg.solve(jac.T @ jac + lam2 * np.eye(6), self.r)
+        self.tool_wrench = jac @ np.linalg.solve(jac.T @ jac + lam2 * _EYE6, self.r)
         mag = float(np.linalg.norm(self.tool_wrench[:3]))
         gain = cfg.gains.for_phase(s.phase)
         armed = self.t_start is not None and s.t - self.t_start >= cfg.startup_s

@@ -23,6 +23,7 @@ Array = npt.NDArray[np.float64]
 _KEEP_TRAJECTORIES = 16
 _KEEP_STATES = 64
 _KEEP_PLANS = 4
+_MEMO_TIMES = 16  # reference evaluations kept per plan change (a joint state asks for 3-5 times, near one another)
 HOLD_EXTRAPOLATE_S = 0.0045
 """s of sim time: the sim's at-once hold at t is drawn from the newest joint state at most this much before t (one
 250 Hz period and slack), moved on by its velocity to t."""
@@ -33,9 +34,11 @@ class ReferenceTracker:
 
     def __init__(self, limits: Limits, q_initial: Array) -> None:
         self.limits = limits
+        self.version = 0  # +1 whenever the plans change: what was evaluated of them before is no longer the reference
+        self._memo: dict[int, tuple[Array, Array]] = {}  # sim time (ns) -> (q_ref, q̇_ref) of the current plans
         # The plans by the sim time each began, oldest first (the last is the active one): a joint state stamped
         # before the newest began is judged on the plan it was commanded by (a status can overtake joint states).
-        self.plans: list[tuple[float, Plan]] = [(0.0, hold_plan(q_initial))]
+        self.plans = [(0.0, hold_plan(q_initial))]
         self.phase = "none"
         self.active_id = ""
         self.pending: OrderedDict[str, JointTrajectory] = OrderedDict()
@@ -166,6 +169,16 @@ class ReferenceTracker:
         self.hold_from, self.unmirrored = None, ""
 
     @property
+    def plans(self) -> list[tuple[float, Plan]]:
+        return self._plans
+
+    @plans.setter
+    def plans(self, value: list[tuple[float, Plan]]) -> None:
+        self._plans = value
+        self.version += 1
+        self._memo.clear()
+
+    @property
     def plan(self) -> Plan:
         """The active plan (the one begun last)."""
         return self.plans[-1][1]
@@ -188,14 +201,26 @@ class ReferenceTracker:
         return self.plans[0]
 
     def reference(self, t: float) -> Array:
-        """Commanded joint positions at sim time t, rad (6,)."""
-        t0, plan = self._at(t)
-        return plan.reference(max(t - t0, 0.0))[0]
+        """Commanded joint positions at sim time t, rad (6,), read-only."""
+        return self._eval(t)[0]
 
     def velocity(self, t: float) -> Array:
-        """Commanded joint velocities at sim time t, rad/s (6,)."""
-        t0, plan = self._at(t)
-        return plan.reference(max(t - t0, 0.0))[1]
+        """Commanded joint velocities at sim time t, rad/s (6,), read-only."""
+        return self._eval(t)[1]
+
+    def _eval(self, t: float) -> tuple[Array, Array]:
+        """The reference at ``t``, evaluated once per plan change: each joint state asks for a few times, some
+        twice (the speed check and the still test, the tracking estimator's slack around the next state's time)."""
+        key = round(t * 1e9)  # ns: t - slack of one state and t + slack of the one before differ in their last bits
+        hit = self._memo.get(key)
+        if hit is None:
+            t0, plan = self._at(t)
+            q, qd, _ = plan.reference(max(t - t0, 0.0))
+            q.flags.writeable = qd.flags.writeable = False  # shared by every caller of this time
+            if len(self._memo) >= _MEMO_TIMES:
+                self._memo.clear()
+            hit = self._memo[key] = (q, qd)
+        return hit
 
     def goal(self) -> Array:
         """The active segment's target waypoint (the trajectory's last point), rad (6,)."""

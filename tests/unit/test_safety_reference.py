@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from common.config import load_config
 from common.messages import JOINT_NAMES, JointTrajectory, TrajectoryPoint
@@ -186,3 +187,20 @@ def test_a_hold_the_sim_took_between_two_joint_states_is_where_the_arm_was_then(
         ref.on_sim_status(1.006, "holding", "safety-hold-1", "")
         ref.on_joint_state(1.012, Q0 + v * 0.006 + pushed, np.zeros(6))
         assert np.allclose(ref.reference(1.5), Q0 + v * 0.006, atol=1e-12), status_first
+
+
+def test_a_reference_evaluated_before_a_new_plan_is_not_reused_after_it() -> None:
+    """The reference at a time is evaluated once per plan change: asked again after a plan begun before that time,
+    it is the new plan's; what is returned cannot be changed by its caller (it is shared)."""
+    ref = ReferenceTracker(LIMITS, Q0)
+    ref.on_joint_state(1.0, Q0, np.zeros(6))
+    ref.on_trajectory(_traj("a", Q0 + 0.2, 2.0))
+    ref.on_sim_status(1.0, "executing", "a", "")
+    before, version = ref.reference(2.0).copy(), ref.version
+    assert np.array_equal(ref.reference(2.0), before) and ref.version == version  # asked again: the same
+    ref.hold_now(1.5, Q0 + 0.05)  # a hold from 1.5 s: the reference at 2.0 s is the hold's from now on
+    assert ref.version > version
+    assert np.allclose(ref.reference(2.0), Q0 + 0.05) and not np.allclose(before, Q0 + 0.05)
+    assert np.allclose(ref.velocity(2.0), 0.0)
+    with pytest.raises(ValueError, match="read-only"):
+        ref.reference(2.0)[0] = 9.0
