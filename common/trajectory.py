@@ -15,7 +15,7 @@ After the last point the reference holds the last position.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -44,19 +44,28 @@ class Segment:
     t0: float
     t1: float
     coeffs: Array
+    # The derivative's and the second derivative's coefficients, worked out once: the sim and the monitor evaluate
+    # a segment several times a joint state.
+    _d1: Array = field(init=False, repr=False, compare=False)
+    _d2: Array = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        c = self.coeffs
+        k = np.arange(c.shape[0], dtype=np.float64)[:, None]
+        object.__setattr__(self, "_d1", (k * c)[1:])
+        object.__setattr__(self, "_d2", (k[2:] * (k[2:] - 1)) * c[2:])
 
     def eval(self, t: float) -> tuple[Array, Array, Array]:
         """Position, velocity, acceleration at time t (clamped to the segment)."""
         s = min(max(t - self.t0, 0.0), self.t1 - self.t0)
         c = self.coeffs
         n = c.shape[0]
-        powers = s ** np.arange(n)
-        q = powers @ c
-        k = np.arange(1, n)
-        qd = (k * powers[: n - 1]) @ c[1:]
-        kk = np.arange(2, n)
-        qdd = (kk * (kk - 1) * powers[: n - 2]) @ c[2:] if n > 2 else np.zeros(c.shape[1])
-        return q, qd, qdd
+        powers = s ** _EXPONENTS[:n] if n <= len(_EXPONENTS) else s ** np.arange(n, dtype=np.float64)
+        qdd = powers[: n - 2] @ self._d2 if n > 2 else np.zeros(c.shape[1])
+        return powers @ c, powers[: n - 1] @ self._d1, qdd
+
+
+_EXPONENTS = np.arange(8, dtype=np.float64)  # s**k for the cubic and quintic segments (and any up to degree 7)
 
 
 def _cubic(q0: Array, v0: Array, q1: Array, v1: Array, h: float) -> Array:
