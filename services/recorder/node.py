@@ -19,11 +19,10 @@ from datetime import UTC, datetime
 
 import zenoh
 
-from common.errors import DecodeError, ValidationError
 from common.keys import Keys
 from common.lockstep import on_grid
 from common.lockstep_link import Participant
-from common.messages import ErrorReport, JointState
+from common.messages import ErrorReport, JointState, Message
 from common.recording.core import McapRecorder, RecordingError
 
 logger = logging.getLogger(__name__)
@@ -117,24 +116,23 @@ class RecorderNode:
                 continue
             key, payload = str(sample.key_expr), sample.payload.to_bytes()
             try:
-                recorder.write(key, payload, receive_ns(sample))
+                msg = recorder.write(key, payload, receive_ns(sample))
             except RecordingError as exc:
                 self.report(key, exc.reason, len(payload))
                 raise
             if self._lockstep is not None and key == self._keys.joint_states:
-                self._ack(payload)
+                self._ack(msg)
         self._queued = n if limit is not None and n >= limit else 0  # a full batch: more are waiting
         return n
 
-    def _ack(self, payload: bytes) -> None:
-        """Lockstep: acknowledge a grid time once its joint state is written (a bad one is recorded, not judged)."""
+    def _ack(self, msg: Message | None) -> None:
+        """Lockstep: acknowledge a grid time once its joint state is written (``msg``: what the write decoded; a bad
+        one is recorded, not judged)."""
         assert self._lockstep is not None
-        try:
-            stamp = JointState.decode(payload).stamp_ns
-        except (DecodeError, ValidationError):
+        if not isinstance(msg, JointState):
             return
-        if on_grid(stamp, self._lockstep_ns):
-            self._lockstep.ack(stamp)
+        if on_grid(msg.stamp_ns, self._lockstep_ns):
+            self._lockstep.ack(msg.stamp_ns)
 
     def close(self) -> None:
         if self._lockstep is not None:
