@@ -15,7 +15,12 @@ on planner/status:
   sim time, and their sum: on a machine with N cores no schedule can run faster than
   N / (sum) times real time, whatever the waiting;
 - beside them, in the same run: bare ``mj_step`` of the same scene at the same physics step
-  (``sim.timestep``), CPU s (``time.process_time`` of this process) per sim s, the physics' floor.
+  (``sim.timestep``), CPU s (``time.process_time`` of this process) per sim s, the physics' floor;
+- a grid step hop by hop, from the recording (each message's log time: its Zenoh timestamp, wall
+  time): from the grid time's joint state to each consumer's acknowledgement of it (perception, then
+  the monitor that waits for it, then the planner that waits for both; the recorder beside them),
+  and the whole step, from one grid time's joint state to the next one's (median and 90th
+  percentile over the cycle's grid steps).
 """
 
 from __future__ import annotations
@@ -32,8 +37,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from common.config import load_config  # noqa: E402
 from common.keys import Keys  # noqa: E402
-from common.messages import PlannerStatus  # noqa: E402
+from common.messages import JointState, PlannerStatus  # noqa: E402
 from tests.support import free_port, open_test_session  # noqa: E402
 
 SERVICES = ("sim", "perception", "safety", "recorder", "ik", "planner")
@@ -109,7 +115,6 @@ def bare_cpu_per_sim_s(seconds: float = 2.0, repeats: int = 3) -> float:
     ``repeats`` runs of ``seconds`` of sim time (a floor: the least this machine took)."""
     import mujoco
 
-    from common.config import load_config
     from services.sim.physics import SimWorld
 
     cfg = load_config()
@@ -122,6 +127,49 @@ def bare_cpu_per_sim_s(seconds: float = 2.0, repeats: int = 3) -> float:
             mujoco.mj_step(w.model, w.data)
         best = min(best, (time.process_time() - t0) / (n * cfg.sim.timestep))
     return best
+
+
+def hops(mcap: Path) -> dict[str, list[float]]:
+    """Wall ms from each grid time's joint state to each consumer's ack of it, and to the next grid time's state."""
+    from common.lockstep import grid_ns
+    from common.messages import LockstepAck, decode_any
+    from common.recording.files import read_messages
+
+    cfg = load_config()
+    cfg_period = grid_ns(cfg.sim.lockstep.period_s, cfg.sim.timestep)
+    keys = Keys()
+    js: dict[int, int] = {}
+    acks: dict[str, dict[int, int]] = {}
+    for m in read_messages(mcap):
+        if m.message_encoding != "msgpack":
+            continue
+        if m.topic == keys.joint_states:
+            stamp = JointState.decode(m.data).stamp_ns
+            if stamp % cfg_period == 0:
+                js[stamp] = m.log_time_ns
+        elif m.topic.startswith(keys.join("sim/lockstep/ack/")):
+            ack = decode_any(m.data)
+            if isinstance(ack, LockstepAck):
+                acks.setdefault(ack.consumer, {}).setdefault(ack.stamp_ns, m.log_time_ns)
+    out: dict[str, list[float]] = {name: [] for name in sorted(acks)}
+    out["step"] = []
+    for stamp, t in sorted(js.items()):
+        for name, by in acks.items():
+            if stamp in by:
+                out[name].append((by[stamp] - t) * 1e-6)
+        if stamp + cfg_period in js:
+            out["step"].append((js[stamp + cfg_period] - t) * 1e-6)
+    return out
+
+
+def print_hops(h: dict[str, list[float]]) -> None:
+    import numpy as np
+
+    print("  a grid step hop by hop, wall ms from the grid time's joint state (median, 90th percentile):")
+    for name, ms in h.items():
+        if ms:
+            what = "to the next grid time's joint state" if name == "step" else "to its ack"
+            print(f"    {name:<11} {np.median(ms):6.2f} {np.percentile(ms, 90):6.2f}  {what} ({len(ms)} grid times)")
 
 
 def print_shares(cpu: dict[str, float], sim_s: float, bare: float) -> float:
@@ -143,12 +191,14 @@ def main() -> int:
     for k in range(args.runs):
         with tempfile.TemporaryDirectory(prefix="lockstep-bench-") as tmp:
             sim_s, wall_s, cpu = run_cycle(Path(tmp))
+            h = hops(Path(tmp) / "run.mcap")
         bare = bare_cpu_per_sim_s()
         print(
             f"lockstep cycle {k + 1}: {sim_s:.2f} s of sim time in {wall_s:.2f} s of wall time: {sim_s / wall_s:.2f}x"
         )
         total = print_shares(cpu, sim_s, bare)
         print(f"  on {cores} cores at most {cores / total:.2f}x real time (target: <= 0.20 CPU s per sim s)")
+        print_hops(h)
     return 0
 
 
