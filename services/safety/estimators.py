@@ -30,6 +30,7 @@ Array = npt.NDArray[np.float64]
 _LOWER = np.tril_indices(6, -1)  # the strict lower triangle of a 6 x 6 matrix
 _EYE6 = np.eye(6)
 
+
 class Kinematics:
     """Tool position, Jacobian and rigid-body dynamics of the arm model (one Pinocchio data)."""
 
