@@ -111,7 +111,7 @@ def test_the_bound_clears_only_states_below_the_exact_fraction() -> None:
     """Seeded random states near a full evaluation (up to 0.1 rad and 3 cm of head away from it, speeds around the
     thresholds): every state the bound clears has a use below ``exact_above`` by the full check, and the bound both
     clears and refuses (it is not vacuous)."""
-    check = speed_check(CFG, ROBOT)
+    check, full = speed_check(CFG, ROBOT), speed_check(CFG, ROBOT)
     rng = np.random.default_rng(7)
     head0 = np.array(CFG.scene.head_center)
     cleared = refused = 0
@@ -122,9 +122,9 @@ def test_the_bound_clears_only_states_below_the_exact_fraction() -> None:
         head = head0 + rng.uniform(-0.03, 0.03, 3) * rng.uniform(0, 1)
         v = rng.normal(size=6) * 10 ** rng.uniform(-3, 0)
         c = rng.normal(size=6) * 10 ** rng.uniform(-3, 0) if rng.uniform() < 0.5 else None
-        if check._cleared(q, v, c, head):
+        if check.judge(q, v, commanded=c, head_center=head) is None:  # cleared by the bound
             cleared += 1
-            assert check.check(q, v, commanded=c, head_center=head).use <= check.exact_above
+            assert full.check(q, v, commanded=c, head_center=head).use <= check.exact_above
         else:
             refused += 1
     assert cleared > 50 and refused > 50, (cleared, refused)
