@@ -83,9 +83,10 @@ class Acks:
         self.watched = frozenset(watched)
         self.registered: frozenset[str] = frozenset()
         self.done: dict[str, int] = {}
+        self.quiet: dict[str, int] = {}  # per consumer, its settled ack's lookahead (nothing stamped before it)
         self.got: dict[str, int] = {}  # messages arrived per watched key
         self.offset: dict[str, int] = {}  # per key, what its sender had sent that this reader never counted
-        self.waiting: dict[str, deque[tuple[int, dict[str, int]]]] = {}  # acks whose outputs are not all in
+        self.waiting: dict[str, deque[tuple[int, dict[str, int], int]]] = {}  # acks whose outputs are not all in
 
     def register(self, names: Iterable[str]) -> None:
         """The consumers whose tokens are alive now."""
@@ -95,12 +96,14 @@ class Acks:
         gone = self.registered - names
         self.expected -= gone
         self.done = {n: s for n, s in self.done.items() if n in names}
+        self.quiet = {n: s for n, s in self.quiet.items() if n in names}
         self.waiting = {n: q for n, q in self.waiting.items() if n in names}
         self.registered = names
 
-    def ack(self, name: str, stamp_ns: int, sent: Mapping[str, int] | None = None) -> None:
-        """``name`` has judged everything up to ``stamp_ns`` and published ``sent`` messages per output key (the
-        latest word counts: a restarted sim starts at 0)."""
+    def ack(self, name: str, stamp_ns: int, sent: Mapping[str, int] | None = None, *, quiet_until_ns: int = 0) -> None:
+        """``name`` has judged everything up to ``stamp_ns`` and published ``sent`` messages per output key, and will
+        publish nothing stamped before ``quiet_until_ns`` (its lookahead; the latest word counts: a restarted sim
+        starts at 0)."""
         if self.among is not None and name not in self.among:
             return
         need = {k: n for k, n in (sent or {}).items() if k in self.watched}
@@ -108,7 +111,7 @@ class Acks:
             # Its first word: what it sent before is taken as arrived (a reader that joined late missed some).
             for k, n in need.items():
                 self.offset[k] = n - self.got.get(k, 0)
-        self.waiting.setdefault(name, deque()).append((stamp_ns, need))
+        self.waiting.setdefault(name, deque()).append((stamp_ns, need, quiet_until_ns))
         self._settle(name)
 
     def arrived(self, key: str) -> None:
@@ -121,18 +124,21 @@ class Acks:
     def _settle(self, name: str) -> None:
         q = self.waiting.get(name)
         while q and all(self.got.get(k, 0) + self.offset.get(k, 0) >= n for k, n in q[0][1].items()):
-            self.done[name] = q.popleft()[0]
+            stamp, _, quiet = q.popleft()
+            self.done[name], self.quiet[name] = stamp, quiet
 
     def counted(self) -> list[str]:
         """The consumers waited for now, sorted."""
         return sorted(n for n in self.registered if n in self.done or n in self.expected)
 
     def covered(self) -> int:
-        """The latest time every counted consumer has acknowledged, ns (none counted: every time, EVERY)."""
+        """The latest time up to which every counted consumer's outputs are in, ns (none counted: every time, EVERY):
+        what each has acknowledged, or further where its lookahead promises nothing before a later time (a reader
+        judges its inputs up to this; the sim's barrier, :meth:`missing`, still waits for each acknowledgement)."""
         counted = self.counted()
         if not counted:
             return EVERY
-        return min(self.done.get(n, -1) for n in counted)
+        return min(max(self.done.get(n, -1), self.quiet.get(n, -1) - 1) for n in counted)
 
     def missing(self, stamp_ns: int) -> list[str]:
         """The counted consumers that have not yet acknowledged ``stamp_ns``, sorted."""

@@ -97,14 +97,16 @@ class Participant:
         if self._on_change is not None:
             self._on_change()
 
-    def ack(self, stamp_ns: int) -> None:
-        """Everything up to ``stamp_ns`` is judged and its outputs sent (an older or repeated time is not sent)."""
+    def ack(self, stamp_ns: int, *, quiet_until_ns: int = 0) -> None:
+        """Everything up to ``stamp_ns`` is judged and its outputs sent (an older or repeated time is not sent);
+        ``quiet_until_ns``: nothing this node publishes from now on is stamped before it (its lookahead)."""
         with self.changed:
             if stamp_ns <= self.acked:
                 return
             self.acked = stamp_ns
             sent = tuple(LockstepSent(key=k, count=n) for k, n in self._sent.items())
-        self._pub.put(LockstepAck(stamp_ns=stamp_ns, consumer=self.name, sent=sent).encode())
+        ack = LockstepAck(stamp_ns=stamp_ns, consumer=self.name, sent=sent, quiet_until_ns=quiet_until_ns)
+        self._pub.put(ack.encode())
 
     def upstream_done(self) -> int:
         """The latest grid time every upstream consumer registered now has acknowledged, ns (none: EVERY)."""
@@ -128,7 +130,7 @@ class Participant:
             logger.warning("%s: %s", sample.key_expr, why)
             return
         with self.changed:
-            self._upstream.ack(ack.consumer, ack.stamp_ns, sent_counts(ack))
+            self._upstream.ack(ack.consumer, ack.stamp_ns, sent_counts(ack), quiet_until_ns=ack.quiet_until_ns)
             self.changed.notify_all()
         if self._on_change is not None:
             self._on_change()

@@ -26,6 +26,8 @@ class LockstepAck(Message):
 
     Zenoh does not keep the order of messages on different keys, so the ack counts the outputs it
     vouches for: a reader takes it as given once it has received that many on each key it reads.
+    ``quiet_until_ns`` is the consumer's lookahead: it will publish nothing stamped before that sim time, so
+    its readers may judge their inputs up to it without waiting for its next ack.
     """
 
     TYPE: ClassVar[str] = "LockstepAck"
@@ -33,6 +35,11 @@ class LockstepAck(Message):
     stamp_ns: int = f_int("the grid time (sim time) acknowledged", unit="ns")
     consumer: str = f_str("the consumer's name (perception, safety, planner, recorder)", max_len=64)
     sent: tuple[LockstepSent, ...] = f_msgs("its outputs published up to this ack, per key", "LockstepSent", max_len=16)
+    quiet_until_ns: int = f_int(
+        "lookahead: nothing it publishes from now on is stamped before this sim time (0: no promise past stamp_ns)",
+        unit="ns",
+        default=0,
+    )
 
 
 # ---- end lockstep

@@ -104,6 +104,17 @@ class Perception:
             self._count(published=len(out))
         return out
 
+    def quiet_until_ns(self) -> int:
+        """Lockstep lookahead: no frame released from now on has ``released_ns`` before this (ns; 0: none known).
+
+        A frame is released at the first truth stamped at or after its capture plus the latency, and the next
+        capture is at ``next_capture`` or later: the earliest release is the oldest pending frame's, else the next
+        capture's plus the latency (less the comparisons' slack, and a ns for rounding)."""
+        if self.next_capture is None:
+            return 0
+        due = self.pending[0][0] if self.pending else self.next_capture + self.cfg.latency_s
+        return max(0, math.floor((due - _EPS_S) * 1e9) - 1)
+
     def camera_position(self, truth: HeadPose) -> Array | None:
         """The wrist camera's position at this truth, m (3,); None when the truth carries no flange."""
         if truth.flange is None or truth.tool_axis is None:

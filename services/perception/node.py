@@ -88,7 +88,9 @@ class PerceptionNode:
                 if self.lockstep is not None:
                     self.lockstep.sent(self.keys.person)
             if self.lockstep is not None and on_grid(truth.stamp_ns, self.lockstep_ns):
-                self.lockstep.ack(truth.stamp_ns)
+                # With its lookahead: the monitor and the planner judge the joint states before the next frame's
+                # release as they come, not only once this grid time's ack is in (docs/reliability.md).
+                self.lockstep.ack(truth.stamp_ns, quiet_until_ns=self.core.quiet_until_ns())
 
     def run(self, stop: threading.Event) -> None:
         c = self.cfg

@@ -85,3 +85,15 @@ def test_among_limits_the_consumers_counted() -> None:
     acks.register({"perception", "planner", "recorder"})
     acks.ack("planner", 40)
     assert acks.registered == {"perception"} and "planner" not in acks.done
+
+
+def test_a_lookahead_covers_a_reader_but_not_the_sims_barrier() -> None:
+    """A consumer that promises nothing before a later time covers its readers up to it; the sim still waits for
+    each acknowledgement; a later ack's word replaces the promise (a restarted camera promises less)."""
+    acks = Acks(expected=("perception",))
+    acks.register({"perception"})
+    acks.ack("perception", 20, quiet_until_ns=53)
+    assert acks.covered() == 52  # everything before 53 is in
+    assert acks.missing(40) == ["perception"]  # the sim's barrier: its grid time still needs the ack
+    acks.ack("perception", 40)  # no promise past its stamp
+    assert acks.covered() == 40

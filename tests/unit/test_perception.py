@@ -153,3 +153,21 @@ def test_a_truth_with_a_non_unit_orientation_is_refused() -> None:
         dataclasses.replace(_truth(0), quaternion=(0.0, 0.0, 0.0, 0.0))
     with pytest.raises(ValidationError, match="facing"):
         dataclasses.replace(_truth(0), facing=(0.0, 0.0, 0.0))
+
+
+def test_the_lookahead_is_never_broken_and_runs_ahead_of_the_truth() -> None:
+    """Lockstep lookahead: over 20 s of truth with gaps and dropouts, no frame is released before a promise made
+    earlier (``quiet_until_ns``), and between frames the promise lies ahead of the truth (what it is for)."""
+    p = Perception(dataclasses.replace(CFG, dropout=0.2))
+    rng = np.random.default_rng(5)
+    promised, ahead, truths, k = 0, 0, 0, 0
+    while k < 5000:
+        truths += 1
+        k += 1 if rng.uniform() > 0.02 else int(rng.integers(2, 40))  # now and then a gap in the truth
+        for frame in p.on_truth(_truth(k)):
+            assert frame.released_ns >= promised, (frame.released_ns, promised)
+        quiet = p.quiet_until_ns()
+        assert quiet >= promised or quiet == 0
+        promised = max(promised, quiet)
+        ahead += quiet > k * STEP_NS
+    assert ahead > 0.8 * truths, (ahead, truths)  # most truths: the next release still lies ahead
