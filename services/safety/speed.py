@@ -96,27 +96,24 @@ class SpeedCheck:
         links = sum(float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(2, model.njoints))
         tips = [float(np.linalg.norm(model.frames[f].placement.translation)) for f in impact.frames]
         self.reach = links + max(tips)
-        # The lowest threshold any pair can have: v_pfl is smallest for an immovable robot (m_R = inf, μ = m_H).
-        v_min = min(
-            max_speed(impact.cfg.force_limit_n, m_human=r.effective_mass, m_robot=math.inf, stiffness=r.stiffness)
-            for r in REGIONS.values()
-        )
-        self.lowest_threshold = v_min * (1.0 + self.tolerance) + self.floor  # m/s
-        self._rho = _lever_arms(impact)
-        self._rho_max = float(self._rho.max())
-        # Per part: the lowest v_pfl any point can meet there (the head: face or skull); and whether it moves with
-        # the perceived head (the head and the neck up to it) or stays where the config puts it.
+        # v_pfl is smallest for an immovable robot (m_R = inf, μ = m_H): each region's floor.
         cfg = impact.cfg
 
         def floor_of(region: str) -> float:
             r = REGIONS[region]
             return max_speed(cfg.force_limit_n, m_human=r.effective_mass, m_robot=math.inf, stiffness=r.stiffness)
 
+        # The lowest threshold any pair can have.
+        self.lowest_threshold = min(map(floor_of, REGIONS)) * (1.0 + self.tolerance) + self.floor  # m/s
+        self._rho = _lever_arms(impact)
+        # Per part: the lowest v_pfl any point can meet there (the head: face or skull); and whether it moves with
+        # the perceived head (the head and the neck up to it) or stays where the config puts it.
         regions = impact.part_regions
         self._v_min = np.array([min(floor_of("face"), floor_of("skull"))] + [floor_of(r) for r in regions[1:]])
         self._follows_head = np.array([True, True] + [False] * (len(regions) - 2))
         self._v_floor = float(self._v_min.min())
-        self._rho_plus = self._rho + self._rho_max  # |Δzᵢ|·|p − oᵢ| + |Δoᵢ| per unit of upstream turn
+        # |Δzᵢ|·|p − oᵢ| + |Δoᵢ| per unit of upstream turn: ρ_{p,i}, and ``reach`` for any joint origin's lever arm.
+        self._rho_plus = self._rho + self.reach
         self._limit_scale = self.exact_above * (1.0 + self.tolerance)
         self._limit_floor = self.exact_above * self.floor
 
