@@ -131,7 +131,8 @@ def bare_cpu_per_sim_s(seconds: float = 2.0, repeats: int = 3) -> float:
 
 def hops(mcap: Path) -> dict[str, list[float]]:
     """Wall ms from each grid time's joint state to each consumer's ack of it, and to the next grid time's state."""
-    from common.lockstep import grid_ns
+    from common.errors import FeedingError
+    from common.lockstep import grid_ns, on_grid
     from common.messages import LockstepAck, decode_any
     from common.recording.files import read_messages
 
@@ -143,14 +144,14 @@ def hops(mcap: Path) -> dict[str, list[float]]:
     for m in read_messages(mcap):
         if m.message_encoding != "msgpack":
             continue
-        if m.topic == keys.joint_states:
-            stamp = JointState.decode(m.data).stamp_ns
-            if stamp % cfg_period == 0:
-                js[stamp] = m.log_time_ns
-        elif m.topic.startswith(keys.join("sim/lockstep/ack/")):
-            ack = decode_any(m.data)
-            if isinstance(ack, LockstepAck):
-                acks.setdefault(ack.consumer, {}).setdefault(ack.stamp_ns, m.log_time_ns)
+        try:
+            msg = decode_any(m.data)
+        except FeedingError:
+            continue  # recorded raw only: not a feeding message
+        if isinstance(msg, JointState) and m.topic == keys.joint_states and on_grid(msg.stamp_ns, cfg_period):
+            js[msg.stamp_ns] = m.log_time_ns
+        elif isinstance(msg, LockstepAck) and m.topic == keys.lockstep_ack(msg.consumer):
+            acks.setdefault(msg.consumer, {}).setdefault(msg.stamp_ns, m.log_time_ns)
     out: dict[str, list[float]] = {name: [] for name in sorted(acks)}
     out["step"] = []
     for stamp, t in sorted(js.items()):
