@@ -6,9 +6,10 @@ takes everything from it in order, keeping only the newest of the joint states w
 monitor that falls behind judges the latest state, not a backlog), so a sim status or a
 trajectory is never judged out of order with the joint states around it. In lockstep,
 :meth:`MonitorWorker.work_lockstep` judges every joint state in order instead, each once the
-frames released by its time are in. Every input is decoded and checked here; a refusal is
-logged and reported (common.rejects). What the monitor decides goes out through
-:class:`Outputs`: holds first, the moment a trip is judged.
+frames released by its time are in, and the sim's statuses and holder readings in stamp order
+among them. Every input is decoded and checked here; a refusal is logged and reported
+(common.rejects). What the monitor decides goes out through :class:`Outputs`: holds first, the
+moment a trip is judged.
 """
 
 from __future__ import annotations
@@ -60,12 +61,25 @@ class LockstepLink(Protocol):
     def ack(self, stamp_ns: int) -> None: ...
 
 
-def _stamp_or_none(payload: bytes) -> int | None:
-    """The stamp of a sim status, to keep it in order with the joint states; None when it does not decode."""
+STAMPED: dict[str, type[HolderState] | type[SimStatus]] = {"sim": SimStatus, "holder": HolderState}
+"""The sim's other outputs (inbox kind: class), judged in lockstep in stamp order with the joint states."""
+
+
+def _stamp_or_none(kind: str, payload: bytes) -> int | None:
+    """The stamp of a sim status or a holder reading, to keep it in order with the joint states; None when it does
+    not decode."""
     try:
-        return SimStatus.decode(payload).stamp_ns
+        return STAMPED[kind].decode(payload).stamp_ns
     except (DecodeError, ValidationError):
         return None
+
+
+def _in_stamp_order(pending: deque[tuple[int, str, str, object]], item: tuple[int, str, str, object]) -> None:
+    """Append ``item`` to ``pending``, before any later-stamped one (Zenoh keeps no order between keys)."""
+    i = len(pending)
+    while i > 0 and pending[i - 1][0] > item[0]:
+        i -= 1
+    pending.insert(i, item)
 
 
 class MonitorWorker:
@@ -150,18 +164,20 @@ class MonitorWorker:
                 if kind == "js":
                     js = self._joint_state(key, payload)
                     if js is not None:
-                        pending.append((js.stamp_ns, "js", key, js))
-                elif kind == "sim":
+                        _in_stamp_order(pending, (js.stamp_ns, "js", key, js))
+                elif kind in STAMPED:
+                    # A holder reading too: taken at once, before the joint states stamped before it, a coupling that
+                    # let go at 24.834 s was judged with the state of 24.824 s (the hold stamped before the release).
                     assert isinstance(payload, bytes)
-                    stamp = _stamp_or_none(payload)
-                    pending.append((stamp if stamp is not None else -1, kind, key, payload))
+                    stamp = _stamp_or_none(kind, payload)
+                    _in_stamp_order(pending, (stamp if stamp is not None else -1, kind, key, payload))
                 elif kind != "wake":
                     self._handle(kind, key, payload)
             took, batch = bool(batch), []
             released = bool(pending) and pending[0][0] <= covered
             while pending and pending[0][0] <= covered:
                 stamp, kind, key, item = pending.popleft()
-                if kind == "sim":
+                if kind != "js":
                     assert isinstance(item, bytes)
                     self._handle_message(kind, key, item)
                     continue
