@@ -52,10 +52,11 @@ from tests.integration.conftest import wait_alive
 from tests.integration.test_safety import (
     Timed,
     latest_q,
-    real_time_sim,
+    lockstep_perception,
+    lockstep_sim,
     reset,
     sim_status,
-    start_safety,
+    start_monitor,
     timed_streams,
     wait_gate_open,
 )
@@ -70,19 +71,26 @@ KEYS = Keys()
 
 @pytest.fixture(scope="module")
 def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
-    """The sim at real time with its imperfections on, as in test_safety_scenarios."""
-    yield from real_time_sim(hub, logdir, "--imperfect")
+    """The sim in lockstep with its imperfections on, as in test_safety_scenarios: each trial is judged in sim time,
+    as the in-process campaign judges it."""
+    yield from lockstep_sim(hub, logdir, "--imperfect")
 
 
 @pytest.fixture(scope="module")
-def streams(sim: ServiceProcess, bus: zenoh.Session) -> Iterator[dict[str, Timed]]:
+def perception(sim: ServiceProcess, hub: str, logdir: Path) -> Iterator[ServiceProcess]:
+    yield from lockstep_perception(hub, logdir)
+
+
+@pytest.fixture(scope="module")
+def streams(sim: ServiceProcess, bus: zenoh.Session, safety: ServiceProcess) -> Iterator[dict[str, Timed]]:
+    """Once the monitor is up: the lockstep sim's first step waits for it."""
     yield from timed_streams(sim, bus, "js", "status", "safety", "contacts", "traj")
 
 
 @pytest.fixture(scope="module")
 def safety(sim: ServiceProcess, perception: ServiceProcess, hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """The default monitor, one process for the module (a trip is reset between trials)."""
-    proc = start_safety(hub, logdir, name="safety_person")
+    proc = start_monitor(hub, logdir, "--lockstep", name="safety_person")
     try:
         yield proc
     finally:
@@ -117,55 +125,53 @@ def prepare(
     sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Timed], safety: ServiceProcess, q: tuple[float, ...]
 ) -> None:
     """Safety ok, the sim's gate open, the arm at ``q`` by a slow joint move (a fast one from a held pose can
-    read 8 N of model error in transport); up to three tries, as a starved host's stale joint states fault it."""
-    why = ""
-    for _ in range(3):
-        t0 = time.monotonic()
-        beat = wait_alive(safety, lambda t0=t0: next(iter(streams["safety"].since(t0)), None), 30, "a heartbeat")[1]
-        try:
-            if beat.state != "ok":
-                # The caregiver's check before a reset: a spoon that came off is put back (a no-op while it is on).
-                bus.put(KEYS.scene_command, SceneCommand(reseat_spoon=True).encode())
-                wait_for(lambda: reset(bus).ok, 15, f"safety reset granted (was {beat.state}: {beat.reason})")
-            wait_gate_open(sim, bus, streams, safety)
-        except AssertionError as exc:  # faulted again in between (stale joint states, a stalled monitor)
-            # A reset refused for 15 s is not worked round with a fresh monitor (which would skip the check): the
-            # reply says why (a real contact at rest says so), and the trial fails with it.
-            refusal = reset(bus)
-            why = f"{exc}; the monitor's reply: {refusal.reason}"
-            continue
-        far = float(np.abs(latest_q(streams) - np.array(q)).max())
-        if far <= 1e-3:
-            return
-        ident = f"to-start-{time.monotonic_ns()}"
-        t1 = time.monotonic()
-        bus.put(
-            KEYS.trajectory,
-            JointTrajectory(
-                id=ident,
-                source="test",
-                phase="transport",
-                joint_names=JOINT_NAMES,
-                points=(TrajectoryPoint(positions=q, velocities=(0.0,) * 6, time_from_start=max(3.0, 6.0 * far)),),
-            ).encode(),
+    read 8 N of model error in transport)."""
+    t0 = time.monotonic()
+    beat = wait_alive(safety, lambda: next(iter(streams["safety"].since(t0)), None), 30, "a heartbeat")[1]
+    if beat.state != "ok":
+        # The caregiver's check before a reset: a spoon that came off is put back (a no-op while it is on). A reset
+        # is refused while the arm still moves after the last trial's hold, or while a real contact holds it (the
+        # reply says which): asked again until granted, within the deadline.
+        bus.put(KEYS.scene_command, SceneCommand(reseat_spoon=True).encode())
+        replies: list[str] = []
+        wait_for(
+            lambda: (r := reset(bus)).ok or replies.append(r.reason),
+            15,
+            f"safety reset granted (was {beat.state}: {beat.reason}; refusals {replies[-3:]})",
         )
-        _, st = wait_alive(
-            sim,
-            lambda t1=t1, ident=ident: sim_status(
-                streams,
-                t1,
-                lambda m: (
-                    (m.trajectory_id == ident and m.state in ("idle", "rejected", "holding"))
-                    or m.trajectory_id.startswith("safety-")
-                ),
+    wait_gate_open(sim, bus, streams, safety)
+    far = float(np.abs(latest_q(streams) - np.array(q)).max())
+    if far <= 1e-3:
+        return
+    ident = f"to-start-{time.monotonic_ns()}"
+    t1 = time.monotonic()
+    bus.put(
+        KEYS.trajectory,
+        JointTrajectory(
+            id=ident,
+            source="test",
+            phase="transport",
+            joint_names=JOINT_NAMES,
+            points=(TrajectoryPoint(positions=q, velocities=(0.0,) * 6, time_from_start=max(3.0, 6.0 * far)),),
+        ).encode(),
+    )
+    _, st = wait_alive(
+        sim,
+        lambda: sim_status(
+            streams,
+            t1,
+            lambda m: (
+                (m.trajectory_id == ident and m.state in ("idle", "rejected", "holding"))
+                or m.trajectory_id.startswith("safety-")
             ),
-            30 + 6 * far,
-            f"{ident} done or preempted",
-        )
-        if st.trajectory_id == ident and st.state in ("idle", "holding"):  # holding: already within 0.05 rad
-            return
-        why = f"{st.trajectory_id}: {st.state} ({st.reason}); safety {streams['safety'].last()}"
-    raise AssertionError(f"could not bring the arm to the trial's start: {why}")
+        ),
+        30 + 6 * far,
+        f"{ident} done or preempted",
+    )
+    assert st.trajectory_id == ident and st.state in ("idle", "holding"), (  # holding: already within 0.05 rad
+        f"could not bring the arm to the trial's start: {st.trajectory_id}: {st.state} ({st.reason}); "
+        f"safety {streams['safety'].last()}"
+    )
 
 
 def replay(

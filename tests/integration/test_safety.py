@@ -10,13 +10,14 @@ import dataclasses
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 import pytest
 import zenoh
 
+from common.config import load_config
 from common.keys import Keys
 from common.messages import (
     JOINT_NAMES,
@@ -38,6 +39,22 @@ from tests.support import Collector, ServiceProcess, wait_for
 pytestmark = pytest.mark.integration
 KEYS = Keys()
 HOLD_BUDGET_S = 0.25  # issue #5: a hold within 250 ms of wall time
+_SIM = load_config().sim
+TRUTH_PERIOD_NS = round(1e9 / (_SIM.truth_rate_hz or _SIM.publish_rate_hz))  # sim/truth/contacts: every 4 ms
+
+
+def contact_onset_ns(truth: Sequence[Contacts], force: Callable[[Contacts], float]) -> int | None:
+    """The earliest sim time, ns, the first true contact (``force`` > CONTACT_ONSET_N) can have begun; None: none.
+
+    Each sim/truth/contacts message carries the largest contact of the steps since the previous one, stamped at its
+    own publication: a contact first seen in one message began after the stamp of the one before it (one truth
+    period before it, for the first message collected). A latency measured from here is an upper bound, at most one
+    truth period (4 ms) over the true one, and a hold stamped before it came before the contact.
+    """
+    for i, c in enumerate(truth):
+        if force(c) > CONTACT_ONSET_N:
+            return truth[i - 1].stamp_ns if i > 0 else c.stamp_ns - TRUTH_PERIOD_NS
+    return None
 
 
 class Timed(Collector):
@@ -61,6 +78,36 @@ class Timed(Collector):
 def real_time_sim(hub: str, logdir: Path, *extra: str) -> Iterator[ServiceProcess]:
     """A module fixture's body: the sim at real time with ``extra`` flags, stopped at the end."""
     proc = ServiceProcess("services.sim", ["--listen", hub, "--speed", "1", *extra], logdir, name="sim")
+    try:
+        yield proc
+    finally:
+        proc.stop()
+
+
+def lockstep_sim(hub: str, logdir: Path, *extra: str) -> Iterator[ServiceProcess]:
+    """A module fixture's body: the sim in lockstep (common/lockstep.py) with ``extra`` flags, stopped at the end.
+
+    It steps as fast as its consumers, the perception stand-in and the monitor (:func:`lockstep_perception`,
+    :func:`start_monitor` with ``--lockstep``), have judged each 20 ms grid time: every verdict is on inputs of its own
+    sim time, however busy the machine, so a test of what the monitor decides (not of how soon on the wall clock)
+    cannot fail for a starved host. Its first step waits for both (``--lockstep-wait``): start them before waiting
+    for a joint state. (A monitor that joined a sim already stepping could miss counting one of the stand-in's
+    frames and wait for it for ever, 1 start in 10: common/lockstep.py, the first acknowledgement's offset.)"""
+    proc = ServiceProcess(
+        "services.sim",
+        ["--listen", hub, "--lockstep", "--lockstep-wait", "perception,safety", *extra],
+        logdir,
+        name="sim",
+    )
+    try:
+        yield proc
+    finally:
+        proc.stop()
+
+
+def lockstep_perception(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
+    """A module fixture's body: the perception stand-in as a lockstep consumer of :func:`lockstep_sim`."""
+    proc = ServiceProcess("services.perception", ["--connect", hub, "--lockstep"], logdir, name="perception")
     try:
         yield proc
     finally:
@@ -97,10 +144,16 @@ def streams(sim: ServiceProcess, bus: zenoh.Session) -> Iterator[dict[str, Timed
     yield from timed_streams(sim, bus, "js", "status", "safety")
 
 
+def start_monitor(hub: str, logdir: Path, *extra: str, name: str = "safety") -> ServiceProcess:
+    """The safety service as configured (the person guard on, as by default), with ``extra`` flags."""
+    return ServiceProcess("services.safety", ["--connect", hub, *extra], logdir, name=name)
+
+
 def start_safety(hub: str, logdir: Path, *extra: str, name: str = "safety") -> ServiceProcess:
-    # No perception runs in this module (the gate, the heartbeat, the contact estimators): without the person
-    # guard, a monitor that never sees the person does not hold a moving arm for that (test_safety_scenarios has it).
-    return ServiceProcess("services.safety", ["--connect", hub, "--no-person-guard", *extra], logdir, name=name)
+    """This module's monitor: no perception runs here (the gate, the heartbeat, the contact estimators), and without
+    the person guard a monitor that never sees the person does not hold a moving arm for that. The modules with the
+    perception stand-in (test_safety_scenarios, test_person_profiles) run :func:`start_monitor`."""
+    return start_monitor(hub, logdir, "--no-person-guard", *extra, name=name)
 
 
 def latest_q(streams: dict[str, Timed]) -> np.ndarray:
@@ -387,15 +440,14 @@ def test_contact_estimators_stop_a_head_leaning_into_the_spoon(
             5,
             "the safety service's hold on safety/trajectory",
         )
-        first = wait_for(
-            lambda: next(
-                (m for _, m in contacts.since(t_lean) if isinstance(m, Contacts) and m.person_n > CONTACT_ONSET_N),
-                None,
+        onset = wait_for(
+            lambda: contact_onset_ns(
+                [m for _, m in contacts.since(t_lean) if isinstance(m, Contacts)], lambda c: c.person_n
             ),
             5,
             "the first true contact",
         )
-        latency_ms = (hold.stamp_ns - first.stamp_ns) * 1e-6
+        latency_ms = (hold.stamp_ns - onset) * 1e-6
         assert 0 <= latency_ms <= 30.0, f"{latency_ms:.0f} ms ({tripped.reason})"
         bus.put(KEYS.scene_command, SceneCommand(head_offset=(0.0, 0.0, 0.0), head_speed=0.1).encode())
         reply = wait_for(lambda: (r := reset(bus)).ok and r, 15, "reset granted once the head is back")

@@ -1,4 +1,4 @@
-"""The reset after a hold near the face, over the bus: the sim (--imperfect, real time), the perception stand-in and
+"""The reset after a hold near the face, over the bus: the sim (--imperfect, in lockstep), the perception stand-in and
 the safety service (reaction hold) as processes; ground truth (sim/truth/contacts) read here, never by the monitor.
 
 A reset refused while the head really presses on the held spoon must say it is a real contact, in the reply and in
@@ -17,27 +17,25 @@ import zenoh
 
 from common.keys import Keys
 from common.messages import (
-    JOINT_NAMES,
     Contacts,
     HeadPose,
     JointState,
-    JointTrajectory,
     SafetyStatus,
     SceneCommand,
-    TrajectoryPoint,
 )
 from tests.integration.conftest import wait_alive
 from tests.integration.test_safety import (
     Timed,
     latest_q,
-    real_time_sim,
+    lockstep_perception,
+    lockstep_sim,
     reset,
-    sim_status,
-    start_safety,
+    start_monitor,
     timed_streams,
     wait_gate_open,
 )
-from tests.scenarios.definitions import AT_MOUTH, NEAR_PERSON
+from tests.integration.test_safety_scenarios import goto
+from tests.scenarios.definitions import ABOVE_PLATE, AT_MOUTH, NEAR_PERSON
 from tests.support import ServiceProcess, wait_for
 
 pytestmark = pytest.mark.integration
@@ -47,19 +45,26 @@ KEYS = Keys()
 @pytest.fixture(scope="module")
 def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """The sim at real time with its imperfections on (friction, payload, sensor noise), with the paper's rigid spoon:
-    a head pressing 15 N on the held spoon is what the force-limited holder would let go of at 10 N."""
-    yield from real_time_sim(hub, logdir, "--imperfect", "--rigid-spoon")
+    a head pressing 15 N on the held spoon is what the force-limited holder would let go of at 10 N. In lockstep: the
+    refusal is about what the monitor knows, not how soon."""
+    yield from lockstep_sim(hub, logdir, "--imperfect", "--rigid-spoon")
 
 
 @pytest.fixture(scope="module")
-def streams(sim: ServiceProcess, bus: zenoh.Session) -> Iterator[dict[str, Timed]]:
+def perception(sim: ServiceProcess, hub: str, logdir: Path) -> Iterator[ServiceProcess]:
+    yield from lockstep_perception(hub, logdir)
+
+
+@pytest.fixture(scope="module")
+def streams(sim: ServiceProcess, bus: zenoh.Session, safety: ServiceProcess) -> Iterator[dict[str, Timed]]:
+    """Once the monitor is up: the lockstep sim's first step waits for it."""
     yield from timed_streams(sim, bus, "js", "status", "safety", "contacts", "head", "traj")
 
 
 @pytest.fixture(scope="module")
 def safety(sim: ServiceProcess, perception: ServiceProcess, hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """One monitor for the module, never restarted: every trip is reset through safety/reset."""
-    proc = start_safety(hub, logdir, "--reaction", "hold", "--rigid-spoon", name="safety_reset")
+    proc = start_monitor(hub, logdir, "--lockstep", "--reaction", "hold", "--rigid-spoon", name="safety_reset")
     try:
         yield proc
     finally:
@@ -73,22 +78,17 @@ def _head(streams: dict[str, Timed]) -> HeadPose:
 
 
 def _to_the_mouth(sim: ServiceProcess, bus: zenoh.Session, streams: dict[str, Timed]) -> None:
+    """The arm to AT_MOUTH the way the scenarios bring it: over the plate, 6 s from there to NEAR_PERSON, 2 s in (at
+    most 0.44 of the body model's speed limit on the way, tests/scenarios). Straight from the folded home instead, the
+    spoon swings 34 mm over the forehead at 0.6 of the skull's limit, and the monitor held it, rightly, once."""
     if float(np.abs(latest_q(streams) - np.array(AT_MOUTH)).max()) <= 1e-3:
         return
-    ident = f"to-mouth-{time.monotonic_ns()}"
-    far = float(np.abs(latest_q(streams) - np.array(NEAR_PERSON)).max()) > 0.05
-    points = ((TrajectoryPoint(positions=NEAR_PERSON, time_from_start=4.0),) if far else ()) + (
-        TrajectoryPoint(positions=AT_MOUTH, velocities=(0.0,) * 6, time_from_start=5.5 if far else 2.0),
-    )
-    t0 = time.monotonic()
-    bus.put(
-        KEYS.trajectory,
-        JointTrajectory(id=ident, source="test", phase="approach", joint_names=JOINT_NAMES, points=points).encode(),
-    )
-    _, st = wait_alive(
-        sim, lambda: sim_status(streams, t0, lambda m: m.trajectory_id == ident and m.state != "executing"), 30, ident
-    )
-    assert st.state == "idle", f"{st.state}: {st.reason}; safety: {streams['safety'].last()}"
+    if float(np.abs(latest_q(streams) - np.array(NEAR_PERSON)).max()) > 0.05:
+        far = float(np.abs(latest_q(streams) - np.array(ABOVE_PLATE)).max())
+        if far > 1e-3:
+            goto(sim, bus, streams, f"to-plate-{time.monotonic_ns()}", (ABOVE_PLATE, max(2.0, 2.5 * far)))
+        goto(sim, bus, streams, f"to-near-{time.monotonic_ns()}", (NEAR_PERSON, 6.0), phase="approach")
+    goto(sim, bus, streams, f"to-mouth-{time.monotonic_ns()}", (AT_MOUTH, 2.0), phase="approach")
 
 
 def _first(streams: dict[str, Timed], key: str, t0: float, pred: Callable[[object], bool]) -> object | None:

@@ -1,4 +1,5 @@
-"""The ground-truth scenarios (issue #5 item 5) over the bus: the sim and the safety service as processes.
+"""The ground-truth scenarios (issue #5 item 5) over the bus: the sim, the perception stand-in and the safety service
+as processes, in lockstep (every verdict on inputs of its own sim time, however busy the machine).
 
 The default monitor (config/feeding.toml) against each scenario of tests/scenarios, with
 the sim's imperfections on and the perception stand-in between the sim's truth and the
@@ -32,6 +33,7 @@ from common.messages import (
     SafetyResetReply,
     SafetyStatus,
     SceneCommand,
+    SimStatus,
     TrajectoryPoint,
     decode_any,
 )
@@ -40,17 +42,19 @@ from services.safety.estimators import Kinematics
 from tests.integration.conftest import wait_alive
 from tests.integration.test_safety import (
     Timed,
+    contact_onset_ns,
     latest_q,
+    lockstep_perception,
+    lockstep_sim,
     move,
-    real_time_sim,
     reset,
     sim_status,
-    start_safety,
+    start_monitor,
     timed_streams,
     wait_gate_open,
 )
 from tests.scenarios.definitions import ABOVE_PLATE, AT_MOUTH, HOME, NEAR_PERSON, SCENARIOS
-from tests.scenarios.runner import CONTACT_ONSET_N, _straight_down
+from tests.scenarios.runner import _straight_down
 from tests.support import ServiceProcess, wait_for
 
 pytestmark = pytest.mark.integration
@@ -62,23 +66,34 @@ KIN = Kinematics(build_robot_model(load_config()))
 
 @pytest.fixture(scope="module")
 def sim(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
-    """The sim at real time with its imperfections on (sensor noise, friction, a heavier spoon)."""
-    yield from real_time_sim(hub, logdir, "--imperfect")
+    """The sim in lockstep with its imperfections on (sensor noise, friction, a heavier spoon): what is judged here
+    is in sim time (a latency from the first true contact, forces), not the wall clock's."""
+    yield from lockstep_sim(hub, logdir, "--imperfect")
 
 
 @pytest.fixture(scope="module")
-def streams(sim: ServiceProcess, bus: zenoh.Session) -> Iterator[dict[str, Timed]]:
+def perception(sim: ServiceProcess, hub: str, logdir: Path) -> Iterator[ServiceProcess]:
+    yield from lockstep_perception(hub, logdir)
+
+
+@pytest.fixture(scope="module")
+def streams(sim: ServiceProcess, bus: zenoh.Session, safety: ServiceProcess) -> Iterator[dict[str, Timed]]:
+    """Once the monitor is up: the lockstep sim's first step waits for it."""
     yield from timed_streams(sim, bus, "js", "status", "safety", "contacts", "traj")
 
 
 @pytest.fixture(scope="module")
 def safety(sim: ServiceProcess, perception: ServiceProcess, hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """The default monitor, one process for the module (a trip is reset between scenarios)."""
-    proc = start_safety(hub, logdir, name="safety_default")
+    proc = start_monitor(hub, logdir, "--lockstep", name="safety_default")
     try:
         yield proc
     finally:
         proc.stop()
+
+
+def _done(s: SimStatus, ident: str) -> bool:
+    return s.trajectory_id == ident and s.state in ("idle", "rejected")
 
 
 def goto(
@@ -87,12 +102,14 @@ def goto(
     streams: dict[str, Timed],
     ident: str,
     *points: tuple[tuple[float, ...], float],
+    phase: str = "transport",
 ) -> None:
-    """Command ``points`` ((q, t), ...) and wait until the sim has finished them (idle on that id)."""
+    """Command ``points`` ((q, t), ...) and wait until the sim has finished them (idle on that id), or until the
+    safety service's hold took the arm (a failure, with the monitor's reason)."""
     traj = JointTrajectory(
         id=ident,
         source="test",
-        phase="transport",
+        phase=phase,
         joint_names=JOINT_NAMES,
         points=tuple(
             TrajectoryPoint(
@@ -105,11 +122,13 @@ def goto(
     bus.put(KEYS.trajectory, traj.encode())
     _, st = wait_alive(
         sim,
-        lambda: sim_status(streams, t0, lambda s: s.trajectory_id == ident and s.state in ("idle", "rejected")),
+        lambda: sim_status(streams, t0, lambda s: _done(s, ident) or s.trajectory_id.startswith("safety")),
         30,
         f"{ident} done",
     )
-    assert st.state == "idle", f"{ident}: {st.state} ({st.reason}); safety {streams['safety'].last()}"
+    assert st.trajectory_id == ident and st.state == "idle", (
+        f"{ident}: {st.trajectory_id} {st.state} ({st.reason}); safety {streams['safety'].last()}"
+    )
 
 
 def ready_at(
@@ -152,9 +171,11 @@ def contacts(streams: dict[str, Timed], t0: float) -> list[Contacts]:
 
 
 def contact_to_hold_ms(truth: list[Contacts], hold: JointTrajectory, group: str) -> float:
-    """Sim time from the first true contact (> 0.5 N on ``group``: person | table) to the hold's stamp, ms."""
-    first = next(c for c in truth if (c.table_n if group == "table" else c.person_n) > CONTACT_ONSET_N)
-    return (hold.stamp_ns - first.stamp_ns) * 1e-6
+    """Sim time from the first true contact (> 0.5 N on ``group``: person | table) to the hold's stamp, ms: from the
+    earliest the contact can have begun (:func:`contact_onset_ns`), so at most one truth period over the true one."""
+    onset = contact_onset_ns(truth, (lambda c: c.table_n) if group == "table" else (lambda c: c.person_n))
+    assert onset is not None, f"no true contact on the {group}"
+    return (hold.stamp_ns - onset) * 1e-6
 
 
 def wait_trip(safety: ServiceProcess, streams: dict[str, Timed], t0: float, what: str) -> SafetyStatus:
