@@ -22,15 +22,15 @@ venv: $(STAMP)
 demo: $(STAMP)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/feeding demo $(ARGS)
 
-# Without ARGS, two runs. First, side by side on every core: the unit tests (pure logic, nothing timed), the
-# integration tests that start no stack (marker no_stack) and those whose stack runs in lockstep (marker
-# beside_units; xdist group "lockstep": one after the other on one worker, since two lockstep stacks that met ran
-# 3x slower, measured). Then the integration tests with a real-time stack, one at a time with the machine to
-# themselves. Each pytest run fails on collecting nothing (exit 5).
+# Without ARGS, two runs (tests/conftest.py says which test goes where). First, side by side on every core: the
+# unit tests, the integration tests that start no sim and those whose stack runs in lockstep (xdist group
+# "lockstep": one stack at a time). Then the tests marked real_time in tests/conftest.py (wall-clock figures, or a
+# stack at real time), one at a time with the machine to themselves. Each pytest run fails on collecting nothing
+# (exit 5).
 test: $(STAMP)
 ifeq ($(strip $(ARGS)),)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/python -m pytest -n auto --dist loadgroup --durations=10 -m "not integration or no_stack or beside_units"
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/python -m pytest --durations=15 -m "integration and not no_stack and not beside_units"
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/python -m pytest -n auto --dist loadgroup --durations=10 -m "not real_time"
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/python -m pytest --durations=15 -m real_time
 else
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/python -m pytest $(ARGS)
 endif

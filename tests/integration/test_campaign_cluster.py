@@ -22,7 +22,6 @@ from tests.support import REPO
 
 pytestmark = [
     pytest.mark.integration,
-    pytest.mark.no_stack,
     pytest.mark.skipif(bool(netns.available()), reason=netns.available() or "namespaces available"),
 ]
 

@@ -28,7 +28,7 @@ from common.config import load_config
 from common.messages import JointState, PlannerStatus, decode_any
 from tests.scenarios.delivery import DELIVERED_M, HOLD_S, KEYS, Stack, config_with, stack, trial
 
-pytestmark = [pytest.mark.integration, pytest.mark.beside_units, pytest.mark.xdist_group("lockstep")]  # lockstep
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("lockstep")]  # lockstep: one stack at a time
 GIVE_UP_S = 8.0
 
 

@@ -57,7 +57,6 @@ def _recorded(mcap: Path) -> tuple[list[tuple[int, tuple[float, ...], tuple[floa
     return states, trajectories
 
 
-@pytest.mark.beside_units  # the whole stack in lockstep: beside the unit tests in make test
 @pytest.mark.xdist_group("lockstep")
 def test_two_lockstep_runs_with_one_seed_record_the_same_joint_states(tmp_path: Path) -> None:
     """The whole stack in lockstep, a drifting head (seed 3) followed by the planner: identical runs."""

@@ -65,7 +65,7 @@ from tests.scenarios.campaign import PROFILES, SETTLE_S, Trial, generate, plan_c
 from tests.scenarios.runner import CONTACT_ONSET_N
 from tests.support import ServiceProcess, wait_for
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("lockstep")]  # lockstep: one stack at a time
 KEYS = Keys()
 
 

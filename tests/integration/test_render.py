@@ -13,7 +13,7 @@ import pytest
 from tests.support import REPO
 from tests.unit.test_report import synthetic
 
-pytestmark = [pytest.mark.integration, pytest.mark.no_stack]  # renders of files: beside the unit tests
+pytestmark = pytest.mark.integration
 
 
 def render(*args: str) -> subprocess.CompletedProcess[str]:

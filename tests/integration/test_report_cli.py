@@ -15,7 +15,7 @@ from mcap.writer import Writer
 from tests.support import REPO
 from tests.unit.test_report_inputs import foreign, recording
 
-pytestmark = [pytest.mark.integration, pytest.mark.no_stack]  # files in, files out: beside the unit tests
+pytestmark = pytest.mark.integration
 
 
 def feeding(*args: str) -> subprocess.CompletedProcess[str]:

@@ -38,7 +38,7 @@ from tests.integration.test_safety_scenarios import goto
 from tests.scenarios.definitions import ABOVE_PLATE, AT_MOUTH, NEAR_PERSON
 from tests.support import ServiceProcess, wait_for
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("lockstep")]  # lockstep: one stack at a time
 KEYS = Keys()
 
 

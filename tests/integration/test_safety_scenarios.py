@@ -57,7 +57,7 @@ from tests.scenarios.definitions import ABOVE_PLATE, AT_MOUTH, HOME, NEAR_PERSON
 from tests.scenarios.runner import _straight_down
 from tests.support import ServiceProcess, wait_for
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("lockstep")]  # lockstep: one stack at a time
 KEYS = Keys()
 LATENCY_TARGET_MS = 30.0  # issue #5: first true contact to hold (sim time)
 FORCE_TARGET_N = 25.0  # issue #5: peak true force on the person
