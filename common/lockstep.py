@@ -70,9 +70,13 @@ class Acks:
     leaves is forgotten; back, it counts again from its first acknowledgement.
 
     Zenoh keeps no order between keys: an acknowledgement may arrive before the outputs it vouches
-    for. Each says how many it has sent on each output key; of the ``watched`` keys (those this
-    reader receives), the reader counts arrivals (:meth:`arrived`), and takes an acknowledgement as
-    given only once as many have arrived.
+    for. Each says how many it has sent on each output key, and each output carries its index among
+    them (common.lockstep_link: its attachment); of the ``watched`` keys (those this reader
+    receives), the reader keeps the highest index arrived from each consumer (:meth:`arrived`), and
+    takes an acknowledgement as given only once that index has arrived. Indices, not a count of
+    arrivals: a reader that joins while a consumer publishes may receive a message sent after that
+    consumer's first acknowledgement before the acknowledgement itself, and a count taken at the
+    first word would then wait for ever for a message already counted (1 start in 10, measured).
     """
 
     def __init__(
@@ -84,8 +88,7 @@ class Acks:
         self.registered: frozenset[str] = frozenset()
         self.done: dict[str, int] = {}
         self.quiet: dict[str, int] = {}  # per consumer, its settled ack's lookahead (nothing stamped before it)
-        self.got: dict[str, int] = {}  # messages arrived per watched key
-        self.offset: dict[str, int] = {}  # per key, what its sender had sent that this reader never counted
+        self.seen: dict[tuple[str, str], int] = {}  # (watched key, consumer): the highest index arrived
         self.waiting: dict[str, deque[tuple[int, dict[str, int], int]]] = {}  # acks whose outputs are not all in
 
     def register(self, names: Iterable[str]) -> None:
@@ -98,6 +101,7 @@ class Acks:
         self.done = {n: s for n, s in self.done.items() if n in names}
         self.quiet = {n: s for n, s in self.quiet.items() if n in names}
         self.waiting = {n: q for n, q in self.waiting.items() if n in names}
+        self.seen = {k: i for k, i in self.seen.items() if k[1] in names}  # back, it counts from 0 again
         self.registered = names
 
     def ack(self, name: str, stamp_ns: int, sent: Mapping[str, int] | None = None, *, quiet_until_ns: int = 0) -> None:
@@ -110,20 +114,20 @@ class Acks:
         if name not in self.done and not self.waiting.get(name):
             # Its first word: what it sent before is taken as arrived (a reader that joined late missed some).
             for k, n in need.items():
-                self.offset[k] = n - self.got.get(k, 0)
+                self.seen[k, name] = max(self.seen.get((k, name), 0), n)
         self.waiting.setdefault(name, deque()).append((stamp_ns, need, quiet_until_ns))
         self._settle(name)
 
-    def arrived(self, key: str) -> None:
-        """One message arrived on ``key`` (counted if watched)."""
-        if key in self.watched:
-            self.got[key] = self.got.get(key, 0) + 1
-            for name in list(self.waiting):
-                self._settle(name)
+    def arrived(self, key: str, sender: str, index: int) -> None:
+        """Output number ``index`` (1, 2, ...) of consumer ``sender`` arrived on ``key`` (counted if watched)."""
+        if key in self.watched and index > self.seen.get((key, sender), 0):
+            self.seen[key, sender] = index
+            if sender in self.waiting:
+                self._settle(sender)
 
     def _settle(self, name: str) -> None:
         q = self.waiting.get(name)
-        while q and all(self.got.get(k, 0) + self.offset.get(k, 0) >= n for k, n in q[0][1].items()):
+        while q and all(self.seen.get((k, name), 0) >= n for k, n in q[0][1].items()):
             stamp, _, quiet = q.popleft()
             self.done[name], self.quiet[name] = stamp, quiet
 

@@ -36,6 +36,22 @@ def read_ack(sample: zenoh.Sample) -> tuple[LockstepAck | None, str]:
     return ack, ""
 
 
+def output_tag(consumer: str, index: int) -> bytes:
+    """The attachment of ``consumer``'s output number ``index`` (1, 2, ...) on one key: what its readers count."""
+    return f"{consumer}:{index}".encode()
+
+
+def read_output_tag(attachment: zenoh.ZBytes | None) -> tuple[str, int] | None:
+    """The (consumer, index) an output's attachment names; None for an untagged or malformed one (not counted: a
+    message that is no lockstep consumer's output vouches for nothing)."""
+    if attachment is None:
+        return None
+    name, sep, index = attachment.to_bytes().decode("ascii", "replace").rpartition(":")
+    if not sep or not name or not index.isdigit():
+        return None
+    return name, int(index)
+
+
 def sent_counts(ack: LockstepAck) -> dict[str, int]:
     """What ``ack`` says its consumer has sent, per output key."""
     return {x.key: x.count for x in ack.sent}
@@ -84,15 +100,24 @@ class Participant:
         self._token = session.liveliness().declare_token(keys.lockstep_consumer(name))
         self._closed = False
 
+    def tag(self, key: str) -> bytes:
+        """The attachment for the next message on the output ``key`` (its index: :func:`output_tag`); put it with
+        the message, then call :meth:`sent`."""
+        with self.changed:
+            return output_tag(self.name, self._sent[key] + 1)
+
     def sent(self, key: str) -> None:
         """One message was put on the output ``key`` (call it after the put, before the ack that vouches for it)."""
         with self.changed:
             self._sent[key] += 1
 
-    def arrived(self, key: str) -> None:
-        """One message arrived on the upstream output ``key`` (call it once the message is where the node takes it)."""
+    def arrived(self, key: str, tag: tuple[str, int] | None) -> None:
+        """A message arrived on the upstream output ``key`` with ``tag`` (:func:`read_output_tag` of its attachment;
+        None: untagged, not counted). Call it once the message is where the node takes it."""
+        if tag is None:
+            return
         with self.changed:
-            self._upstream.arrived(key)
+            self._upstream.arrived(key, *tag)
             self.changed.notify_all()
         if self._on_change is not None:
             self._on_change()

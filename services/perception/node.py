@@ -84,8 +84,10 @@ class PerceptionNode:
                 )
                 return
             for frame in frames:
-                self.pub_person.put(frame.encode())
-                if self.lockstep is not None:
+                if self.lockstep is None:
+                    self.pub_person.put(frame.encode())
+                else:
+                    self.pub_person.put(frame.encode(), attachment=self.lockstep.tag(self.keys.person))
                     self.lockstep.sent(self.keys.person)
             if self.lockstep is not None and on_grid(truth.stamp_ns, self.lockstep_ns):
                 # With its lookahead: the monitor and the planner judge the joint states before the next frame's

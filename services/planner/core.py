@@ -271,10 +271,11 @@ class Planner:
             k *= self._speed_scale
         return PhaseLimit(t.joint_velocity * k, t.joint_acceleration * k, t.tool_speed * k, t.joint_jerk * k)
 
-    def arrived(self, key: str) -> None:
-        """A watched input was taken (lockstep: an acknowledgement that counts it may release its grid time)."""
+    def arrived(self, key: str, tag: tuple[str, int] | None) -> None:
+        """A watched input was taken, with its lockstep tag (common.lockstep_link.read_output_tag; lockstep: an
+        acknowledgement that counts it may release its grid time)."""
         if self._lockstep is not None:
-            self._lockstep.arrived(key)
+            self._lockstep.arrived(key, tag)
 
     # -- the sequencer
 
@@ -368,8 +369,10 @@ class Planner:
     def _send(self, traj: JointTrajectory) -> None:
         """Send ``traj`` to the sim (under the lock; in lockstep counted, so the next acknowledgement vouches for
         it)."""
-        self.out.trajectory(traj)
-        if self._lockstep is not None:
+        if self._lockstep is None:
+            self.out.trajectory(traj)
+        else:
+            self.out.trajectory(traj, self._lockstep.tag(self.keys.trajectory))
             self._lockstep.sent(self.keys.trajectory)
 
     def finish(self, epoch: int, reached: Reached) -> Reached | None:

@@ -18,7 +18,7 @@ import zenoh
 from common.errors import DecodeError, ValidationError
 from common.impact import ImpactModel
 from common.keys import Keys
-from common.lockstep_link import Participant
+from common.lockstep_link import Participant, read_output_tag
 from common.messages import (
     JointState,
     JointTrajectory,
@@ -112,8 +112,8 @@ class PlannerNode:
 
     # -- Outputs (ports.Outputs): what the planner says
 
-    def trajectory(self, traj: JointTrajectory) -> None:
-        self.pub_traj.put(traj.encode())
+    def trajectory(self, traj: JointTrajectory, attachment: bytes | None = None) -> None:
+        self.pub_traj.put(traj.encode(), attachment=attachment)
 
     def stop(self, request: StopRequest) -> None:
         self.pub_stop.put(request.encode())
@@ -152,7 +152,8 @@ class PlannerNode:
             if why is not None:
                 self.rejects.report(str(sample.key_expr), why, len(payload))
         finally:
-            self.planner.arrived(self.keys.person)  # taken: an ack that counts it may release its grid time
+            # Taken: an ack that counts it may release its grid time.
+            self.planner.arrived(self.keys.person, read_output_tag(sample.attachment))
 
     def _on_safety(self, sample: zenoh.Sample) -> None:
         try:
@@ -161,7 +162,7 @@ class PlannerNode:
             if st is not None:
                 self.planner.take_safety(st)
         finally:
-            self.planner.arrived(self.keys.safety_status)
+            self.planner.arrived(self.keys.safety_status, read_output_tag(sample.attachment))
 
     def _on_control(self, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""

@@ -22,7 +22,7 @@ import zenoh
 from common.collision import SceneChecker
 from common.config import FeedingConfig
 from common.keys import Keys
-from common.lockstep_link import Participant
+from common.lockstep_link import Participant, read_output_tag
 from common.messages import (
     SafetyResetReply,
 )
@@ -129,18 +129,22 @@ class SafetyNode:
     def send(self, out: Outgoing) -> None:
         """Publish holds first, then a status at once if the state changed. Called on the worker thread."""
         for traj in out.trajectories:
-            self.pub_traj.put(traj.encode())
-            if self.lockstep is not None:
-                self.lockstep.sent(self.keys.safety_trajectory)
+            self._put(self.pub_traj, self.keys.safety_trajectory, traj.encode())
             logger.warning("%s published (%s): %s", traj.id, traj.phase, self.monitor.reason)
         if out.changed:
             self.status()
 
     def status(self) -> None:
-        self.pub_status.put(self.monitor.status(self.seq).encode())
+        self._put(self.pub_status, self.keys.safety_status, self.monitor.status(self.seq).encode())
         self.seq += 1
-        if self.lockstep is not None:
-            self.lockstep.sent(self.keys.safety_status)
+
+    def _put(self, pub: zenoh.Publisher, key: str, payload: bytes) -> None:
+        """Publish ``payload``; in lockstep tagged with its index and counted (common.lockstep_link)."""
+        if self.lockstep is None:
+            pub.put(payload)
+        else:
+            pub.put(payload, attachment=self.lockstep.tag(key))
+            self.lockstep.sent(key)
 
     # -- callbacks (Zenoh threads): enqueue only
 
@@ -158,8 +162,8 @@ class SafetyNode:
 
     def _on_person(self, sample: zenoh.Sample) -> None:
         self.inbox.put(("person", str(sample.key_expr), sample.payload.to_bytes()))
-        if self.lockstep is not None:
-            self.lockstep.arrived(self.keys.person)  # in the inbox: an ack counting it may be taken now
+        if self.lockstep is not None:  # in the inbox: an ack counting it may be taken now
+            self.lockstep.arrived(self.keys.person, read_output_tag(sample.attachment))
 
     def _on_reset(self, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""

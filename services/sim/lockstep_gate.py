@@ -14,12 +14,13 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from typing import NamedTuple
 
 import zenoh
 
 from common.config import Lockstep
 from common.lockstep import Acks
-from common.lockstep_link import read_ack, sent_counts
+from common.lockstep_link import read_ack, read_output_tag, sent_counts
 
 logger = logging.getLogger(__name__)
 
@@ -27,12 +28,21 @@ OnSilent = Callable[[list[str], float, int], None]
 """on_silent(the consumers missing, s of wall time waited, the grid time in ns)."""
 
 
+class Arrival(NamedTuple):
+    """A watched output's tag: who sent it, and what number it is among that sender's outputs on its key."""
+
+    sender: str
+    number: int  # 1, 2, ...: its place among that sender's outputs on its key
+
+
 class LockstepGate:
     def __init__(self, cfg: Lockstep, *, expected: tuple[str, ...], watched: tuple[str, ...]) -> None:
         self.cfg, self.expected = cfg, expected
         self.barrier = Acks(expected=expected, watched=watched)
-        # ("", consumers alive) | (consumer, (stamp, sent per key)) | (key, None): a watched output arrived
-        self._q: queue.SimpleQueue[tuple[str, frozenset[str] | tuple[int, dict[str, int]] | None]] = queue.SimpleQueue()
+        # ("", consumers alive) | (consumer, (stamp, sent per key)) | (key, Arrival): a watched output arrived
+        self._q: queue.SimpleQueue[tuple[str, frozenset[str] | tuple[int, dict[str, int]] | Arrival]] = (
+            queue.SimpleQueue()
+        )
 
     # -- Zenoh threads
 
@@ -47,9 +57,12 @@ class LockstepGate:
     def consumers(self, alive: frozenset[str]) -> None:
         self._q.put(("", alive))
 
-    def arrived(self, key: str) -> None:
-        """A watched output is in its queue (an ack that vouches for it may have come first)."""
-        self._q.put((key, None))
+    def arrived(self, key: str, attachment: zenoh.ZBytes | None) -> None:
+        """A watched output is in its queue, with its lockstep tag as attachment (an ack that vouches for it may have
+        come first; an untagged one vouches for nothing)."""
+        tag = read_output_tag(attachment)
+        if tag is not None:
+            self._q.put((key, Arrival(*tag)))
 
     # -- the loop thread
 
@@ -65,8 +78,8 @@ class LockstepGate:
                 if value != self.barrier.registered:
                     logger.info("lockstep consumers: %s", ", ".join(sorted(value)) or "none")
                 self.barrier.register(value)
-            elif value is None:
-                self.barrier.arrived(name)
+            elif isinstance(value, Arrival):
+                self.barrier.arrived(name, *value)
             else:
                 self.barrier.ack(name, *value)
             try:

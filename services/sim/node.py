@@ -112,18 +112,18 @@ class SimNode:
 
     def _on_trajectory(self, sample: zenoh.Sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes(), False))
-        self._arrived(self.keys.trajectory)
+        self._arrived(self.keys.trajectory, sample)
 
     def _on_safety_trajectory(self, sample: zenoh.Sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes(), True))
-        self._arrived(self.keys.safety_trajectory)
+        self._arrived(self.keys.safety_trajectory, sample)
 
     def _on_stop(self, sample: zenoh.Sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes(), False))
 
-    def _arrived(self, key: str) -> None:
+    def _arrived(self, key: str, sample: zenoh.Sample) -> None:
         if self.opts.lockstep:
-            self.lockstep.arrived(key)
+            self.lockstep.arrived(key, sample.attachment)
 
     def _on_scene(self, sample: zenoh.Sample) -> None:
         self.scene_inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
@@ -144,7 +144,7 @@ class SimNode:
         st = self.rejects.decoded(SafetyStatus, payload, str(sample.key_expr), "malformed safety status ignored")
         if st is not None:  # else not a heartbeat: the watchdog will notice the silence; the sender is told why
             self.safety.heartbeat(st, self.world.stamp_ns)  # the world's clock, read as it runs
-        self._arrived(self.keys.safety_status)
+        self._arrived(self.keys.safety_status, sample)
 
     # -- loop thread
 

@@ -90,9 +90,8 @@ def lockstep_sim(hub: str, logdir: Path, *extra: str) -> Iterator[ServiceProcess
     It steps as fast as its consumers, the perception stand-in and the monitor (:func:`lockstep_perception`,
     :func:`start_monitor` with ``--lockstep``), have judged each 20 ms grid time: every verdict is on inputs of its own
     sim time, however busy the machine, so a test of what the monitor decides (not of how soon on the wall clock)
-    cannot fail for a starved host. Its first step waits for both (``--lockstep-wait``): start them before waiting
-    for a joint state. (A monitor that joined a sim already stepping could miss counting one of the stand-in's
-    frames and wait for it for ever, 1 start in 10: common/lockstep.py, the first acknowledgement's offset.)"""
+    cannot fail for a starved host. Its first step waits for both (``--lockstep-wait``), so that every state from the
+    first is judged: start them before waiting for a joint state."""
     proc = ServiceProcess(
         "services.sim",
         ["--listen", hub, "--lockstep", "--lockstep-wait", "perception,safety", *extra],

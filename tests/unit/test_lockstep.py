@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import pytest
+import zenoh
 
 from common.errors import ConfigError
 from common.lockstep import CONSUMERS, EVERY, Acks, grid_ns, on_grid, upstream
+from common.lockstep_link import output_tag, read_output_tag
 
 T = "robot/trajectory"
 
@@ -55,7 +57,7 @@ def test_an_ack_counts_only_once_its_outputs_have_arrived() -> None:
     acks.ack("planner", 0, {T: 0})  # its first word: nothing sent yet
     acks.ack("planner", 20, {T: 1})
     assert acks.missing(20) == ["planner"]  # the trajectory is not here yet
-    acks.arrived(T)
+    acks.arrived(T, "planner", 1)
     assert acks.missing(20) == []
 
 
@@ -75,8 +77,41 @@ def test_a_first_ack_takes_what_was_sent_before_as_arrived() -> None:
     assert acks.covered() == 100
     acks.ack("planner", 120, {T: 8})
     assert acks.covered() == 100
-    acks.arrived(T)
+    acks.arrived(T, "planner", 8)
     assert acks.covered() == 120
+
+
+def test_an_output_that_came_before_the_first_ack_is_not_waited_for_again() -> None:
+    """A reader joining while the consumer publishes: output 8, sent after the ack that vouches for 7, arrives
+    first. Counted by number, the next ack (8) is taken at once; counted as arrivals since the first word, the
+    reader would wait for ever for an eighth that had already come (the sim waits on the reader meanwhile)."""
+    acks = Acks(watched=(T,))
+    acks.register({"planner"})
+    acks.arrived(T, "planner", 8)
+    acks.ack("planner", 100, {T: 7})
+    acks.ack("planner", 120, {T: 8})
+    assert acks.covered() == 120
+
+
+def test_only_the_senders_own_numbered_outputs_count() -> None:
+    """Another sender's message on the key, or one of this sender's older numbers, vouches for nothing; a consumer
+    that left and came back counts from its first word again."""
+    acks = Acks(expected=("planner",), watched=(T,))
+    acks.register({"planner"})
+    acks.ack("planner", 0, {T: 2})
+    acks.ack("planner", 20, {T: 3})
+    acks.arrived(T, "safety", 3)
+    acks.arrived(T, "planner", 1)
+    assert acks.missing(20) == ["planner"]
+    acks.arrived(T, "planner", 3)
+    assert acks.missing(20) == []
+    acks.register(set())
+    acks.register({"planner"})  # restarted: its numbers start again
+    acks.ack("planner", 40, {T: 1})
+    acks.ack("planner", 60, {T: 2})
+    assert acks.covered() == 40
+    acks.arrived(T, "planner", 2)
+    assert acks.covered() == 60
 
 
 def test_among_limits_the_consumers_counted() -> None:
@@ -97,3 +132,10 @@ def test_a_lookahead_covers_a_reader_but_not_the_sims_barrier() -> None:
     assert acks.missing(40) == ["perception"]  # the sim's barrier: its grid time still needs the ack
     acks.ack("perception", 40)  # no promise past its stamp
     assert acks.covered() == 40
+
+
+def test_an_outputs_tag_names_its_sender_and_number() -> None:
+    """The attachment round-trips; an untagged or malformed one reads as no tag (it vouches for nothing)."""
+    assert read_output_tag(zenoh.ZBytes(output_tag("safety", 12))) == ("safety", 12)
+    for bad in (None, zenoh.ZBytes(b"safety"), zenoh.ZBytes(b":3"), zenoh.ZBytes(b"safety:-1"), zenoh.ZBytes(b"\xff")):
+        assert read_output_tag(bad) is None

@@ -47,7 +47,7 @@ class Recorded:
             into.append(item)
             self.changed.notify_all()
 
-    def trajectory(self, traj: JointTrajectory) -> None:
+    def trajectory(self, traj: JointTrajectory, attachment: bytes | None = None) -> None:
         self._add(self.trajectories, traj)
 
     def status(self, status: PlannerStatus) -> None:

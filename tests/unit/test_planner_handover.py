@@ -121,9 +121,12 @@ class Link:
         self.changed = threading.Condition()
         self.acked = -1
 
+    def tag(self, key: str) -> bytes:
+        return b""
+
     def sent(self, key: str) -> None: ...
 
-    def arrived(self, key: str) -> None: ...
+    def arrived(self, key: str, tag: tuple[str, int] | None) -> None: ...
 
     def ack(self, stamp_ns: int) -> None:
         with self.changed:
