@@ -33,13 +33,14 @@ WALL_CLOCK: dict[str, str] = {
     "tests/integration/test_ik_service.py::test_a_60_pose_path_is_one_round_trip": "one round trip: under 2 s",
     "tests/integration/test_demo.py": "the demo as a user runs it, at real time (its default), Ctrl-C and a dying "
     "child included",
+    "tests/integration/test_fuzz.py": "bad input at 1000 cases per second of wall time beside a live stack (in "
+    "lockstep the stack steps on every core meanwhile: 293 s instead of about 60, beside another suite's run)",
     "tests/integration/test_planner.py": "the sim at 2x real time; an IK query unanswered for the planner's timeout "
     "(wall time) stops the cycle",
 }
 """Node-id prefix: what about the test needs wall time."""
 
 NOT_YET_LOCKSTEP: dict[str, str] = {
-    "tests/integration/test_fuzz.py": "the fuzzed stack and its nominal cycle afterwards at real time",
     "tests/integration/test_secure.py": "the secure deployment's sim and monitor at real time",
     "tests/integration/test_replay_inert.py": "a bare sim and a live monitor at real time beside the replay",
     "tests/integration/test_perception.py": "the frames' latency read against the sim's truth as it arrives",
