@@ -75,13 +75,17 @@ class Timed(Collector):
             return [(t, m) for t, m in zip(self.times, self.messages, strict=False) if t >= t0]
 
 
-def real_time_sim(hub: str, logdir: Path, *extra: str) -> Iterator[ServiceProcess]:
-    """A module fixture's body: the sim at real time with ``extra`` flags, stopped at the end."""
-    proc = ServiceProcess("services.sim", ["--listen", hub, "--speed", "1", *extra], logdir, name="sim")
+def running(proc: ServiceProcess) -> Iterator[ServiceProcess]:
+    """A module fixture's body: ``proc``, stopped at the end."""
     try:
         yield proc
     finally:
         proc.stop()
+
+
+def real_time_sim(hub: str, logdir: Path, *extra: str) -> Iterator[ServiceProcess]:
+    """A module fixture's body: the sim at real time with ``extra`` flags, stopped at the end."""
+    yield from running(ServiceProcess("services.sim", ["--listen", hub, "--speed", "1", *extra], logdir, name="sim"))
 
 
 def lockstep_sim(hub: str, logdir: Path, *extra: str) -> Iterator[ServiceProcess]:
@@ -92,25 +96,14 @@ def lockstep_sim(hub: str, logdir: Path, *extra: str) -> Iterator[ServiceProcess
     sim time, however busy the machine, so a test of what the monitor decides (not of how soon on the wall clock)
     cannot fail for a starved host. Its first step waits for both (``--lockstep-wait``), so that every state from the
     first is judged: start them before waiting for a joint state."""
-    proc = ServiceProcess(
-        "services.sim",
-        ["--listen", hub, "--lockstep", "--lockstep-wait", "perception,safety", *extra],
-        logdir,
-        name="sim",
-    )
-    try:
-        yield proc
-    finally:
-        proc.stop()
+    args = ["--listen", hub, "--lockstep", "--lockstep-wait", "perception,safety", *extra]
+    yield from running(ServiceProcess("services.sim", args, logdir, name="sim"))
 
 
 def lockstep_perception(hub: str, logdir: Path) -> Iterator[ServiceProcess]:
     """A module fixture's body: the perception stand-in as a lockstep consumer of :func:`lockstep_sim`."""
-    proc = ServiceProcess("services.perception", ["--connect", hub, "--lockstep"], logdir, name="perception")
-    try:
-        yield proc
-    finally:
-        proc.stop()
+    args = ["--connect", hub, "--lockstep"]
+    yield from running(ServiceProcess("services.perception", args, logdir, name="perception"))
 
 
 def timed_streams(sim: ServiceProcess, bus: zenoh.Session, *names: str) -> Iterator[dict[str, Timed]]:
